@@ -1,0 +1,1 @@
+"""Hand workspaces (paper section 3)."""
