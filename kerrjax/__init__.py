@@ -6,8 +6,58 @@ no global JAX setting: enable float64 yourself with ``jax.config.update("jax_ena
 """
 
 # --- section 1: internal grasp forces (issue 2) ---
+from ._contacts import CONTACT_MODELS as CONTACT_MODELS
+from ._contacts import contact_frame as contact_frame
+from ._forces import GraspForces as GraspForces
+from ._forces import internal_forces as internal_forces
+from ._forces import smoothed_margin as smoothed_margin
+from ._grasp import constraint_polygon as constraint_polygon
+from ._grasp import friction_constraints as friction_constraints
+from ._grasp import grasp_matrix as grasp_matrix
+from ._grasp import hand_jacobian as hand_jacobian
+from ._grasp import normal_force_limits as normal_force_limits
+from ._grasp import null_space as null_space
+from ._grasp import particular_solution as particular_solution
+from ._grasp import stack_constraints as stack_constraints
+from ._grasp import torque_constraints as torque_constraints
+from ._lp import LPSolution as LPSolution
+from ._lp import solve_lp as solve_lp
+from ._paper import paper_example as paper_example
+from ._results import RESULTS as RESULTS
 
 # --- section 2: rolling contact (issue 3) ---
+from ._fingers import DHFinger as DHFinger
+from ._fingers import PoEFinger as PoEFinger
+from ._fingers import finger_3r as finger_3r
+from ._fingers import finger_jacobians as finger_jacobians
+from ._fingers import planar_finger as planar_finger
+from ._geometry import normalise as normalise
+from ._geometry import rotation_angle as rotation_angle
+from ._geometry import skew as skew
+from ._geometry import so3_exp as so3_exp
+from ._geometry import so3_log as so3_log
+from ._geometry import vee as vee
+from ._rolling import Eq30 as Eq30
+from ._rolling import RollResult as RollResult
+from ._rolling import RollSolution as RollSolution
+from ._rolling import SmoothMotion as SmoothMotion
+from ._rolling import contact_rates as contact_rates
+from ._rolling import contact_residuals as contact_residuals
+from ._rolling import eq30 as eq30
+from ._rolling import place_object as place_object
+from ._rolling import roll as roll
+from ._rolling import solve_contact as solve_contact
+from ._surfaces import Cylinder as Cylinder
+from ._surfaces import Ellipsoid as Ellipsoid
+from ._surfaces import Plane as Plane
+from ._surfaces import Sphere as Sphere
+from ._surfaces import Superellipsoid as Superellipsoid
+from ._surfaces import SurfaceFrame as SurfaceFrame
+from ._surfaces import Torus as Torus
+from ._surfaces import chart_quality as chart_quality
+from ._surfaces import flipped as flipped
+from ._surfaces import surface_frame as surface_frame
+from ._surfaces import surface_normal as surface_normal
 
 # --- section 3: workspaces (issue 4) ---
 

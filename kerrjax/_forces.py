@@ -1,0 +1,261 @@
+"""Optimal internal grasp forces: the max–min margin LP of eqs. 12–15, and a smoothed margin."""
+
+from typing import Literal
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from ._grasp import _as_float, _check_shape, _default_rtol, null_space, particular_solution
+from ._jaxopt import custom_root
+from ._lp import LPSolution, _default_tol, solve_lp
+from ._results import RESULTS, result_from_code
+from ._types import Array, ArrayLike, Float
+
+__all__ = ["GraspForces", "internal_forces", "smoothed_margin"]
+
+
+class GraspForces(eqx.Module):
+    """The answer of :func:`internal_forces`.
+
+    - ``lam`` (m,): λ*, the optimal internal-force magnitudes (eq. 4). For ``unbounded`` a unit
+      direction in which every margin grows without limit.
+    - ``d``: d*, the max–min margin (eqs. 12–15). ``+inf`` if ``unbounded``; negative (with
+      ``result = impossible``) if no internal force satisfies every constraint.
+    - ``C`` (n,): the contact components ``C_p + N λ*`` (eqs. 2, 4); ``C_p`` if unbounded.
+    - ``C_p`` (n,): the particular solution ``-W⁺F`` (eq. 3).
+    - ``N`` (n, m): the orthonormal null-space basis used (zero columns past the true null
+      dimension, see :func:`kerrjax.null_space`).
+    - ``margins`` (r,): every constraint's margin d_i at λ* (eq. 12, or its Euclidean version).
+    - ``result``: a :class:`kerrjax.RESULTS` code; ``RESULTS[sol.result]`` is its message.
+    - ``lp``: the :class:`kerrjax.LPSolution` of eq. 14 (its ``z`` says which constraints bind).
+    """
+
+    lam: Float[Array, " m"]
+    d: Float[Array, ""]
+    C: Float[Array, " n"]
+    C_p: Float[Array, " n"]
+    N: Float[Array, "n m"]
+    margins: Float[Array, " r"]
+    result: RESULTS
+    lp: LPSolution
+
+    @property
+    def feasible(self) -> Array:
+        """True where a grasp satisfying every constraint exists (``d* >= 0``)."""
+        return (self.result == RESULTS.successful) | (self.result == RESULTS.unbounded)
+
+
+def _check_inputs(W, F, A, P):
+    W, F, A, P = map(_as_float, (W, F, A, P))
+    dt = jnp.result_type(W, F, A, P)
+    W, F, A, P = (x.astype(dt) for x in (W, F, A, P))
+    _check_shape("W", W, (6, None))
+    _check_shape("F", F, (6,))
+    _check_shape("A", A, (None, W.shape[1]))
+    _check_shape("P", P, (A.shape[0],))
+    return W, F, A, P
+
+
+def _polygon(W, F, A, P, null_dim, distance, N=None):
+    """Eq. 11 (λ-space rows) plus the row scaling of the chosen distance."""
+    if N is None:
+        N = null_space(W, dim=null_dim)
+    C_p, balance = particular_solution(W, F)
+    AN = A @ N
+    b = P - A @ C_p
+    if distance == "euclidean":
+        nrm = jnp.linalg.norm(AN, axis=1)
+        tiny = _default_rtol(W) * (1.0 + jnp.max(nrm))
+        scale = jnp.where(nrm > tiny, 1.0 / jnp.where(nrm > tiny, nrm, 1.0), 1.0)
+    else:
+        scale = jnp.ones_like(b)
+    return N, C_p, balance, AN, b, scale
+
+
+def internal_forces(
+    W: Float[ArrayLike, "6 n"],
+    F: Float[ArrayLike, "6"],
+    A: Float[ArrayLike, "r n"],
+    P: Float[ArrayLike, " r"],
+    *,
+    distance: Literal["paper", "euclidean"] = "paper",
+    null_dim: int | None = None,
+    N: Float[ArrayLike, "n m"] | None = None,
+    max_steps: int = 100,
+    tol: float | None = None,
+    throw: bool = False,
+) -> GraspForces:
+    """The internal grasp forces with the largest worst-case margin (eqs. 11–15).
+
+    Solves ``max d  s.t.  (A N)_i λ - (P - A C_p)_i >= d`` for all rows i (eq. 14), with
+    ``C = C_p + N λ`` (eqs. 2–4) and ``A C >= P`` the stacked friction/torque/user rows (eq. 10).
+
+    **Arguments:**
+
+    - ``W`` (6, n): grasp matrix (:func:`kerrjax.grasp_matrix`).
+    - ``F`` (6,): external wrench on the object (force; moment), ``-F = W C`` (eq. 1).
+    - ``A`` (r, n), ``P`` (r,): constraint rows ``A C >= P`` (:func:`kerrjax.stack_constraints`).
+    - ``distance``: ``"paper"`` (default) is eq. 12's margin ``d_i = (AN)_i λ - (P - A C_p)_i``,
+      in the units of each row (not scaled by the row norm). ``"euclidean"`` divides each row
+      by ``|(AN)_i|``, so that d* is the radius of the largest ball in the polygon and λ* its
+      Chebyshev centre (rows independent of λ keep their unscaled constant margin).
+    - ``null_dim``: static width of N, see :func:`kerrjax.null_space`. Under ``jit``/``vmap``
+      the default is ``n - min(6, n)``; if W turns out to have a larger null space the result is
+      ``rank_deficient`` (pass a larger ``null_dim``; surplus columns are harmless).
+    - ``N``: optionally, your own orthonormal basis of null(W), shape (n, m), to express λ* in
+      (e.g. the paper's). d* and C* do not depend on the choice; λ* does. It is used as given
+      (not differentiated as a function of W).
+    - ``max_steps``, ``tol``, ``throw``: as in :func:`kerrjax.solve_lp`.
+
+    **Returns:** a :class:`GraspForces`. Result codes: ``successful`` (d* >= 0),
+    ``impossible`` (d* < 0: reported, it is how far the best grasp violates its worst
+    constraint), ``unbounded`` (d = +inf: the polygon is open in a direction that raises every
+    margin, e.g. friction rows only), ``unbalanced`` (F not in the range of W), ``rank_deficient``,
+    ``nonfinite`` (NaN/inf input; outputs are then zero and d = -inf), ``max_steps_reached``.
+    Nothing is NaN.
+
+    **Derivatives:** ``jax.grad``/``jax.jvp`` of ``d``, ``C``, ``lam`` w.r.t. W, F, A, P (and so
+    w.r.t. contact positions, normals, μ, μ_t, torque limits) by implicit differentiation of the
+    LP's KKT conditions (:func:`kerrjax.solve_lp`), of the null space (``dN = -W⁺ dW N``) and of
+    the pseudo-inverse. At non-degenerate optima they equal finite differences. At degenerate
+    optima, where several constraints tie for the minimum in more ways than λ has dimensions,
+    d* is a kink of a piecewise-linear concave function: the gradient returned is finite and is
+    the minimum-norm solution of the linearised KKT system (an element of the superdifferential
+    when the active constraints are linearly independent). Use :func:`smoothed_margin` for
+    design by gradient ascent.
+    """
+    if distance not in ("paper", "euclidean"):
+        raise ValueError(f"distance: expected 'paper' or 'euclidean', got {distance!r}")
+    W, F, A, P = _check_inputs(W, F, A, P)
+    dt = W.dtype
+    finite = jnp.all(
+        jnp.stack(
+            [jnp.isfinite(W).all(), jnp.isfinite(F).all()]
+            + [jnp.isfinite(x).all() for x in (A, P) if x.size]
+        )
+    )
+    W, F, A, P = (jnp.where(finite, x, 0.0) for x in (W, F, A, P))
+    # A zeroed W is rank 0; keep the shapes sane for the (discarded) computation.
+    W = jnp.where(finite, W, jnp.eye(6, W.shape[1], dtype=dt))
+    if N is not None:
+        N = jnp.asarray(N, dt)
+        _check_shape("N", N, (W.shape[1], None))
+        N = jnp.where(jnp.isfinite(N).all(), N, 0.0)
+    N, C_p, balance, AN, b, scale = _polygon(W, F, A, P, null_dim, distance, N)
+    m = N.shape[1]
+    tol_ = _default_tol(dt) if tol is None else float(tol)
+    # Eq. 14: variables λ_d = (λ, d); min -d  s.t.  [scale·AN | -1] λ_d >= scale·b.
+    G = jnp.concatenate([scale[:, None] * AN, -jnp.ones((AN.shape[0], 1), dt)], axis=1)
+    c = jnp.zeros((m + 1,), dt).at[m].set(-1.0)
+    lp = solve_lp(c, G, scale * b, max_steps=max_steps, tol=tol_)
+    lam = lp.x[:m]
+    code = lp.result._value
+    d = jnp.where(code == RESULTS.unbounded._value, jnp.inf, lp.x[m])
+    d = jnp.where(code == RESULTS.successful._value, lp.x[m], d)
+    d = jnp.where(
+        (code == RESULTS.successful._value) | (code == RESULTS.unbounded._value), d, -jnp.inf
+    )
+    d = jnp.where(code == RESULTS.max_steps_reached._value, lp.x[m], d)
+    unbounded = code == RESULTS.unbounded._value
+    C = jnp.where(unbounded, C_p, C_p + N @ lam)
+    margins = jnp.where(unbounded, jnp.inf, scale * (AN @ lam - b))
+    # Result codes, most fundamental first.
+    bal_tol = max(100.0 * tol_, float(_default_rtol(W)) * 100.0)
+    code = jnp.where((code == RESULTS.successful._value) & (d < 0), RESULTS.impossible._value, code)
+    if m < W.shape[1]:  # is the true null space larger than the static width?
+        sv = jnp.linalg.svd(W, compute_uv=False)
+        sv = jnp.concatenate([sv, jnp.zeros((max(W.shape[1] - sv.shape[0], 0),), dt)])
+        extra = sv[W.shape[1] - m - 1] <= _default_rtol(W) * jnp.maximum(sv[0], jnp.finfo(dt).tiny)
+        code = jnp.where(extra, RESULTS.rank_deficient._value, code)
+    code = jnp.where(balance > bal_tol, RESULTS.unbalanced._value, code)
+    code = jnp.where(finite, code, RESULTS.nonfinite._value)
+    bad = ~finite
+    zero = lambda x: jnp.where(bad, 0.0, x)  # noqa: E731
+    result = result_from_code(code)
+    sol = GraspForces(
+        lam=zero(lam),
+        d=jnp.where(bad, -jnp.inf, d),
+        C=zero(C),
+        C_p=zero(C_p),
+        N=zero(N),
+        margins=jnp.where(bad, -jnp.inf, margins),
+        result=result,
+        lp=lp,
+    )
+    if throw:
+        sol = result.error_if(sol, (result != RESULTS.successful) & (result != RESULTS.impossible))
+    return sol
+
+
+def smoothed_margin(
+    W: Float[ArrayLike, "6 n"],
+    F: Float[ArrayLike, "6"],
+    A: Float[ArrayLike, "r n"],
+    P: Float[ArrayLike, " r"],
+    temperature: Float[ArrayLike, ""],
+    *,
+    distance: Literal["paper", "euclidean"] = "paper",
+    null_dim: int | None = None,
+    max_steps: int = 50,
+) -> tuple[Float[Array, ""], Float[Array, " m"]]:
+    """A smooth surrogate of d* for gradient-based grasp design.
+
+    ``d_T = max_λ  -T log Σ_i exp(-d_i(λ) / T)``, the soft minimum of the margins (eq. 12)
+    maximised over λ. It is smooth in W, F, A, P and λ, satisfies
+    ``d* - T log r <= d_T <= d*`` (r rows), and so converges to d* as ``T -> 0``.
+
+    The inner maximisation is a smooth concave problem solved by damped Newton steps started at
+    the LP's λ*; its derivative comes from implicit differentiation of the stationarity condition
+    (``jaxopt.implicit_diff.custom_root``), not from the iterations.
+
+    **Arguments:** as :func:`internal_forces`, plus ``temperature`` T > 0 (units of the margins).
+    If the LP is unbounded (the soft minimum has no maximiser) the result is ``+inf``.
+
+    **Returns:** ``(d_T, λ_T)``.
+    """
+    W, F, A, P = _check_inputs(W, F, A, P)
+    T = jnp.asarray(temperature, W.dtype)
+    N, C_p, _, AN, b, scale = _polygon(W, F, A, P, null_dim, distance)
+    G, h = scale[:, None] * AN, scale * b
+    m = N.shape[1]
+    start = internal_forces(W, F, A, P, distance=distance, null_dim=N.shape[1], max_steps=100)
+    unbounded = start.result == RESULTS.unbounded
+    lam0 = jax.lax.stop_gradient(jnp.where(unbounded, 0.0, start.lam))
+
+    def softmin(lam, G, h, T):
+        return -T * jax.nn.logsumexp(-(G @ lam - h) / T)
+
+    grad_fn = jax.grad(softmin)
+
+    def optimality(lam, G, h, T):
+        return grad_fn(lam, G, h, T)
+
+    @custom_root(optimality, solve=lambda matvec, rhs: _dense_solve(matvec, rhs, m))
+    def argmax(lam_init, G, h, T):
+        def step(_, lam):
+            g = grad_fn(lam, G, h, T)
+            H = jax.hessian(softmin)(lam, G, h, T)
+            reg = 1e-12 + 1e-9 * jnp.max(jnp.abs(jnp.diag(H)), initial=0.0)
+            H = H - reg * jnp.eye(m, dtype=H.dtype)
+            delta = -jnp.linalg.solve(H, g) if m else g
+            f0 = softmin(lam, G, h, T)
+            # Backtracking on the concave objective, in a fixed number of halvings.
+            ts = 0.5 ** jnp.arange(12, dtype=lam.dtype)
+            vals = jax.vmap(lambda t: softmin(lam + t * delta, G, h, T))(ts)
+            best = jnp.argmax(vals)
+            return jnp.where(vals[best] > f0, lam + ts[best] * delta, lam)
+
+        return jax.lax.fori_loop(0, max_steps, step, lam_init)
+
+    lam_T = argmax(lam0, G, h, T)
+    d_T = softmin(lam_T, G, h, T)
+    return jnp.where(unbounded, jnp.inf, d_T), lam_T
+
+
+def _dense_solve(matvec, rhs, m):
+    """Solve ``matvec(x) = rhs`` by materialising the (m, m) matrix (m is small)."""
+    if m == 0:
+        return rhs
+    M = jax.vmap(matvec, in_axes=1, out_axes=1)(jnp.eye(m, dtype=rhs.dtype))
+    return jnp.linalg.solve(M, rhs)

@@ -1,0 +1,369 @@
+"""Grasp matrix, null space, particular solution and constraint rows (paper eqs. 1–11).
+
+Conventions: the contact vector C stacks each contact's components in the paper's order
+(``c_x, c_y, c_normal[, c_torsion]``, see :mod:`kerrjax._contacts`); rows of W are
+(force, moment) about the object's reference point, so that ``-F = W C`` (eq. 1). Constraint rows
+are always returned as a pair ``(A, P)`` meaning ``A C >= P`` (eq. 10).
+"""
+
+import functools
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._contacts import CONTACT_MODELS, contact_models, contact_slices
+from ._types import Array, ArrayLike, Float
+
+__all__ = [
+    "constraint_polygon",
+    "friction_constraints",
+    "grasp_matrix",
+    "hand_jacobian",
+    "normal_force_limits",
+    "null_space",
+    "particular_solution",
+    "stack_constraints",
+    "torque_constraints",
+]
+
+
+def _as_float(x):
+    x = jnp.asarray(x)
+    return x if jnp.issubdtype(x.dtype, jnp.floating) else x.astype(jnp.result_type(float))
+
+
+def _check_shape(name: str, x, shape: tuple) -> None:
+    if x.ndim != len(shape) or any(s is not None and s != t for s, t in zip(shape, x.shape)):
+        want = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"{name}: expected shape {want}, got {tuple(x.shape)}")
+
+
+def grasp_matrix(
+    positions: Float[ArrayLike, "k 3"],
+    frames: Float[ArrayLike, "k 3 3"],
+    model: str | Sequence[str] = "soft",
+) -> Float[Array, "6 n"]:
+    """The grasp matrix W of eq. 1, ``-F = W C``.
+
+    **Arguments:**
+
+    - ``positions``: (k, 3) contact points in the object frame, relative to the reference point
+      about which moments are taken (length units).
+    - ``frames``: (k, 3, 3) contact frames whose columns are ``(t_x, t_y, n)``, ``n`` the inward
+      surface normal (unit columns; right-handedness is not required but is conventional).
+    - ``model``: a contact model name for every contact, or a sequence of k names
+      (``"frictionless"``, ``"point"``, ``"soft"``); static.
+
+    **Returns:** W of shape (6, n), n the total number of contact components. Column j is the
+    object wrench (force; moment) produced by a unit value of component j: a force along ``u`` at
+    ``p`` gives ``(u, p × u)``; a soft finger's torsion gives ``(0, n)``.
+    """
+    p = _as_float(positions)
+    R = _as_float(frames)
+    _check_shape("positions", p, (None, 3))
+    k = p.shape[0]
+    _check_shape("frames", R, (k, 3, 3))
+    models = contact_models(model, k)
+    cols = []
+    for i, name in enumerate(models):
+        axes = {"frictionless": (2,), "point": (0, 1, 2), "soft": (0, 1, 2)}[name]
+        for a in axes:
+            u = R[i, :, a]
+            cols.append(jnp.concatenate([u, jnp.cross(p[i], u)]))
+        if name == "soft":
+            cols.append(jnp.concatenate([jnp.zeros_like(p[i]), R[i, :, 2]]))
+    return jnp.stack(cols, axis=1)
+
+
+def _default_rtol(W) -> float:
+    return float(max(W.shape) * jnp.finfo(W.dtype).eps * 10.0)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(1, 2))
+def _null_basis(W, dim: int, rtol: float):
+    n = W.shape[1]
+    _, sv, Vt = jnp.linalg.svd(W, full_matrices=True)
+    sv = jnp.concatenate([sv, jnp.zeros((max(n - sv.shape[0], 0),), W.dtype)])[:n]
+    tol = rtol * jnp.maximum(sv[0], jnp.finfo(W.dtype).tiny)
+    cols = Vt[n - dim :].T  # the `dim` right singular vectors of the smallest singular values
+    is_null = sv[n - dim :] <= tol
+    return jnp.where(is_null[None, :], cols, 0.0)
+
+
+@_null_basis.defjvp
+def _null_basis_jvp(dim, rtol, primals, tangents):
+    # Not the SVD's own derivative (undefined for the repeated zero singular values): any smooth
+    # orthonormal basis of null(W) gives the same d* and C*, and dN = -W⁺ dW N keeps W N = 0 and
+    # NᵀN = I to first order. See `null_space`.
+    (W,), (dW,) = primals, tangents
+    N = _null_basis(W, dim, rtol)
+    return N, -jnp.linalg.pinv(W) @ (dW @ N)
+
+
+def null_space(
+    W: Float[ArrayLike, "6 n"], *, dim: int | None = None, rtol: float | None = None
+) -> Float[Array, "n dim"]:
+    """An orthonormal basis N of null(W) from an SVD with a rank tolerance (eq. 4).
+
+    **Arguments:**
+
+    - ``W``: (6, n) grasp matrix.
+    - ``dim``: static number of columns. ``None`` means: the exact null dimension when W is a
+      concrete array (computed from the singular values), or ``n - min(6, n)`` when W is traced
+      (under ``jit``/``vmap`` shapes must be static). If ``dim`` exceeds the true null dimension,
+      the surplus columns are exactly zero, which leaves every downstream answer (d*, C*)
+      unchanged: pass an upper bound when W may be rank deficient (two point contacts: rank 5).
+    - ``rtol``: singular values at most ``rtol * σ_max`` count as zero
+      (default ``10 · max(6, n) · eps``).
+
+    **Returns:** N of shape (n, dim) with ``W N = 0``; its nonzero columns are orthonormal.
+
+    Derivatives: ``dN = -W⁺ dW N``, the derivative of a smooth basis of the moving null space
+    (the SVD's own basis is not differentiable there). Where W loses rank under the perturbation
+    the null space jumps and no derivative exists; the formula then differentiates the basis of
+    the current null space.
+    """
+    W = _as_float(W)
+    _check_shape("W", W, (6, None))
+    n = W.shape[1]
+    rtol = _default_rtol(W) if rtol is None else float(rtol)
+    if dim is None:
+        if isinstance(W, jax.core.Tracer):
+            dim = n - min(6, n)
+        else:
+            sv = np.linalg.svd(np.asarray(W), compute_uv=False)
+            rank = int(np.sum(sv > rtol * max(sv[0], np.finfo(sv.dtype).tiny))) if sv.size else 0
+            dim = n - rank
+    dim = int(dim)
+    if not 0 <= dim <= n:
+        raise ValueError(f"dim: expected 0 <= dim <= n = {n}, got {dim}")
+    return _null_basis(W, dim, rtol)
+
+
+def particular_solution(
+    W: Float[ArrayLike, "6 n"], F: Float[ArrayLike, "6"], *, rtol: float | None = None
+) -> tuple[Float[Array, " n"], Float[Array, ""]]:
+    """The particular solution ``C_p = -W⁺ F`` (eq. 3) and its balance residual.
+
+    **Returns:** ``(C_p, residual)`` where ``residual = |W C_p + F| / max(1, |F|)``. A residual
+    above the solver's tolerance means F is not in the range of W: the grasp cannot balance it
+    (``internal_forces`` reports ``RESULTS.unbalanced`` rather than a least-squares answer).
+    """
+    W = _as_float(W)
+    F = _as_float(F)
+    _check_shape("W", W, (6, None))
+    _check_shape("F", F, (6,))
+    rtol = _default_rtol(W) if rtol is None else float(rtol)
+    C_p = -jnp.linalg.pinv(W, rtol=rtol) @ F
+    res = jnp.linalg.norm(W @ C_p + F) / jnp.maximum(1.0, jnp.linalg.norm(F))
+    return C_p, res
+
+
+def _per_contact(name: str, value, k: int):
+    v = _as_float(value)
+    if v.ndim == 0:
+        return jnp.broadcast_to(v, (k,))
+    if v.shape != (k,):
+        raise ValueError(f"{name}: expected a scalar or shape ({k},), got {tuple(v.shape)}")
+    return v
+
+
+def friction_constraints(
+    model: str | Sequence[str],
+    mu: Float[ArrayLike, "*k"],
+    mu_t: Float[ArrayLike, "*k"] = 0.0,
+    *,
+    num_contacts: int | None = None,
+    facets: int | None = None,
+) -> tuple[Float[Array, "rows n"], Float[Array, " rows"]]:
+    """Rows ``A C >= P`` for eqs. 5, 7 and 8.
+
+    **Arguments:**
+
+    - ``model``: contact model(s), one name or a sequence of k names (static).
+    - ``mu``: Coulomb friction coefficient, scalar or (k,).
+    - ``mu_t``: torsional friction coefficient of soft fingers (eq. 8), scalar or (k,)
+      (length units: it bounds a moment by a force).
+    - ``num_contacts``: k, needed only when ``model`` is a single name.
+    - ``facets``: ``None`` (default) gives the paper's four planes of eq. 7,
+      ``±c_x + μ c_n >= 0``, ``±c_y + μ c_n >= 0``, which are tangent to the cone (they admit
+      slightly more than the exact cone; the paper suggests lowering μ). An integer ``K >= 3``
+      gives instead the K-facet pyramid *inscribed* in the exact cone (conservative): rows
+      ``μ cos(π/K) c_n - cos(2πj/K) c_x - sin(2πj/K) c_y >= 0``.
+
+    **Returns:** ``(A, P)``, P all zeros. Per contact, in order: eq. 5 (``c_n >= 0``), then for
+    ``point``/``soft`` contacts the pyramid rows, then for ``soft`` contacts the two torsion rows
+    ``±c_t + μ_t c_n >= 0``.
+    """
+    if isinstance(model, str):
+        if num_contacts is None:
+            raise ValueError("num_contacts: required when model is a single name")
+        k = int(num_contacts)
+    else:
+        k = len(model)
+    models = contact_models(model, k)
+    mu = _per_contact("mu", mu, k)
+    mu_t = _per_contact("mu_t", mu_t, k)
+    if facets is not None and int(facets) < 3:
+        raise ValueError(f"facets: expected an integer >= 3 or None, got {facets}")
+    n = sum(CONTACT_MODELS[m] for m in models)
+    rows = []
+    for i, (name, (start, _)) in enumerate(zip(models, contact_slices(models))):
+        inormal = start if name == "frictionless" else start + 2
+
+        def row(entries, i=i):
+            r = jnp.zeros((n,), mu.dtype)
+            for col, val in entries:
+                r = r.at[col].add(val)
+            return r
+
+        rows.append(row([(inormal, 1.0)]))  # eq. 5
+        if name in ("point", "soft"):
+            if facets is None:  # eq. 7
+                for col in (start, start + 1):
+                    for sign in (1.0, -1.0):
+                        rows.append(row([(col, sign), (inormal, mu[i])]))
+            else:
+                K = int(facets)
+                for j in range(K):
+                    phi = 2 * np.pi * j / K
+                    rows.append(
+                        row(
+                            [
+                                (start, -np.cos(phi)),
+                                (start + 1, -np.sin(phi)),
+                                (inormal, mu[i] * np.cos(np.pi / K)),
+                            ]
+                        )
+                    )
+        if name == "soft":  # eq. 8
+            for sign in (1.0, -1.0):
+                rows.append(row([(start + 3, sign), (inormal, mu_t[i])]))
+    A = jnp.stack(rows)
+    return A, jnp.zeros((A.shape[0],), A.dtype)
+
+
+def torque_constraints(
+    J: Float[ArrayLike, "n j"], tau_min: Float[ArrayLike, "*j"], tau_max: Float[ArrayLike, "*j"]
+) -> tuple[Float[Array, "2j n"], Float[Array, " 2j"]]:
+    """Rows for the joint-torque limits of eq. 9, ``τ_min <= 𝒥ᵀ C <= τ_max``.
+
+    **Arguments:** ``J`` the hand Jacobian 𝒥 of shape (n, n_joints), so that the joint torques are
+    ``τ = 𝒥ᵀ C`` (torque units per contact-component unit); ``tau_min``, ``tau_max`` scalars or
+    (n_joints,).
+
+    **Returns:** ``(A, P)`` with ``A = [𝒥ᵀ; -𝒥ᵀ]``, ``P = [τ_min; -τ_max]``.
+    """
+    J = _as_float(J)
+    _check_shape("J", J, (None, None))
+    nj = J.shape[1]
+    lo = _per_contact("tau_min", tau_min, nj)
+    hi = _per_contact("tau_max", tau_max, nj)
+    return jnp.concatenate([J.T, -J.T]), jnp.concatenate([lo, -hi])
+
+
+def normal_force_limits(
+    model: str | Sequence[str], c_max: Float[ArrayLike, "*k"], *, num_contacts: int | None = None
+) -> tuple[Float[Array, "k n"], Float[Array, " k"]]:
+    """Upper bounds on the normal forces, ``c_normal <= c_max`` (crushing, sensor range).
+
+    **Returns:** ``(A, P)`` with one row ``-c_normal >= -c_max`` per contact.
+    """
+    if isinstance(model, str):
+        if num_contacts is None:
+            raise ValueError("num_contacts: required when model is a single name")
+        k = int(num_contacts)
+    else:
+        k = len(model)
+    models = contact_models(model, k)
+    c_max = _per_contact("c_max", c_max, k)
+    n = sum(CONTACT_MODELS[m] for m in models)
+    A = np.zeros((k, n))
+    for i, (name, (start, _)) in enumerate(zip(models, contact_slices(models))):
+        A[i, start if name == "frictionless" else start + 2] = -1.0
+    return jnp.asarray(A, c_max.dtype), -c_max
+
+
+def stack_constraints(
+    *pairs: tuple[Float[ArrayLike, "r n"], Float[ArrayLike, " r"]],
+) -> tuple[Float[Array, "rows n"], Float[Array, " rows"]]:
+    """Stack several ``(A, P)`` pairs (friction, torque, normal limits, any user rows) into the
+    single inequality ``A C >= P`` of eq. 10."""
+    if not pairs:
+        raise ValueError("stack_constraints: expected at least one (A, P) pair")
+    As, Ps = [], []
+    n = None
+    for i, (A, P) in enumerate(pairs):
+        A, P = _as_float(A), _as_float(P)
+        _check_shape(f"pairs[{i}][0] (A)", A, (None, None if n is None else n))
+        _check_shape(f"pairs[{i}][1] (P)", P, (A.shape[0],))
+        n = A.shape[1]
+        As.append(A)
+        Ps.append(P)
+    return jnp.concatenate(As), jnp.concatenate(Ps)
+
+
+def constraint_polygon(
+    W: Float[ArrayLike, "6 n"],
+    F: Float[ArrayLike, "6"],
+    A: Float[ArrayLike, "r n"],
+    P: Float[ArrayLike, " r"],
+    *,
+    null_dim: int | None = None,
+) -> tuple[Float[Array, "r m"], Float[Array, " r"]]:
+    """The λ-space constraint polygon of eq. 11, ``(A N) λ >= P - A C_p``.
+
+    **Returns:** ``(AN, b)`` with ``b = P - A C_p``; N from :func:`null_space` (``null_dim`` is its
+    ``dim``) and C_p from :func:`particular_solution`.
+    """
+    W, F, A, P = map(_as_float, (W, F, A, P))
+    _check_shape("W", W, (6, None))
+    _check_shape("A", A, (None, W.shape[1]))
+    _check_shape("P", P, (A.shape[0],))
+    N = null_space(W, dim=null_dim)
+    C_p, _ = particular_solution(W, F)
+    return A @ N, P - A @ C_p
+
+
+def hand_jacobian(
+    positions: Float[ArrayLike, "k 3"],
+    frames: Float[ArrayLike, "k 3 3"],
+    model: str | Sequence[str],
+    joint_points: Float[ArrayLike, "k j 3"],
+    joint_axes: Float[ArrayLike, "k j 3"],
+) -> Float[Array, "n kj"]:
+    """The hand Jacobian 𝒥 of eq. 9 for fingers of revolute joints, ``τ = 𝒥ᵀ C``.
+
+    Finger i touches the object at contact i; its joint j is a revolute joint through
+    ``joint_points[i, j]`` with unit axis ``joint_axes[i, j]`` (object frame, the configuration
+    of the grasp). The torque joint j must exert so that its fingertip applies contact
+    components C_i to the object is ``a · ((p_i - o_j) × f_i + m_i)``, with f_i the contact force
+    and m_i the soft-finger torsion moment in the object frame.
+
+    **Returns:** 𝒥 of shape (n, k · j): column ``i * j + jj`` belongs to joint jj of finger i,
+    and is zero outside finger i's components.
+    """
+    p = _as_float(positions)
+    R = _as_float(frames)
+    _check_shape("positions", p, (None, 3))
+    k = p.shape[0]
+    _check_shape("frames", R, (k, 3, 3))
+    o = _as_float(joint_points)
+    _check_shape("joint_points", o, (k, None, 3))
+    nj = o.shape[1]
+    a = _as_float(joint_axes)
+    _check_shape("joint_axes", a, (k, nj, 3))
+    models = contact_models(model, k)
+    n = sum(CONTACT_MODELS[m] for m in models)
+    J = jnp.zeros((n, k * nj), jnp.result_type(p, R, o, a))
+    for i, (name, (start, _)) in enumerate(zip(models, contact_slices(models))):
+        lever = p[i][None, :] - o[i]  # (nj, 3)
+        axes = {"frictionless": (2,), "point": (0, 1, 2), "soft": (0, 1, 2)}[name]
+        for r, col in enumerate(axes):
+            u = R[i, :, col]
+            J = J.at[start + r, i * nj : (i + 1) * nj].set(jnp.sum(a[i] * jnp.cross(lever, u), -1))
+        if name == "soft":
+            J = J.at[start + 3, i * nj : (i + 1) * nj].set(a[i] @ R[i, :, 2])
+    return J
