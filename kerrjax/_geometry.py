@@ -1,0 +1,150 @@
+"""Rotation geometry used by the rolling-contact kinematics (paper section 2).
+
+The paper's ``⊗`` operator (footnote 3) turns a 3-vector ``n`` into the antisymmetric matrix
+``n⊗`` with ``n⊗ v = n × v``; :func:`skew` implements it and :func:`vee` inverts it. The SO(3)
+exponential and logarithm are written so that values *and gradients* are finite everywhere,
+including the two singular points of the usual formulas: the identity (angle 0, where
+``sin θ / θ`` is 0/0) and the half turn (angle π, where the axis cannot be read from the
+antisymmetric part). The "double where" pattern keeps the unused branch of every ``jnp.where`` on a
+safe input, so no NaN leaks into reverse-mode gradients.
+"""
+
+import jax.numpy as jnp
+
+from ._types import Array, ArrayLike, Float
+
+__all__ = ["skew", "vee", "safe_norm", "normalise", "so3_exp", "so3_log", "rotation_angle"]
+
+
+def _tiny(dtype) -> float:
+    # Threshold below which Taylor expansions take over; depends on the dtype (jaxlie style).
+    return 1e-4 if jnp.finfo(dtype).bits <= 32 else 1e-7
+
+
+def skew(n: Float[ArrayLike, "3"]) -> Float[Array, "3 3"]:
+    """The paper's ``⊗`` operator (footnote 3): the antisymmetric matrix of a 3-vector.
+
+    Arguments:
+        n: vector, shape ``(3,)``, any units.
+
+    Returns:
+        ``[[0, -n3, n2], [n3, 0, -n1], [-n2, n1, 0]]``, shape ``(3, 3)``, so
+        ``skew(n) @ v == n × v``.
+
+    Raises:
+        ValueError: if ``n`` does not have shape ``(3,)``.
+    """
+    n = jnp.asarray(n)
+    if n.shape != (3,):
+        raise ValueError(f"skew: `n` must have shape (3,), got {n.shape}")
+    z = jnp.zeros_like(n[0])
+    return jnp.stack(
+        [
+            jnp.stack([z, -n[2], n[1]]),
+            jnp.stack([n[2], z, -n[0]]),
+            jnp.stack([-n[1], n[0], z]),
+        ]
+    )
+
+
+def vee(m: Float[ArrayLike, "3 3"]) -> Float[Array, "3"]:
+    """Inverse of :func:`skew`: the vector of the antisymmetric part of ``m``, shape ``(3,)``.
+
+    ``vee(skew(n)) == n``; for a non-antisymmetric ``m`` it returns the vector of ``(m - mᵀ)/2``.
+    """
+    m = jnp.asarray(m)
+    if m.shape != (3, 3):
+        raise ValueError(f"vee: `m` must have shape (3, 3), got {m.shape}")
+    return 0.5 * jnp.stack([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
+
+
+def safe_norm(v: Float[ArrayLike, "*n"], axis: int = -1) -> Float[Array, "..."]:
+    """Euclidean norm along ``axis`` whose gradient at ``v = 0`` is 0 rather than NaN."""
+    v = jnp.asarray(v)
+    sq = jnp.sum(v * v, axis=axis)
+    zero = sq == 0
+    return jnp.where(zero, 0.0, jnp.sqrt(jnp.where(zero, 1.0, sq)))
+
+
+def normalise(v: Float[ArrayLike, "*n"], axis: int = -1) -> Float[Array, "*n"]:
+    """``v / |v|`` along ``axis``; returns 0 (with finite gradient) for ``v = 0``."""
+    v = jnp.asarray(v)
+    nrm = jnp.expand_dims(safe_norm(v, axis=axis), axis)
+    zero = nrm == 0
+    return jnp.where(zero, 0.0, v / jnp.where(zero, 1.0, nrm))
+
+
+def so3_exp(w: Float[ArrayLike, "3"]) -> Float[Array, "3 3"]:
+    """Rotation matrix ``exp(w⊗)`` of a rotation vector (Rodrigues' formula).
+
+    Arguments:
+        w: rotation vector, shape ``(3,)``, radians (axis times angle).
+
+    Returns:
+        Rotation matrix, shape ``(3, 3)``. Finite in value and gradient for every ``w``,
+        including ``w = 0`` (second-order Taylor branch).
+    """
+    w = jnp.asarray(w)
+    if w.shape != (3,):
+        raise ValueError(f"so3_exp: `w` must have shape (3,), got {w.shape}")
+    t2 = jnp.dot(w, w)
+    small = t2 < _tiny(w.dtype) ** 2 * 1e6
+    t2s = jnp.where(small, 1.0, t2)
+    t = jnp.sqrt(t2s)
+    a = jnp.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, jnp.sin(t) / t)
+    b = jnp.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, (1.0 - jnp.cos(t)) / t2s)
+    k = skew(w)
+    return jnp.eye(3, dtype=k.dtype) + a * k + b * (k @ k)
+
+
+def rotation_angle(r: Float[ArrayLike, "3 3"]) -> Float[Array, ""]:
+    """Rotation angle in ``[0, π]`` of a rotation matrix, via ``atan2`` (accurate near 0 and π).
+
+    Its gradient is finite everywhere; at angle 0 and π (kinks of the angle as a function of the
+    matrix) it is a valid one-sided value (0 along the non-differentiable direction).
+    """
+    r = jnp.asarray(r)
+    c = 0.5 * (jnp.trace(r) - 1.0)
+    s = safe_norm(vee(r))
+    return jnp.arctan2(s, c)
+
+
+def so3_log(r: Float[ArrayLike, "3 3"]) -> Float[Array, "3"]:
+    """Rotation vector ``w`` with ``so3_exp(w) == r`` and ``|w| <= π``.
+
+    Arguments:
+        r: rotation matrix, shape ``(3, 3)``.
+
+    Returns:
+        Rotation vector, shape ``(3,)``, radians. At exactly π the axis sign is chosen so that
+        its largest component is positive (the two choices are the same rotation).
+
+    Value and gradient are finite everywhere. Near the identity a Taylor branch of ``θ / sin θ``
+    is used; near π the axis comes from the symmetric part ``(R + Rᵀ)/2 = cos θ I + (1 - cos θ)
+    a aᵀ`` (column of largest diagonal), with its sign from the antisymmetric part.
+    """
+    r = jnp.asarray(r)
+    if r.shape != (3, 3):
+        raise ValueError(f"so3_log: `r` must have shape (3, 3), got {r.shape}")
+    s = vee(r)  # sin(θ) a
+    c = 0.5 * (jnp.trace(r) - 1.0)  # cos θ
+    sn = safe_norm(s)
+    theta = jnp.arctan2(sn, c)
+    # Branch 1 (θ not near π): w = θ / sin θ · s.
+    near_pi = c < -0.5
+    small = theta < 1e-4
+    sn_safe = jnp.where(small | near_pi, 1.0, sn)
+    th_safe = jnp.where(small | near_pi, 1.0, theta)
+    fac = jnp.where(small, 1.0 + theta * theta / 6.0, th_safe / sn_safe)
+    w1 = fac * s
+    # Branch 2 (θ near π): a aᵀ = (sym(R) - c I) / (1 - c).
+    c2 = jnp.where(near_pi, c, -1.0)
+    b = (0.5 * (r + r.T) - c2 * jnp.eye(3, dtype=r.dtype)) / (1.0 - c2)
+    d = jnp.diagonal(b)
+    k = jnp.argmax(d)
+    col = b[:, k]
+    dk = jnp.where(near_pi, jnp.maximum(d[k], 1e-30), 1.0)
+    a = col / jnp.sqrt(dk)
+    sgn = jnp.where(jnp.dot(a, s) < 0, -1.0, 1.0)
+    w2 = sgn * theta * a
+    return jnp.where(near_pi, w2, w1)

@@ -1,0 +1,815 @@
+"""Rolling-contact finger kinematics: the contact core (eqs. 27, 29), eq. 30 and :func:`roll`.
+
+Notation (paper section 2, palm frame P): the fingertip frame T has origin ``O_t`` and rotation
+``T_r`` (from ``fk(theta)``); the object frame B has origin ``O_b`` and rotation ``B_r`` (from
+``motion(t)``). The fingertip surface ``ᵀc(α, β)`` is written in T, the object surface ``ᴮc(η, ξ)``
+in B. The state is ``θ′ = (θ, α, β, η, ξ)`` of length ``n_joints + 4``.
+
+Equation 30 (its text is missing from the extraction; reconstructed from eqs. 22, 27 and 29, which
+it stacks) reads ``M θ̇′ = R V_b`` with ``V_b = (Ȯ_b, ω_b)`` and, writing ``c_t = T_r ᵀc``,
+``c_b = B_r ᴮc``, ``n_t = T_r ᵀn``, ``n_b = B_r ᴮn`` (``ᴮn`` the object's *inward* normal)::
+
+        ⎡ J_p − c_t⊗ J_o      0            0        ⎤        ⎡ I   −c_b⊗ ⎤
+    M = ⎢      0          T_r J_Tc    −B_r J_Bc     ⎥,   R = ⎢ 0     0   ⎥
+        ⎣  −n_t⊗ J_o      T_r J_Tn    −B_r J_Bn     ⎦        ⎣ 0   −n_b⊗ ⎦
+
+(rows: eq. 22, eq. 27, eq. 29; 9 × (n+4) and 9 × 6). Two of the nine rows are identically
+dependent (the normal components of eqs. 27 and 29), so for a 3-joint finger the 9 × 7 system is
+consistent with a unique solution.
+"""
+
+from collections.abc import Callable
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jax.scipy.linalg as jsl
+import optimistix as optx
+
+from ._fingers import check_fk, finger_jacobians
+from ._geometry import normalise, safe_norm, skew, so3_exp, vee
+from ._surfaces import chart_quality, surface_frame
+from ._types import Array, ArrayLike, Float
+
+__all__ = [
+    "RollResult",
+    "RollSolution",
+    "Eq30",
+    "SmoothMotion",
+    "contact_rates",
+    "contact_residuals",
+    "eq30",
+    "place_object",
+    "solve_contact",
+    "roll",
+]
+
+
+class RollResult(eqx.Enumeration):
+    """Result codes of :func:`roll` and :func:`solve_contact`."""
+
+    successful = ""
+    inconsistent_start = (
+        "The initial state violates the contact constraints (eq. 23 contact points coincide, "
+        "eq. 24 normals aligned): see `start_residual`. Build a consistent start with "
+        "`kerrjax.place_object` or `kerrjax.solve_contact`."
+    )
+    singular = (
+        "The finger/contact became singular: the smallest singular value of the (row-scaled) "
+        "eq. 30 matrix M fell below `singular_tol` (e.g. the finger's elbow singularity)."
+    )
+    chart_pole = (
+        "A contact point reached a chart pole of its surface parametrisation (the tangent "
+        "Jacobian lost rank, e.g. a sphere's latitude ±π/2): re-parametrise the surface."
+    )
+    joint_limit = "A finger joint reached its joint limit (`fk.lower`/`fk.upper`)."
+    left_domain = "A surface parameter left the surface's parameter domain (`surface.domain`)."
+    nonfinite = "The state became non-finite (NaN or inf), e.g. from a non-finite object motion."
+    max_steps_reached = "The maximum number of solver steps was reached; increase `max_steps`."
+    solver_failed = "The differential equation solver failed (e.g. the step size underflowed)."
+
+
+# ----------------------------------------------------------------------------------------------
+# pieces
+# ----------------------------------------------------------------------------------------------
+
+
+def _lstsq(a, b):
+    """Least-squares / minimum-norm solve of ``a x = b`` by a QR factorisation (no normal eqs)."""
+    m, n = a.shape
+    if m >= n:
+        q, r = jnp.linalg.qr(a)
+        return jsl.solve_triangular(r, q.T @ b, lower=False)
+    q, r = jnp.linalg.qr(a.T)
+    return q @ jsl.solve_triangular(r.T, b, lower=True)
+
+
+def _pose_twist(motion, t):
+    """Object pose ``(O_b, B_r)`` and twist ``(Ȯ_b, ω_b)`` at time ``t`` (velocity by jvp in t)."""
+    t = jnp.asarray(t, dtype=float)
+
+    def f(tt):
+        o, r = motion(tt)
+        o, r = jnp.asarray(o), jnp.asarray(r)
+        if o.shape != (3,) or r.shape != (3, 3):
+            raise ValueError(
+                f"`motion(t)` must return (O_b (3,), B_r (3, 3)), got shapes {o.shape}, {r.shape}"
+            )
+        return o, r
+
+    (o, r), (do, dr) = jax.jvp(f, (t,), (jnp.ones_like(t),))
+    return o, r, do, vee(dr @ r.T)
+
+
+def _split(y, n):
+    y = jnp.asarray(y)
+    if y.shape != (n + 4,):
+        raise ValueError(
+            f"the state `y` must have shape ({n + 4},) = (n_joints + 4,): (θ, α, β, η, ξ); "
+            f"got {y.shape}"
+        )
+    return y[:n], y[n : n + 2], y[n + 2 : n + 4]
+
+
+class _Kin(eqx.Module):
+    o_t: Array
+    t_r: Array
+    j_p: Array
+    j_o: Array
+    tip: object
+    obj: object
+    c_t: Array  # palm-frame vectors (contact point relative to body origin; normals)
+    c_b: Array
+    n_t: Array
+    n_b: Array
+
+
+def _kinematics(fk, tip, obj, y, o_b, b_r, n):
+    theta, ut, ub = _split(y, n)
+    o_t, t_r, j_p, j_o = finger_jacobians(fk, theta)
+    ft = surface_frame(tip, ut)
+    fb = surface_frame(obj, ub)
+    # the paper's object normal is the inward one
+    fb = eqx.tree_at(lambda f: (f.n, f.J_n), fb, (-fb.n, -fb.J_n))
+    return _Kin(
+        o_t=o_t,
+        t_r=t_r,
+        j_p=j_p,
+        j_o=j_o,
+        tip=ft,
+        obj=fb,
+        c_t=t_r @ ft.c,
+        c_b=b_r @ fb.c,
+        n_t=t_r @ ft.n,
+        n_b=b_r @ fb.n,
+    )
+
+
+def _errors(k, o_b):
+    e_c = k.o_t + k.c_t - o_b - k.c_b  # eq. 23
+    e_n = k.n_t - k.n_b  # eq. 24
+    return e_c, e_n
+
+
+def _assemble(k, b_r, n, length_scale):
+    """M (9 × (n+4)) and R (9 × 6) of eq. 30, eq.-29 rows multiplied by ``length_scale``."""
+    z32 = jnp.zeros((3, 2))
+    m22 = jnp.concatenate([k.j_p - skew(k.c_t) @ k.j_o, z32, z32], axis=1)
+    m27 = jnp.concatenate([jnp.zeros((3, n)), k.t_r @ k.tip.J_c, -b_r @ k.obj.J_c], axis=1)
+    m29 = jnp.concatenate([-skew(k.n_t) @ k.j_o, k.t_r @ k.tip.J_n, -b_r @ k.obj.J_n], axis=1)
+    eye, z33 = jnp.eye(3), jnp.zeros((3, 3))
+    r22 = jnp.concatenate([eye, -skew(k.c_b)], axis=1)
+    r27 = jnp.concatenate([z33, z33], axis=1)
+    r29 = jnp.concatenate([z33, -skew(k.n_b)], axis=1)
+    m = jnp.concatenate([m22, m27, length_scale * m29], axis=0)
+    r = jnp.concatenate([r22, r27, length_scale * r29], axis=0)
+    return m, r
+
+
+def _solve(k, b_r, do_b, w_b, e_c, e_n, gain):
+    """Block solve of eq. 30: θ̇ from the eq.-22 rows, then the surface rates from 27 and 29."""
+    a22 = k.j_p - skew(k.c_t) @ k.j_o
+    rhs22 = do_b - jnp.cross(k.c_b, w_b) - gain * e_c
+    thetadot = _lstsq(a22, rhs22)
+    s = jnp.concatenate(
+        [
+            jnp.concatenate([k.t_r @ k.tip.J_c, -b_r @ k.obj.J_c], axis=1),
+            jnp.concatenate([k.t_r @ k.tip.J_n, -b_r @ k.obj.J_n], axis=1),
+        ],
+        axis=0,
+    )
+    w_t = k.j_o @ thetadot
+    rhs = jnp.concatenate(
+        [jnp.zeros(3), jnp.cross(k.n_t, w_t) - jnp.cross(k.n_b, w_b) - gain * e_n]
+    )
+    udot = _lstsq(s, rhs)
+    return jnp.concatenate([thetadot, udot])
+
+
+class Eq30(eqx.Module):
+    """Eq. 30 at one state: the assembled system, its solution and diagnostics.
+
+    Attributes:
+        M: shape ``(9, n+4)``; rows eq. 22, 27, 29 (the last three multiplied by
+            ``length_scale``, see :func:`eq30`).
+        R: shape ``(9, 6)``, same row scaling.
+        V_b: object twist ``(Ȯ_b, ω_b)``, shape ``(6,)`` (length/s, rad/s).
+        rates: ``θ̇′ = (θ̇, α̇, β̇, η̇, ξ̇)``, shape ``(n+4,)``.
+        residual: ``‖M θ̇′ − R V_b‖`` (length/s), ~1e-15 on a consistent state.
+        sigma_min: smallest singular value of M (the singularity measure of :func:`roll`).
+        contact_error: eq. 23 residual ``O_t + T_r ᵀc − O_b − B_r ᴮc``, shape ``(3,)``.
+        normal_error: eq. 24 residual ``T_r ᵀn − B_r ᴮn``, shape ``(3,)``.
+    """
+
+    M: Float[Array, "9 m"]
+    R: Float[Array, "9 6"]
+    V_b: Float[Array, "6"]
+    rates: Float[Array, " m"]
+    residual: Float[Array, ""]
+    sigma_min: Float[Array, ""]
+    contact_error: Float[Array, "3"]
+    normal_error: Float[Array, "3"]
+
+
+def _n_joints(fk, n_joints):
+    if n_joints is not None:
+        return int(n_joints)
+    n = getattr(fk, "n_joints", None)
+    if n is None:
+        raise ValueError("pass `n_joints=` for a finger `fk` without an `n_joints` attribute")
+    return int(n)
+
+
+def eq30(
+    fk: Callable,
+    tip: Callable,
+    obj: Callable,
+    y: Float[ArrayLike, " m"],
+    pose: tuple,
+    twist: Float[ArrayLike, "6"],
+    *,
+    length_scale: float = 1.0,
+    stabilise: float = 0.0,
+    n_joints: int | None = None,
+) -> Eq30:
+    """Assemble and solve eq. 30, ``M θ̇′ = R V_b``, at one state.
+
+    Arguments:
+        fk: finger, ``fk(theta) -> (O_t (3,), T_r (3, 3))`` in the palm frame.
+        tip: fingertip surface ``ᵀc(α, β) -> (3,)`` in T, outward-oriented.
+        obj: object surface ``ᴮc(η, ξ) -> (3,)`` in B, outward-oriented (its normal is negated
+            to the paper's inward ``ᴮn``).
+        y: state ``(θ, α, β, η, ξ)``, shape ``(n_joints + 4,)``.
+        pose: object pose ``(O_b (3,), B_r (3, 3))``.
+        twist: ``V_b = (Ȯ_b, ω_b)``, shape ``(6,)`` (length/s, rad/s).
+        length_scale: the eq.-29 rows (normal directions, 1/s) are multiplied by this length so
+            all nine rows are in length/s; it affects ``residual`` and ``sigma_min`` only, not the
+            solution of a consistent system. Use a typical size of the bodies.
+        stabilise: drift-correction gain ``k`` (1/s), see :func:`roll`; 0 is the paper's system.
+        n_joints: number of joints, if ``fk`` has no ``n_joints`` attribute.
+
+    Returns:
+        An :class:`Eq30`. The solve exploits the block structure: the eq.-22 rows contain only
+        θ̇, so ``θ̇`` is their least-squares (QR) solution -- the *minimum-norm joint rates* for a
+        finger with more than three joints -- and ``(α̇, β̇, η̇, ξ̇)`` is the QR least-squares
+        solution of the 6 × 4 eq.-27/29 rows. For a 3-joint finger on a consistent state this is
+        the unique solution ``lstsq(M, R V_b)`` (tested). Never forms ``(MᵀM)⁻¹Mᵀ``.
+        Near a singularity (``sigma_min`` → 0) the rates blow up: see :func:`roll`'s events.
+    """
+    n = _n_joints(fk, n_joints)
+    o_b, b_r = (jnp.asarray(x) for x in pose)
+    twist = jnp.asarray(twist)
+    if o_b.shape != (3,) or b_r.shape != (3, 3):
+        raise ValueError(f"`pose` must be (O_b (3,), B_r (3, 3)), got {o_b.shape}, {b_r.shape}")
+    if twist.shape != (6,):
+        raise ValueError(f"`twist` must have shape (6,) = (Ȯ_b, ω_b), got {twist.shape}")
+    k = _kinematics(fk, tip, obj, y, o_b, b_r, n)
+    e_c, e_n = _errors(k, o_b)
+    rates = _solve(k, b_r, twist[:3], twist[3:], e_c, e_n, stabilise)
+    m, r = _assemble(k, b_r, n, length_scale)
+    res = safe_norm(m @ rates - r @ twist)
+    smin = jnp.linalg.svd(m, compute_uv=False)[-1]
+    return Eq30(
+        M=m,
+        R=r,
+        V_b=twist,
+        rates=rates,
+        residual=res,
+        sigma_min=smin,
+        contact_error=e_c,
+        normal_error=e_n,
+    )
+
+
+def contact_rates(
+    tip: Callable,
+    obj: Callable,
+    tip_uv: Float[ArrayLike, "2"],
+    obj_uv: Float[ArrayLike, "2"],
+    tip_rotation: Float[ArrayLike, "3 3"],
+    tip_omega: Float[ArrayLike, "3"],
+    obj_rotation: Float[ArrayLike, "3 3"],
+    obj_omega: Float[ArrayLike, "3"],
+):
+    """The contact core: surface-parameter rates of two rolling bodies (eqs. 27 and 29).
+
+    For two bodies in contact whose motions are both prescribed (and roll without slipping,
+    eq. 22), return how the contact point moves over each surface. ``tip`` plays the fingertip
+    (its outward normal) and ``obj`` the object (whose outward normal is negated to the paper's
+    inward ``ᴮn``); the two normals must be aligned (eq. 24).
+
+    Arguments:
+        tip, obj: surfaces ``c(u) -> (3,)`` in their body frames, outward-oriented.
+        tip_uv, obj_uv: current parameters ``(α, β)`` and ``(η, ξ)``, shape ``(2,)`` each.
+        tip_rotation, obj_rotation: body rotations ``T_r``, ``B_r`` (3, 3) in the common frame.
+        tip_omega, obj_omega: angular velocities ``ω_t``, ``ω_b`` (3,), rad/s. Only the relative
+            angular velocity enters; the translational velocities are fixed by no-slip.
+
+    Returns:
+        ``(tip_uv_dot, obj_uv_dot)``, shape ``(2,)`` each: the QR least-squares solution of
+        ``T_r J_Tc u̇_t − B_r J_Bc u̇_b = 0`` (eq. 27) and ``T_r J_Tn u̇_t − B_r J_Bn u̇_b =
+        n_t × ω_t − n_b × ω_b`` (eq. 29). Singular when the relative curvature is degenerate
+        (e.g. two equal spheres touching from inside) or at a chart pole.
+    """
+    ft = surface_frame(tip, tip_uv)
+    fb = surface_frame(obj, obj_uv)
+    t_r, b_r = jnp.asarray(tip_rotation), jnp.asarray(obj_rotation)
+    s = jnp.concatenate(
+        [
+            jnp.concatenate([t_r @ ft.J_c, -b_r @ fb.J_c], axis=1),
+            jnp.concatenate([t_r @ ft.J_n, b_r @ fb.J_n], axis=1),
+        ],
+        axis=0,
+    )
+    rhs = jnp.concatenate(
+        [jnp.zeros(3), jnp.cross(t_r @ ft.n, tip_omega) + jnp.cross(b_r @ fb.n, obj_omega)]
+    )
+    udot = _lstsq(s, rhs)
+    return udot[:2], udot[2:]
+
+
+def contact_residuals(fk: Callable, tip: Callable, obj: Callable, y, pose, *, n_joints=None):
+    """Residuals of eq. 23 (points coincide, shape ``(3,)``, length) and eq. 24 (normals, ``(3,)``).
+
+    Arguments as in :func:`eq30`. Returns ``(contact_error, normal_error)``.
+    """
+    n = _n_joints(fk, n_joints)
+    o_b, b_r = (jnp.asarray(x) for x in pose)
+    k = _kinematics(fk, tip, obj, y, o_b, b_r, n)
+    return _errors(k, o_b)
+
+
+def _align(a, b):
+    """A rotation taking unit vector ``a`` to unit vector ``b`` (finite also for a = ±b)."""
+    v = jnp.cross(a, b)
+    c = jnp.dot(a, b)
+    s = safe_norm(v)
+    # a = -b: rotate by π about any axis ⟂ a
+    perp = jnp.where(jnp.abs(a[0]) < 0.9, jnp.array([1.0, 0.0, 0.0]), jnp.array([0.0, 1.0, 0.0]))
+    perp = normalise(perp - jnp.dot(perp, a) * a)
+    axis = jnp.where(s > 1e-12, v / jnp.where(s > 1e-12, s, 1.0), perp)
+    return so3_exp(axis * jnp.arctan2(s, c))
+
+
+def place_object(
+    fk: Callable,
+    tip: Callable,
+    obj: Callable,
+    theta: Float[ArrayLike, " n"],
+    tip_uv: Float[ArrayLike, "2"],
+    obj_uv: Float[ArrayLike, "2"],
+    spin: Float[ArrayLike, ""] = 0.0,
+):
+    """Consistent start by placing the object: the pose that puts ``obj(obj_uv)`` on the fingertip.
+
+    Returns the object pose ``(O_b (3,), B_r (3, 3))`` for which eqs. 23-24 hold exactly at the
+    state ``(theta, tip_uv, obj_uv)``: ``B_r`` turns the object's inward normal onto the fingertip
+    normal, then by ``spin`` (rad) about it; ``O_b`` makes the contact points coincide. Use it as
+    ``motion(ts[0])``, e.g. ``SmoothMotion(p0=O_b, R0=B_r, ...)``.
+    """
+    theta = jnp.asarray(theta)
+    o_t, t_r = check_fk(fk, theta)
+    ft = surface_frame(tip, tip_uv)
+    fb = surface_frame(obj, obj_uv)
+    n_palm = t_r @ ft.n
+    b_r = so3_exp(n_palm * spin) @ _align(-fb.n, n_palm)
+    o_b = o_t + t_r @ ft.c - b_r @ fb.c
+    return o_b, b_r
+
+
+def solve_contact(
+    fk: Callable,
+    tip: Callable,
+    obj: Callable,
+    pose: tuple,
+    y_guess: Float[ArrayLike, " m"],
+    *,
+    iterations: int = 30,
+    length_scale: float = 1.0,
+    n_joints: int | None = None,
+):
+    """Consistent start by Newton: the state nearest ``y_guess`` satisfying eqs. 23-24 at ``pose``.
+
+    Gauss-Newton on the six residuals of eqs. 23-24 (eq. 24 times ``length_scale``) in all
+    ``n_joints + 4`` unknowns, with minimum-norm least-squares steps (the solution set is a
+    manifold: the contact may sit anywhere, so the step nearest the guess is taken). Runs a fixed
+    number of ``iterations`` (jit/vmap friendly).
+
+    Returns:
+        ``(y, residual)``: the state, shape ``(n_joints + 4,)``, and the final residual norm (length
+        units). Check ``residual`` (or let :func:`roll` flag ``inconsistent_start``).
+    """
+    n = _n_joints(fk, n_joints)
+    o_b, b_r = (jnp.asarray(x) for x in pose)
+    y_guess = jnp.asarray(y_guess, dtype=float)
+    _split(y_guess, n)
+
+    def g(y):
+        k = _kinematics(fk, tip, obj, y, o_b, b_r, n)
+        e_c, e_n = _errors(k, o_b)
+        return jnp.concatenate([e_c, length_scale * e_n])
+
+    def step(_, y):
+        r = g(y)
+        j = jax.jacfwd(g)(y)
+        dy = jnp.linalg.lstsq(j, r, rcond=1e-10)[0]
+        return y - dy
+
+    y = jax.lax.fori_loop(0, iterations, step, y_guess)
+    return y, safe_norm(g(y))
+
+
+class SmoothMotion(eqx.Module):
+    """A smooth object motion ``motion(t) -> (O_b, B_r)``: drift plus sums of sines.
+
+    ``O_b(t) = p0 + v t + Σ_k A_k sin(f_k t + φ_k)`` and ``B_r(t) = exp(w(t)⊗) R0`` with
+    ``w(t) = w0 + s t + Σ_k B_k sin(g_k t + ψ_k)`` (``s`` a constant spin vector). Build one
+    through a given start pose with :meth:`through`; :meth:`reversed` gives the motion
+    ``t ↦ motion(T − t)`` exactly (same class, so no recompilation).
+
+    Attributes:
+        p0, v: (3,) length, length/s. lin_amp (K, 3) length, lin_freq (K,) rad/s, lin_phase (K,).
+        R0: (3, 3). w0, spin: (3,) rad, rad/s. ang_amp (K, 3) rad, ang_freq (K,), ang_phase (K,).
+    """
+
+    p0: Float[Array, "3"]
+    v: Float[Array, "3"]
+    lin_amp: Float[Array, "K 3"]
+    lin_freq: Float[Array, " K"]
+    lin_phase: Float[Array, " K"]
+    R0: Float[Array, "3 3"]
+    w0: Float[Array, "3"]
+    spin: Float[Array, "3"]
+    ang_amp: Float[Array, "K 3"]
+    ang_freq: Float[Array, " K"]
+    ang_phase: Float[Array, " K"]
+
+    def __call__(self, t):
+        lin = jnp.sin(self.lin_freq * t + self.lin_phase)
+        ang = jnp.sin(self.ang_freq * t + self.ang_phase)
+        w = self.w0 + self.spin * t + ang @ self.ang_amp
+        return self.p0 + self.v * t + lin @ self.lin_amp, so3_exp(w) @ self.R0
+
+    @classmethod
+    def through(
+        cls,
+        pose,
+        *,
+        v=None,
+        lin_amp=None,
+        lin_freq=None,
+        lin_phase=None,
+        spin=None,
+        ang_amp=None,
+        ang_freq=None,
+        ang_phase=None,
+    ) -> "SmoothMotion":
+        """The motion with the given terms whose pose at ``t = 0`` is ``pose = (O_b, B_r)``."""
+        o, r = (jnp.asarray(x, float) for x in pose)
+        z3 = jnp.zeros(3)
+        lin_amp = jnp.zeros((1, 3)) if lin_amp is None else jnp.asarray(lin_amp, float)
+        k = lin_amp.shape[0]
+        lin_freq = jnp.zeros(k) if lin_freq is None else jnp.asarray(lin_freq, float)
+        lin_phase = jnp.zeros(k) if lin_phase is None else jnp.asarray(lin_phase, float)
+        ang_amp = jnp.zeros((k, 3)) if ang_amp is None else jnp.asarray(ang_amp, float)
+        ang_freq = jnp.zeros(k) if ang_freq is None else jnp.asarray(ang_freq, float)
+        ang_phase = jnp.zeros(k) if ang_phase is None else jnp.asarray(ang_phase, float)
+        w0 = z3
+        p0 = o - jnp.sin(lin_phase) @ lin_amp
+        r0 = so3_exp(jnp.sin(ang_phase) @ ang_amp).T @ r
+        return cls(
+            p0=p0,
+            v=z3 if v is None else jnp.asarray(v, float),
+            lin_amp=lin_amp,
+            lin_freq=lin_freq,
+            lin_phase=lin_phase,
+            R0=r0,
+            w0=w0,
+            spin=z3 if spin is None else jnp.asarray(spin, float),
+            ang_amp=ang_amp,
+            ang_freq=ang_freq,
+            ang_phase=ang_phase,
+        )
+
+    def reversed(self, T) -> "SmoothMotion":
+        """The motion ``t ↦ self(T − t)``: drives ``−V_b(T − t)`` (same class and shapes)."""
+        return SmoothMotion(
+            p0=self.p0 + self.v * T,
+            v=-self.v,
+            lin_amp=self.lin_amp,
+            lin_freq=-self.lin_freq,
+            lin_phase=self.lin_freq * T + self.lin_phase,
+            R0=self.R0,
+            w0=self.w0 + self.spin * T,
+            spin=-self.spin,
+            ang_amp=self.ang_amp,
+            ang_freq=-self.ang_freq,
+            ang_phase=self.ang_freq * T + self.ang_phase,
+        )
+
+
+# ----------------------------------------------------------------------------------------------
+# roll
+# ----------------------------------------------------------------------------------------------
+
+
+class RollSolution(eqx.Module):
+    """Solution of :func:`roll`.
+
+    Attributes:
+        ts: saved times, shape ``(T,)``.
+        theta: joint angles at ``ts``, shape ``(T, n_joints)``, radians.
+        tip_uv: fingertip surface parameters ``(α, β)`` at ``ts``, shape ``(T, 2)``.
+        obj_uv: object surface parameters ``(η, ξ)`` at ``ts``, shape ``(T, 2)``.
+        contact_residual: ``‖eq. 23 residual‖`` at ``ts`` (length), shape ``(T,)``.
+        normal_residual: ``‖eq. 24 residual‖`` at ``ts`` (dimensionless), shape ``(T,)``.
+        eq30_residual: ``‖M θ̇′ − R V_b‖`` at ``ts`` (length/s), shape ``(T,)``.
+        sigma_min: smallest singular value of the row-scaled M at ``ts``, shape ``(T,)``.
+        t_final: time the solve stopped (``ts[-1]``, or the event time), shape ``()``.
+        y_final: state at ``t_final``, shape ``(n_joints + 4,)``.
+        start_residual: max of the scaled eq. 23/24 residuals at ``ts[0]``.
+        result: a :class:`RollResult`.
+        stats: diffrax statistics (``num_steps``, ``num_accepted_steps``, ...).
+
+    Entries at saved times after an event are ``inf`` (diffrax's convention).
+    """
+
+    ts: Float[Array, " T"]
+    theta: Float[Array, "T n"]
+    tip_uv: Float[Array, "T 2"]
+    obj_uv: Float[Array, "T 2"]
+    contact_residual: Float[Array, " T"]
+    normal_residual: Float[Array, " T"]
+    eq30_residual: Float[Array, " T"]
+    sigma_min: Float[Array, " T"]
+    t_final: Float[Array, ""]
+    y_final: Float[Array, " m"]
+    start_residual: Float[Array, ""]
+    result: RollResult
+    stats: dict
+
+
+def _domain_margin(surface, u):
+    dom = getattr(surface, "domain", None)
+    if dom is None:
+        return jnp.asarray(jnp.inf)
+    lo, hi = dom
+    big = 1e30
+    below = jnp.where(jnp.isfinite(lo), u - lo, big)
+    above = jnp.where(jnp.isfinite(hi), hi - u, big)
+    return jnp.min(jnp.minimum(below, above))
+
+
+def _joint_margin(fk, theta):
+    lo = getattr(fk, "lower", None)
+    hi = getattr(fk, "upper", None)
+    big = 1e30
+    m = jnp.asarray(big)
+    if lo is not None:
+        lo = jnp.asarray(lo)
+        m = jnp.minimum(m, jnp.min(jnp.where(jnp.isfinite(lo), theta - lo, big)))
+    if hi is not None:
+        hi = jnp.asarray(hi)
+        m = jnp.minimum(m, jnp.min(jnp.where(jnp.isfinite(hi), hi - theta, big)))
+    return m
+
+
+def _check_surface(surface, name):
+    try:
+        out = jax.eval_shape(surface, jax.ShapeDtypeStruct((2,), float))
+    except Exception as err:  # noqa: BLE001 -- re-raised with context
+        raise ValueError(f"`{name}` must be a surface c(u) with u of shape (2,): {err}") from err
+    if getattr(out, "shape", None) != (3,):
+        raise ValueError(
+            f"`{name}` must return a point of shape (3,) for u of shape (2,), "
+            f"got {getattr(out, 'shape', type(out))}"
+        )
+
+
+def roll(
+    fk: Callable,
+    tip: Callable,
+    obj: Callable,
+    motion: Callable,
+    y0: Float[ArrayLike, " m"],
+    ts: Float[ArrayLike, " T"],
+    *,
+    rtol: float = 1e-8,
+    atol: float = 1e-10,
+    solver: diffrax.AbstractSolver | None = None,
+    adjoint: diffrax.AbstractAdjoint | None = None,
+    stabilise: float = 0.0,
+    length_scale: float = 1.0,
+    singular_tol: float = 1e-3,
+    pole_tol: float = 1e-4,
+    start_tol: float = 1e-8,
+    max_steps: int = 4096,
+    events: bool = True,
+    dt0: float | None = None,
+    n_joints: int | None = None,
+    throw: bool = False,
+    root_finder: optx.AbstractRootFinder | None = None,
+) -> RollSolution:
+    """Finger-joint motion that keeps a fingertip rolling on a moving object (eq. 30).
+
+    Integrates ``θ̇′ = eq30(θ′, motion(t))`` with ``diffrax.diffeqsolve`` (adaptive steps).
+
+    Arguments:
+        fk: finger ``fk(theta) -> (O_t (3,), T_r (3, 3))`` (palm frame), e.g.
+            :func:`kerrjax.finger_3r`; its ``lower``/``upper`` attributes are the joint limits.
+        tip: fingertip surface in T, ``c(u) -> (3,)``, outward normal (e.g. ``Sphere(r)``).
+        obj: object surface in B, outward normal (eqs. 24/29 use its negation, the inward normal).
+        motion: prescribed object pose ``motion(t) -> (O_b (3,), B_r (3, 3))``; its velocity
+            ``(Ȯ_b, ω_b)`` comes from forward-mode autodiff in ``t`` (``ω_b = vee(Ḃ_r B_rᵀ)``).
+        y0: state ``(θ, α, β, η, ξ)`` at ``ts[0]``, shape ``(n_joints + 4,)``; must satisfy eqs.
+            23-24 (else ``result = inconsistent_start``): see :func:`place_object`,
+            :func:`solve_contact`.
+        ts: increasing save times, shape ``(T,)``, seconds; the solve runs ``ts[0] → ts[-1]``.
+        rtol, atol: tolerances of the PID step-size controller.
+        solver: a diffrax solver (default ``diffrax.Dopri8()``).
+        adjoint: a diffrax adjoint for reverse-mode gradients (default
+            ``RecursiveCheckpointAdjoint``; ``diffrax.ForwardMode()`` for ``jax.jvp``/``jacfwd``).
+        stabilise: drift stabilisation gain ``k`` (1/s). The integrated surface parameters drift
+            off the algebraic constraints 23-24 (eq. 30 only keeps their derivatives zero);
+            ``k > 0`` adds ``−k·(eq. 23 residual)`` to the eq.-22 right-hand side and ``−k·(eq. 24
+            residual)`` to eq. 29, so residuals decay like ``exp(−k t)`` instead of accumulating.
+            Zero (default) integrates the paper's equations unchanged. ``k`` of order 1-10 / s.
+        length_scale: length that scales the eq.-29 rows of M (see :func:`eq30`) and the eq.-24
+            residual in ``start_residual``.
+        singular_tol: stop with ``singular`` when ``sigma_min(M)`` falls below this.
+        pole_tol: stop with ``chart_pole`` when a surface's ``(σ_min/σ_max)²`` of ``J_c`` falls
+            below this.
+        start_tol: tolerance of the start check (max of ``‖eq. 23‖/length_scale``, ``‖eq. 24‖``).
+        max_steps: solver step limit (static).
+        events: watch singularity, chart pole, joint limit, parameter domain and non-finite
+            state with diffrax events (root-found, so the solve stops at the event time).
+        dt0: initial step (default: chosen by the controller).
+        n_joints: number of joints if ``fk`` has no ``n_joints`` attribute.
+        throw: raise (at run time, after the solve) if ``result`` is not successful. Under
+            ``vmap`` one failing element raises for the whole batch.
+
+    Returns:
+        A :class:`RollSolution`. Failures end with a ``result`` code (never raise inside jit).
+
+    Batching: ``jax.vmap(roll)`` over ``y0``, the motion's parameters, or the geometry (surfaces
+    and fingers are ``equinox`` modules, so their dimensions are batchable leaves) works. Under
+    ``vmap`` each element keeps its *own* adaptive step size, but the batched loop runs until the
+    slowest element has finished, so a batch costs about ``max(steps) × batch`` work.
+
+    Raises:
+        ValueError: (at trace time) wrong shapes of ``y0``/``ts``, a surface not returning
+        ``(3,)``, ``fk``/``motion`` returning the wrong shapes.
+    """
+    n = _n_joints(fk, n_joints)
+    ts = jnp.asarray(ts, dtype=float)
+    if ts.ndim != 1 or ts.shape[0] < 2:
+        raise ValueError(f"`ts` must have shape (T,) with T >= 2, got {ts.shape}")
+    y0 = jnp.asarray(y0, dtype=float)
+    _split(y0, n)
+    _check_surface(tip, "tip")
+    _check_surface(obj, "obj")
+    solver = diffrax.Dopri8() if solver is None else solver
+    adjoint = diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
+    args = (fk, tip, obj, motion)
+
+    def field(t, y, args):
+        fk, tip, obj, motion = args
+        o_b, b_r, do_b, w_b = _pose_twist(motion, t)
+        k = _kinematics(fk, tip, obj, y, o_b, b_r, n)
+        e_c, e_n = _errors(k, o_b)
+        return _solve(k, b_r, do_b, w_b, e_c, e_n, stabilise)
+
+    def safe_y(y):
+        return jnp.where(jnp.isfinite(y), y, 0.0)
+
+    def margins(t, y, args):
+        # all event margins from one kinematics evaluation (each crosses zero at its event)
+        fk, tip, obj, motion = args
+        y = safe_y(y)
+        o_b, b_r = motion(t)
+        k = _kinematics(fk, tip, obj, y, jnp.asarray(o_b), jnp.asarray(b_r), n)
+        m, _ = _assemble(k, b_r, n, length_scale)
+        theta, ut, ub = _split(y, n)
+        return {
+            "singular": jnp.linalg.svd(m, compute_uv=False)[-1] - singular_tol,
+            "chart_pole": jnp.minimum(chart_quality(k.tip.J_c), chart_quality(k.obj.J_c))
+            - pole_tol,
+            "joint_limit": _joint_margin(fk, theta),
+            "left_domain": jnp.minimum(_domain_margin(tip, ut), _domain_margin(obj, ub)),
+        }
+
+    names = ("singular", "chart_pole", "joint_limit", "left_domain")
+
+    def c_margin(t, y, args, **kw):
+        mg = margins(t, y, args)
+        return jnp.min(jnp.stack([mg[k] for k in names]))
+
+    def c_nonfinite(t, y, args, **kw):
+        return jnp.logical_not(jnp.all(jnp.isfinite(y)))
+
+    event = None
+    if events:
+        event = diffrax.Event(
+            {"margin": c_margin, "nonfinite": c_nonfinite},
+            root_finder=root_finder,
+            direction={"margin": False, "nonfinite": None},
+        )
+
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(field),
+        solver,
+        ts[0],
+        ts[-1],
+        dt0,
+        y0,
+        args,
+        saveat=diffrax.SaveAt(ts=ts, t1=True),
+        stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol),
+        adjoint=adjoint,
+        event=event,
+        max_steps=max_steps,
+        throw=False,
+    )
+    ys = sol.ys[:-1]
+    t_final = sol.ts[-1]
+    y_final = sol.ys[-1]
+
+    # diagnostics, in one batched evaluation: row 0 is the start (ts[0], y0), rows 1..T the
+    # saved times, row T+1 the final state.
+    valid = jnp.all(jnp.isfinite(ys), axis=1)
+    all_t = jnp.concatenate([ts[:1], ts, t_final[None]])
+    all_y = jnp.concatenate([y0[None], jnp.where(valid[:, None], ys, y0), safe_y(y_final)[None]])
+
+    def diag(t, y):
+        o_b, b_r, do_b, w_b = _pose_twist(motion, t)
+        k = _kinematics(fk, tip, obj, y, o_b, b_r, n)
+        e_c, e_n = _errors(k, o_b)
+        rates = _solve(k, b_r, do_b, w_b, e_c, e_n, stabilise)
+        m, r = _assemble(k, b_r, n, length_scale)
+        v = jnp.concatenate([do_b, w_b])
+        theta, ut, ub = _split(y, n)
+        mg = jnp.stack(
+            [
+                jnp.linalg.svd(jax.lax.stop_gradient(m), compute_uv=False)[-1] - singular_tol,
+                jnp.minimum(chart_quality(k.tip.J_c), chart_quality(k.obj.J_c)) - pole_tol,
+                _joint_margin(fk, theta),
+                jnp.minimum(_domain_margin(tip, ut), _domain_margin(obj, ub)),
+            ]
+        )
+        return safe_norm(e_c), safe_norm(e_n), safe_norm(m @ rates - r @ v), mg
+
+    ec, en, r30, mg = jax.vmap(diag)(all_t, all_y)
+    mg = jax.lax.stop_gradient(mg)
+    start_res = jnp.maximum(ec[0] / length_scale, en[0])
+
+    result = RollResult.successful
+    result = RollResult.where(
+        sol.result == diffrax.RESULTS.successful, result, RollResult.solver_failed
+    )
+    result = RollResult.where(
+        sol.result == diffrax.RESULTS.max_steps_reached, RollResult.max_steps_reached, result
+    )
+    if events:
+        occurred = sol.result == diffrax.RESULTS.event_occurred
+        # which margin stopped the solve: the smallest one at the final state
+        which = jnp.argmin(mg[-1])
+        for i, name in enumerate(names):
+            hit = occurred & sol.event_mask["margin"] & (which == i)
+            result = RollResult.where(hit, getattr(RollResult, name), result)
+        result = RollResult.where(
+            occurred & sol.event_mask["nonfinite"], RollResult.nonfinite, result
+        )
+        # conditions already violated at the start never "cross" zero: check them explicitly
+        for i in reversed(range(len(names))):
+            result = RollResult.where(mg[0, i] <= 0, getattr(RollResult, names[i]), result)
+    result = RollResult.where(
+        jnp.all(jnp.isfinite(y_final)) | (result != RollResult.successful),
+        result,
+        RollResult.nonfinite,
+    )
+    result = RollResult.where(
+        ~(start_res <= start_tol), RollResult.inconsistent_start, result
+    )
+    result = RollResult.where(jnp.isfinite(start_res), result, RollResult.nonfinite)
+
+    inf = jnp.inf
+    ec, en, r30 = (jnp.where(valid, x[1:-1], inf) for x in (ec, en, r30))
+    smin = jnp.where(valid, mg[1:-1, 0] + singular_tol, inf)
+    if throw:
+        y_final = result.error_if(y_final, result != RollResult.successful)
+    return RollSolution(
+        ts=ts,
+        theta=ys[:, :n],
+        tip_uv=ys[:, n : n + 2],
+        obj_uv=ys[:, n + 2 :],
+        contact_residual=ec,
+        normal_residual=en,
+        eq30_residual=r30,
+        sigma_min=smin,
+        t_final=t_final,
+        y_final=y_final,
+        start_residual=start_res,
+        result=result,
+        stats=sol.stats,
+    )

@@ -1,0 +1,80 @@
+"""SO(3) helpers: closed forms, round trips, and finite gradients exactly at 0 and π."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import kerrjax as kj
+
+_exp = jax.jit(kj.so3_exp)
+_log = jax.jit(kj.so3_log)
+
+
+def test_skew_is_cross_product_and_vee_inverts():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=3), rng.normal(size=3)
+    np.testing.assert_allclose(kj.skew(a) @ b, np.cross(a, b), atol=1e-15)
+    np.testing.assert_allclose(kj.vee(kj.skew(a)), a, atol=1e-15)
+    np.testing.assert_allclose(kj.skew(a), -kj.skew(a).T)
+    with pytest.raises(ValueError, match="shape"):
+        kj.skew(jnp.ones(4))
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-3, 0.7, 3.0, np.pi - 1e-6, np.pi])
+def test_exp_log_against_scipy(angle):
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    w = angle * axis
+    ref = Rotation.from_rotvec(w).as_matrix()
+    np.testing.assert_allclose(_exp(jnp.asarray(w)), ref, atol=1e-14)
+    back = np.array(_log(jnp.asarray(ref)))
+    if angle < np.pi - 1e-3:
+        np.testing.assert_allclose(back, w, atol=1e-10)
+    np.testing.assert_allclose(Rotation.from_rotvec(back).as_matrix(), ref, atol=1e-9)
+    np.testing.assert_allclose(kj.rotation_angle(ref), angle, atol=1e-9)
+
+
+def test_vmap_log_exp_roundtrip():
+    w = jnp.asarray(np.random.default_rng(1).normal(size=(50, 3)))
+    w = w * (jnp.pi * 0.99 / jnp.linalg.norm(w, axis=1, keepdims=True)) * jnp.linspace(0, 1, 50)[
+        :, None
+    ]
+    np.testing.assert_allclose(jax.vmap(kj.so3_log)(jax.vmap(kj.so3_exp)(w)), w, atol=1e-10)
+
+
+def test_grad_exp_at_zero_is_the_generators():
+    jac = jax.jacrev(kj.so3_exp)(jnp.zeros(3))
+    for i in range(3):
+        np.testing.assert_allclose(jac[:, :, i], kj.skew(jnp.eye(3)[i]), atol=1e-15)
+    assert np.all(np.isfinite(jax.jacfwd(kj.so3_exp)(jnp.zeros(3))))
+
+
+def test_grad_log_at_identity_and_half_turn_finite():
+    j0 = jax.jacrev(kj.so3_log)(jnp.eye(3))
+    assert np.all(np.isfinite(j0))
+    # d log(exp(w)) / dw = I at w = 0 (through both functions)
+    np.testing.assert_allclose(
+        jax.jacrev(lambda w: kj.so3_log(kj.so3_exp(w)))(jnp.zeros(3)), np.eye(3), atol=1e-12
+    )
+    # exactly at π: value correct, gradients finite (reverse and forward)
+    w = jnp.array([0.0, 0.0, jnp.pi])
+    r = kj.so3_exp(w)
+    f = lambda w: jnp.sum(kj.so3_log(kj.so3_exp(w)) ** 2)  # noqa: E731
+    assert np.isclose(f(w), np.pi**2)
+    for g in (jax.grad(f)(w), jax.jacrev(kj.so3_log)(r), jax.jacfwd(kj.so3_log)(r)):
+        assert np.all(np.isfinite(g))
+    assert np.all(np.isfinite(jax.grad(kj.rotation_angle)(r)))
+    assert np.all(np.isfinite(jax.grad(kj.rotation_angle)(jnp.eye(3))))
+
+
+def test_log_jacobian_near_pi_matches_finite_differences():
+    w = jnp.array([0.4, -0.6, 0.7])
+    w = w / jnp.linalg.norm(w) * (jnp.pi - 1e-3)
+    jac = jax.jacfwd(lambda v: kj.so3_log(kj.so3_exp(v)))(w)
+    np.testing.assert_allclose(jac, np.eye(3), atol=1e-6)  # log∘exp = id inside the ball
+
+
+def test_normalise_zero_vector_grad_finite():
+    assert np.all(np.isfinite(jax.jacrev(kj.normalise)(jnp.zeros(3))))
+    np.testing.assert_allclose(kj.normalise(jnp.array([3.0, 0, 4.0])), [0.6, 0, 0.8])
