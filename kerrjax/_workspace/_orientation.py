@@ -1,0 +1,159 @@
+"""Beyond the paper: the orientation workspace and the dexterous workspace.
+
+The paper's discussion (section 4, "hand workspaces") leaves open the range of orientations at
+each point of the total workspace, and suggests "the minimum range of orientations possible
+about any axis" and workspaces "for which a minimum range of orientations is possible at all
+points". Planar: the feasible object angles at p form the overlap of two arcs, whose length is
+exact (``planar_orientation_range``). Spatial: the feasible fraction of SO(3) (Haar measure,
+quasi-Monte Carlo over a super-Fibonacci rotation set) and the smallest range about any axis,
+measured along the rotations ``exp(t a) R*`` through the most central orientation R* (the
+margin maximiser) for a set of axes a.
+"""
+
+import functools
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._types import Array, ArrayLike, Float
+from ._common import RESULTS, check_points, safe_norm
+from ._extract import contour_region, grid_axes
+from ._planar import _batched, _margin_one, _overlap_one, bounding_box, prepare_hand
+from ._so3 import exp, rotation_grid
+from ._spatial import _optimise, _Opts, _seed_cache
+
+__all__ = [
+    "DexterousWorkspace",
+    "planar_dexterous_workspace",
+    "spatial_orientation_range",
+]
+
+
+class DexterousWorkspace(eqx.Module):
+    """Planar dexterous workspace: the points where the feasible range of object angles is at
+    least ``min_range``.
+
+    Fields: area [length^2], perimeter [length], boundary (list of (m, 2) polylines), x, y, and
+    ``orientation_range`` (ny, nx) the exact feasible measure of object angles [rad] on the grid,
+    ``min_range`` [rad], result.
+    """
+
+    area: float
+    perimeter: float
+    boundary: list
+    x: np.ndarray
+    y: np.ndarray
+    orientation_range: np.ndarray
+    min_range: float
+    result: RESULTS
+
+
+def planar_dexterous_workspace(
+    centers: Float[ArrayLike, "2 2"],
+    radii: Float[ArrayLike, "2"],
+    contacts: Float[ArrayLike, "2 2"],
+    q: Float[ArrayLike, "2"] | None = None,
+    *,
+    min_range: float = 0.0,
+    resolution: int = 256,
+    padding: int = 2,
+) -> DexterousWorkspace:
+    """The exact orientation-range map of a planar hand and its dexterous workspace.
+
+    ``orientation_range`` is the measure [rad] of the object angles that keep both contacts in
+    their disks with q at each grid point (the arc-overlap length, exact). The dexterous
+    workspace is its superlevel set at ``min_range`` [rad] (``min_range = 0`` gives the total
+    workspace), extracted with marching squares as for ``planar_workspace``.
+    """
+    centers, radii, u = prepare_hand(centers, radii, contacts, q)
+    box = bounding_box(centers, radii, u)
+    if box is None:
+        z = np.zeros(0)
+        return DexterousWorkspace(0.0, 0.0, [], z, z, np.zeros((0, 0)), min_range, RESULTS.empty)
+    (x, y), _ = grid_axes(box[0], box[1], resolution, padding)
+    grid = jnp.stack(jnp.meshgrid(jnp.asarray(x), jnp.asarray(y), indexing="xy"), -1)
+    rng = np.asarray(_batched(_overlap_one, grid, centers, radii, u))
+    if min_range > 0:
+        polys, area, perim, _ = contour_region(rng - min_range, x, y)
+    else:
+        # The range grows like a square root from the boundary of W: contour the margin instead.
+        field = np.asarray(_batched(_margin_one, grid, centers, radii, u))
+        polys, area, perim, _ = contour_region(field, x, y)
+    result = RESULTS.successful if polys else RESULTS.empty
+    return DexterousWorkspace(area, perim, polys, x, y, rng, float(min_range), result)
+
+
+def _axes(n):
+    """n near-uniform unit vectors on the upper half sphere (an axis and its negative give the
+    same range)."""
+    k = np.arange(n) + 0.5
+    zc = 1 - k / n  # in (0, 1)
+    phi = np.pi * (1 + 5**0.5) * k
+    s = np.sqrt(1 - zc**2)
+    return np.stack([s * np.cos(phi), s * np.sin(phi), zc], 1)
+
+
+@functools.cache
+def _orient_fn(n_rot, n_axes, n_angles, opts):
+    rots = rotation_grid(n_rot)
+    axes = _axes(n_axes)
+    ts = np.linspace(0, np.pi, n_angles + 1)[1:]
+
+    def one(p, centers, radii, u):
+        dt = radii.dtype
+        Rs = jnp.asarray(rots, dt)
+        f = radii - safe_norm(p - centers + jnp.einsum("kab,ib->kia", Rs, u))
+        frac = jnp.mean(jnp.all(f >= 0, -1))
+        m, Rstar = _optimise(p, centers, radii, u, _seed_cache(opts.n_seeds, dt), opts)
+        # Feasibility along exp(t a) R* for t in (0, pi] and (-pi, 0).
+        w = jnp.asarray(axes, dt)[:, None, :] * jnp.asarray(ts, dt)[None, :, None]
+        Rt = exp(jnp.concatenate([w, -w], 1)) @ Rstar  # (n_axes, 2 n_angles, 3, 3)
+        v = jnp.einsum("...ab,ib->...ia", Rt, u)
+        ok = jnp.all(radii - safe_norm(p - centers + v) >= 0, -1)  # (n_axes, 2 n_angles)
+        okp, okm = ok[:, :n_angles], ok[:, n_angles:]
+        # First infeasible step on each side; the whole half turn if none.
+        step = np.pi / n_angles
+        first_p = jnp.where(jnp.all(okp, 1), n_angles, jnp.argmin(okp, 1))
+        first_m = jnp.where(jnp.all(okm, 1), n_angles, jnp.argmin(okm, 1))
+        rng = (first_p + first_m) * step
+        full = jnp.all(okp, 1) & jnp.all(okm, 1)
+        rng = jnp.where(full, 2 * np.pi, rng)
+        min_rng = jnp.where(m >= 0, jnp.min(rng), 0.0)
+        return frac, min_rng, m
+
+    return jax.jit(jax.vmap(one, in_axes=(0, None, None, None)))
+
+
+def spatial_orientation_range(
+    points: Float[ArrayLike, "... 3"],
+    centers: Float[ArrayLike, "3 3"],
+    radii: Float[ArrayLike, "3"],
+    contacts: Float[ArrayLike, "3 3"],
+    q: Float[ArrayLike, "3"] | None = None,
+    *,
+    n_rotations: int = 4096,
+    n_axes: int = 48,
+    n_angles: int = 90,
+) -> tuple[Float[Array, "..."], Float[Array, "..."], Float[Array, "..."]]:
+    """Orientation workspace of a spatial three-finger hand at palm points p.
+
+    Returns ``(fraction, min_range, margin)``:
+        fraction: feasible fraction of SO(3) (Haar measure) with q at p, estimated on
+            ``n_rotations`` super-Fibonacci rotations (quasi-Monte Carlo; error ~1/n).
+        min_range: the smallest range [rad] of rotation about any of ``n_axes`` axes through the
+            most central orientation R* (the maximiser of the margin): for each axis a the
+            length of the interval of t around 0 with exp(t a) R* feasible, resolved to
+            pi/``n_angles``, capped at 2 pi; 0 outside the workspace.
+        margin: the workspace margin at p [length].
+    The dexterous workspace for a required range is ``min_range >= required``. Jitted and
+    vmapped over points; the outputs are piecewise constant (not for gradients).
+    """
+    points = check_points("points", points, 3)
+    centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
+    fn = _orient_fn(n_rotations, n_axes, n_angles, _Opts())
+    flat = points.reshape(-1, 3).astype(radii.dtype)
+    frac, rng, m = fn(flat, centers, radii, u)
+    shp = points.shape[:-1]
+    return frac.reshape(shp), rng.reshape(shp), m.reshape(shp)
