@@ -60,5 +60,33 @@ from ._surfaces import surface_frame as surface_frame
 from ._surfaces import surface_normal as surface_normal
 
 # --- section 3: workspaces (issue 4) ---
+from ._workspace._common import WORKSPACE_RESULTS as WORKSPACE_RESULTS
+from ._workspace._extract import PlanarWorkspace as PlanarWorkspace
+from ._workspace._extract import planar_workspace as planar_workspace
+from ._workspace._fourbar import GrashofClass as GrashofClass
+from ._workspace._fourbar import analytic_boundary as analytic_boundary
+from ._workspace._fourbar import coupler_curve as coupler_curve
+from ._workspace._fourbar import coupler_sextic as coupler_sextic
+from ._workspace._fourbar import grashof as grashof
+from ._workspace._fourbar import hand_grashof as hand_grashof
+from ._workspace._general import disk_margin as disk_margin
+from ._workspace._general import general_planar_margin as general_planar_margin
+from ._workspace._general import general_planar_workspace as general_planar_workspace
+from ._workspace._general import two_link_finger as two_link_finger
+from ._workspace._orientation import DexterousWorkspace as DexterousWorkspace
+from ._workspace._orientation import planar_dexterous_workspace as planar_dexterous_workspace
+from ._workspace._orientation import spatial_orientation_range as spatial_orientation_range
+from ._workspace._planar import planar_orientation_range as planar_orientation_range
+from ._workspace._planar import planar_workspace_area_smooth as planar_workspace_area_smooth
+from ._workspace._planar import planar_workspace_margin as planar_workspace_margin
+from ._workspace._planar import planar_workspace_member as planar_workspace_member
+from ._workspace._planar import planar_workspace_sample as planar_workspace_sample
+from ._workspace._spatial import SpatialWorkspace as SpatialWorkspace
+from ._workspace._spatial import pair_surface_meridian as pair_surface_meridian
+from ._workspace._spatial import spatial_boundary_labels as spatial_boundary_labels
+from ._workspace._spatial import spatial_shell_bounds as spatial_shell_bounds
+from ._workspace._spatial import spatial_workspace as spatial_workspace
+from ._workspace._spatial import spatial_workspace_margin as spatial_workspace_margin
+from ._workspace._spatial import spatial_workspace_member as spatial_workspace_member
 
 __version__ = "0.1.0"
