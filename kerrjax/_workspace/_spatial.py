@@ -441,8 +441,8 @@ def mesh_volume(verts: np.ndarray, faces: np.ndarray) -> float:
     return float(np.sum(np.einsum("ij,ij->i", a, np.cross(b, c))) / 6.0)
 
 
-def spatial_boundary_labels(verts, centers, radii, contacts, q=None, tol=1e-6, n_seeds=256,
-                    n_starts=3, n_iter=40):
+def spatial_boundary_labels(verts, centers, radii, contacts, q=None, tol=1e-6, n_seeds=128,
+                            n_starts=2, n_iter=25):
     """Which of the paper's surfaces S1-S7 each boundary point lies on, from the active
     constraints at the optimal rotation: one active finger i -> S_i (i = 1, 2, 3); two active
     fingers j, k -> S_4 (2, 3), S_5 (1, 3), S_6 (1, 2); all three -> S_7.
