@@ -82,14 +82,22 @@ def contour_region(field: np.ndarray, x: np.ndarray, y: np.ndarray):
     return polys, area, perim, closed
 
 
-_grid_margin = jax.jit(
-    jax.vmap(jax.vmap(_margin_one, in_axes=(0, None, None, None)), in_axes=(0, None, None, None))
-)
+_flat_margin = jax.jit(jax.vmap(_margin_one, in_axes=(0, None, None, None)))
+_CHUNK = 1 << 16
 
 
 def planar_margin_grid(x, y, centers, radii, u) -> np.ndarray:
-    grid = jnp.stack(jnp.meshgrid(jnp.asarray(x), jnp.asarray(y), indexing="xy"), -1)
-    return np.asarray(_grid_margin(grid, centers, radii, u))
+    """Exact margin on the grid (ny, nx), in fixed-size chunks (one compilation for all grids)."""
+    gx, gy = np.meshgrid(np.asarray(x), np.asarray(y), indexing="xy")
+    flat = np.stack([gx.ravel(), gy.ravel()], -1)
+    out = np.empty(len(flat))
+    for s in range(0, len(flat), _CHUNK):
+        blk = flat[s : s + _CHUNK]
+        size = _CHUNK if len(flat) > _CHUNK else max(256, 1 << int(np.ceil(np.log2(len(blk)))))
+        pad = np.concatenate([blk, np.repeat(blk[:1], size - len(blk), 0)])
+        out[s : s + len(blk)] = np.asarray(
+            _flat_margin(jnp.asarray(pad, radii.dtype), centers, radii, u))[: len(blk)]
+    return out.reshape(gx.shape)
 
 
 def planar_workspace(

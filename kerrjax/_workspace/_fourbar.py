@@ -9,6 +9,8 @@ The paper's figures 8-10 are missing from the text we have; the gallery in ``_de
 reconstructs fig. 10 from the classification described in the text and footnote 6.
 """
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -132,6 +134,11 @@ def coupler_curve(
         crank angles [rad] (broadcast to (2, n)).
     """
     centers, radii, u = prepare_hand(centers, radii, contacts, q)
+    return _coupler_impl(centers, radii, u, n, crank)
+
+
+@functools.partial(jax.jit, static_argnums=(3, 4))
+def _coupler_impl(centers, radii, u, n, crank):
     theta = jnp.linspace(0.0, 2 * jnp.pi, n, endpoint=False, dtype=radii.dtype)
     out = []
     for sigma in (1.0, -1.0):

@@ -19,8 +19,8 @@ import numpy as np
 
 from .._types import Array, ArrayLike, Float
 from ._common import RESULTS, check_points, safe_norm
-from ._extract import contour_region, grid_axes
-from ._planar import _batched, _margin_one, _overlap_one, bounding_box, prepare_hand
+from ._extract import contour_region, grid_axes, planar_margin_grid
+from ._planar import _batched, _overlap_one, bounding_box, prepare_hand
 from ._so3 import exp, rotation_grid
 from ._spatial import _optimise, _Opts, _seed_cache
 
@@ -79,8 +79,7 @@ def planar_dexterous_workspace(
         polys, area, perim, _ = contour_region(rng - min_range, x, y)
     else:
         # The range grows like a square root from the boundary of W: contour the margin instead.
-        field = np.asarray(_batched(_margin_one, grid, centers, radii, u))
-        polys, area, perim, _ = contour_region(field, x, y)
+        polys, area, perim, _ = contour_region(planar_margin_grid(x, y, centers, radii, u), x, y)
     result = RESULTS.successful if polys else RESULTS.empty
     return DexterousWorkspace(area, perim, polys, x, y, rng, float(min_range), result)
 
