@@ -115,6 +115,7 @@ def _split(y, n):
 class _Kin(eqx.Module):
     o_t: Array
     t_r: Array
+    b_r: Array
     j_p: Array
     j_o: Array
     tip: object
@@ -135,6 +136,7 @@ def _kinematics(fk, tip, obj, y, o_b, b_r, n):
     return _Kin(
         o_t=o_t,
         t_r=t_r,
+        b_r=b_r,
         j_p=j_p,
         j_o=j_o,
         tip=ft,
@@ -561,6 +563,21 @@ def _domain_margin(surface, u):
     return jnp.min(jnp.minimum(below, above))
 
 
+def _pole_margin(k):
+    """Signed chart quality of the two surfaces, the smaller of the two.
+
+    ``(σ_min/σ_max)²`` of each body's ``J_c``, signed by ``∂₁c × ∂₂c`` against the *other* body's
+    (continuous) contact normal. It crosses zero -- so an event fires -- even when one step
+    carries the contact straight over a pole, where the unsigned quality would dip to zero and
+    recover between two step ends.
+    """
+    cross_t = k.t_r @ jnp.cross(k.tip.J_c[:, 0], k.tip.J_c[:, 1])
+    cross_b = k.b_r @ jnp.cross(k.obj.J_c[:, 0], k.obj.J_c[:, 1])  # outward-oriented
+    sign_t = jnp.where(jnp.dot(cross_t, k.n_b) >= 0, 1.0, -1.0)
+    sign_b = jnp.where(jnp.dot(cross_b, -k.n_t) >= 0, 1.0, -1.0)
+    return jnp.minimum(sign_t * chart_quality(k.tip.J_c), sign_b * chart_quality(k.obj.J_c))
+
+
 def _joint_margin(fk, theta):
     lo = getattr(fk, "lower", None)
     hi = getattr(fk, "upper", None)
@@ -683,6 +700,17 @@ def roll(
     def safe_y(y):
         return jnp.where(jnp.isfinite(y), y, 0.0)
 
+    def stacked_margins(k, m, fk, tip, obj, y):
+        theta, ut, ub = _split(y, n)
+        return jnp.stack(
+            [
+                jnp.linalg.svd(jax.lax.stop_gradient(m), compute_uv=False)[-1] - singular_tol,
+                _pole_margin(k) - pole_tol,
+                _joint_margin(fk, theta),
+                jnp.minimum(_domain_margin(tip, ut), _domain_margin(obj, ub)),
+            ]
+        )
+
     def margins(t, y, args):
         # all event margins from one kinematics evaluation (each crosses zero at its event)
         fk, tip, obj, motion = args
@@ -690,20 +718,13 @@ def roll(
         o_b, b_r = motion(t)
         k = _kinematics(fk, tip, obj, y, jnp.asarray(o_b), jnp.asarray(b_r), n)
         m, _ = _assemble(k, b_r, n, length_scale)
-        theta, ut, ub = _split(y, n)
-        return {
-            "singular": jnp.linalg.svd(m, compute_uv=False)[-1] - singular_tol,
-            "chart_pole": jnp.minimum(chart_quality(k.tip.J_c), chart_quality(k.obj.J_c))
-            - pole_tol,
-            "joint_limit": _joint_margin(fk, theta),
-            "left_domain": jnp.minimum(_domain_margin(tip, ut), _domain_margin(obj, ub)),
-        }
+        return stacked_margins(k, m, fk, tip, obj, y)
 
     names = ("singular", "chart_pole", "joint_limit", "left_domain")
+    priority = (1, 3, 2, 0)  # chart_pole, left_domain, joint_limit, singular
 
     def c_margin(t, y, args, **kw):
-        mg = margins(t, y, args)
-        return jnp.min(jnp.stack([mg[k] for k in names]))
+        return jnp.min(margins(t, y, args))
 
     def c_nonfinite(t, y, args, **kw):
         return jnp.logical_not(jnp.all(jnp.isfinite(y)))
@@ -724,16 +745,16 @@ def roll(
         dt0,
         y0,
         args,
-        saveat=diffrax.SaveAt(ts=ts, t1=True),
+        saveat=diffrax.SaveAt(subs=[diffrax.SubSaveAt(ts=ts), diffrax.SubSaveAt(t1=True)]),
         stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol),
         adjoint=adjoint,
         event=event,
         max_steps=max_steps,
         throw=False,
     )
-    ys = sol.ys[:-1]
-    t_final = sol.ts[-1]
-    y_final = sol.ys[-1]
+    ys = sol.ys[0]
+    t_final = sol.ts[1][-1]
+    y_final = sol.ys[1][-1]
 
     # diagnostics, in one batched evaluation: row 0 is the start (ts[0], y0), rows 1..T the
     # saved times, row T+1 the final state.
@@ -748,15 +769,7 @@ def roll(
         rates = _solve(k, b_r, do_b, w_b, e_c, e_n, stabilise)
         m, r = _assemble(k, b_r, n, length_scale)
         v = jnp.concatenate([do_b, w_b])
-        theta, ut, ub = _split(y, n)
-        mg = jnp.stack(
-            [
-                jnp.linalg.svd(jax.lax.stop_gradient(m), compute_uv=False)[-1] - singular_tol,
-                jnp.minimum(chart_quality(k.tip.J_c), chart_quality(k.obj.J_c)) - pole_tol,
-                _joint_margin(fk, theta),
-                jnp.minimum(_domain_margin(tip, ut), _domain_margin(obj, ub)),
-            ]
-        )
+        mg = stacked_margins(k, m, fk, tip, obj, y)
         return safe_norm(e_c), safe_norm(e_n), safe_norm(m @ rates - r @ v), mg
 
     ec, en, r30, mg = jax.vmap(diag)(all_t, all_y)
@@ -772,16 +785,19 @@ def roll(
     )
     if events:
         occurred = sol.result == diffrax.RESULTS.event_occurred
-        # which margin stopped the solve: the smallest one at the final state
-        which = jnp.argmin(mg[-1])
-        for i, name in enumerate(names):
-            hit = occurred & sol.event_mask["margin"] & (which == i)
-            result = RollResult.where(hit, getattr(RollResult, name), result)
+        # Which margin stopped the solve: among those crossed at the final state, the most
+        # specific cause wins (a chart pole also makes M singular, so `singular` comes last).
+        rel = (mg[-1] / (jnp.abs(mg[0]) + 1e-300))[jnp.array(priority)]
+        crossed = rel <= 1e-6  # (a root-found event sits at ~0, a step-end one below 0)
+        which = jnp.where(jnp.any(crossed), jnp.argmax(crossed), jnp.argmin(rel))
+        for rank, i in enumerate(priority):
+            hit = occurred & sol.event_mask["margin"] & (which == rank)
+            result = RollResult.where(hit, getattr(RollResult, names[i]), result)
         result = RollResult.where(
             occurred & sol.event_mask["nonfinite"], RollResult.nonfinite, result
         )
         # conditions already violated at the start never "cross" zero: check them explicitly
-        for i in reversed(range(len(names))):
+        for i in reversed(priority):
             result = RollResult.where(mg[0, i] <= 0, getattr(RollResult, names[i]), result)
     result = RollResult.where(
         jnp.all(jnp.isfinite(y_final)) | (result != RollResult.successful),

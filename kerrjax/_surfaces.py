@@ -155,6 +155,16 @@ def chart_quality(j_c: Float[ArrayLike, "3 2"]) -> Float[Array, ""]:
     return jnp.where(lmax > 0, lmin / jnp.where(lmax > 0, lmax, 1.0), 0.0)
 
 
+def _arr(x):
+    # surface dimensions are always arrays (pytree leaves), so a float radius and a traced one
+    # give the same pytree structure: no recompilation between them
+    return jnp.asarray(x, dtype=float)
+
+
+def _field(default):
+    return eqx.field(converter=_arr, default=default)
+
+
 def _bounds(lo, hi):
     return (jnp.asarray(lo, dtype=float), jnp.asarray(hi, dtype=float))
 
@@ -179,9 +189,9 @@ class Sphere(eqx.Module):
     restrict the domain to a patch, e.g. a hemispherical fingertip cap.
     """
 
-    radius: Float[ArrayLike, ""] = 1.0
-    lower: Float[ArrayLike, "2"] = (-_INF, -jnp.pi / 2)
-    upper: Float[ArrayLike, "2"] = (_INF, jnp.pi / 2)
+    radius: Float[ArrayLike, ""] = _field(1.0)
+    lower: Float[ArrayLike, "2"] = _field((-_INF, -jnp.pi / 2))
+    upper: Float[ArrayLike, "2"] = _field((_INF, jnp.pi / 2))
 
     def __call__(self, u):
         u = jnp.asarray(u)
@@ -200,9 +210,9 @@ class Ellipsoid(eqx.Module):
     ``lower``/``upper`` bound the parameter domain as for :class:`Sphere`.
     """
 
-    semi_axes: Float[ArrayLike, "3"] = (1.0, 1.0, 1.0)
-    lower: Float[ArrayLike, "2"] = (-_INF, -jnp.pi / 2)
-    upper: Float[ArrayLike, "2"] = (_INF, jnp.pi / 2)
+    semi_axes: Float[ArrayLike, "3"] = _field((1.0, 1.0, 1.0))
+    lower: Float[ArrayLike, "2"] = _field((-_INF, -jnp.pi / 2))
+    upper: Float[ArrayLike, "2"] = _field((_INF, jnp.pi / 2))
 
     def __call__(self, u):
         u = jnp.asarray(u)
@@ -221,7 +231,7 @@ class Cylinder(eqx.Module):
     ``c(u) = (r cos u₁, r sin u₁, u₂)``.
     """
 
-    radius: Float[ArrayLike, ""] = 1.0
+    radius: Float[ArrayLike, ""] = _field(1.0)
 
     def __call__(self, u):
         u = jnp.asarray(u)
@@ -241,8 +251,8 @@ class Torus(eqx.Module):
     ``c(u) = ((R + r cos u₂) cos u₁, (R + r cos u₂) sin u₁, r sin u₂)``.
     """
 
-    major: Float[ArrayLike, ""] = 2.0
-    minor: Float[ArrayLike, ""] = 1.0
+    major: Float[ArrayLike, ""] = _field(2.0)
+    minor: Float[ArrayLike, ""] = _field(1.0)
 
     def __call__(self, u):
         u = jnp.asarray(u)
@@ -271,9 +281,9 @@ class Superellipsoid(eqx.Module):
     vanishes, where the power has an infinite derivative: keep contacts inside an octant.
     """
 
-    semi_axes: Float[ArrayLike, "3"] = (1.0, 1.0, 1.0)
-    eps1: Float[ArrayLike, ""] = 1.0
-    eps2: Float[ArrayLike, ""] = 1.0
+    semi_axes: Float[ArrayLike, "3"] = _field((1.0, 1.0, 1.0))
+    eps1: Float[ArrayLike, ""] = _field(1.0)
+    eps2: Float[ArrayLike, ""] = _field(1.0)
 
     def __call__(self, u):
         u = jnp.asarray(u)

@@ -1,0 +1,285 @@
+"""kerrjax.roll: exact spinning-spheres solution, reversibility, scipy cross-check, drift,
+events and result codes, shape errors, vmap and gradients (issue 3, items 5-10, 12-13).
+
+All forward solves go through ONE jitted runner with a fixed pytree structure (3-joint
+DHFinger, Sphere tip, Ellipsoid object, SmoothMotion with K = 2, 11 save times), so the whole
+file compiles ``roll`` once forward, once batched and once for reverse mode.
+"""
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from rolling_numpy import SmoothMotionNP, make_rhs
+from scipy.integrate import solve_ivp
+
+import kerrjax as kj
+
+T_SAVE = 11
+K = 2
+
+
+@eqx.filter_jit
+def _run(fk, tip, obj, motion, y0, t1, tol, stabilise, pole_tol, start_tol):
+    ts = jnp.linspace(0.0, t1, T_SAVE)
+    return kj.roll(
+        fk, tip, obj, motion, y0, ts, rtol=tol, atol=tol * 1e-2, stabilise=stabilise,
+        pole_tol=pole_tol, start_tol=start_tol, max_steps=8192,
+    )
+
+
+def run(fk, tip, obj, motion, y0, t1, tol, stabilise=0.0, pole_tol=1e-4, start_tol=1e-8):
+    # scalars as arrays, so that new values never recompile (filter_jit makes floats static)
+    sc = [jnp.asarray(x, dtype=float) for x in (t1, tol, stabilise, pole_tol, start_tol)]
+    return _run(fk, tip, obj, motion, y0, *sc)
+
+
+def _f(x):
+    return jnp.asarray(x, dtype=float)
+
+
+def _motion(pose, *, v=(0, 0, 0), spin=(0, 0, 0), lin_amp=None, ang_amp=None):
+    z = np.zeros((K, 3))
+    return kj.SmoothMotion.through(
+        pose,
+        v=_f(v),
+        spin=_f(spin),
+        lin_amp=_f(z if lin_amp is None else lin_amp),
+        lin_freq=_f([1.3, 2.1]),
+        lin_phase=_f([0.2, 1.0]),
+        ang_amp=_f(z if ang_amp is None else ang_amp),
+        ang_freq=_f([1.7, 0.9]),
+        ang_phase=_f([0.4, 2.0]),
+    )
+
+
+# --- the spinning-spheres case: tip centre on joint 3's axis ---------------------------------
+R_TIP, R_OBJ, OMEGA = 0.3, 0.5, 1.5
+FK_AXIS = kj.finger_3r((0.2, 1.0, 0.0))
+TH0 = jnp.array([0.3, 0.5, 1.0])
+
+
+def _spin_setup(omega=OMEGA, pole_case=False):
+    o_t, t_r = FK_AXIS(TH0)
+    axis, d = t_r[:, 2], t_r[:, 0]  # joint-3 axis; contact direction (tip uv = (0, 0))
+    if pole_case:  # object body x = spin axis, contact at body -e_y: spinning reaches body poles
+        b_r = jnp.stack([axis, d, jnp.cross(axis, d)], axis=1)
+        ub = jnp.array([-jnp.pi / 2, 0.0])
+    else:
+        b_r = jnp.stack([-d, -jnp.cross(axis, d), axis], axis=1)  # body -e_x -> d
+        ub = jnp.array([0.0, 0.0])
+    o_b = o_t + (R_TIP + R_OBJ) * d
+    y0 = jnp.concatenate([TH0, jnp.zeros(2), ub])
+    return y0, _motion((o_b, b_r), spin=omega * axis)
+
+
+TIP = kj.Sphere(R_TIP)
+OBJ_SPHERE = kj.Ellipsoid(jnp.array([R_OBJ, R_OBJ, R_OBJ]))
+
+
+def test_spinning_object_sphere_counter_rotates_the_tip_joint():
+    y0, motion = _spin_setup()
+    sol = run(FK_AXIS, TIP, OBJ_SPHERE, motion, y0, 1.0, 1e-10)
+    assert sol.result == kj.RollResult.successful
+    expected = TH0[None, :] + sol.ts[:, None] * jnp.array([0.0, 0.0, -OMEGA * R_OBJ / R_TIP])
+    np.testing.assert_allclose(sol.theta, expected, atol=1e-9)
+    assert float(jnp.max(sol.contact_residual)) < 1e-9
+    assert float(jnp.max(sol.eq30_residual)) < 1e-9
+
+
+# --- a general case: 3R finger, spherical tip on an ellipsoid, random smooth motion ---------
+FK = kj.finger_3r((0.2, 1.0, 0.8))
+OBJ = kj.Ellipsoid(jnp.array([0.5, 0.4, 0.3]))
+TH_G = jnp.array([0.3, 0.6, 1.2])
+UT_G, UB_G = jnp.array([0.2, 0.1]), jnp.array([2.5, -0.3])
+
+
+def _general(seed=0, fk=FK, tip=TIP, obj=OBJ, scale=1.0):
+    pose = kj.place_object(fk, tip, obj, TH_G, UT_G, UB_G, spin=0.3)
+    rng = np.random.default_rng(seed)
+    lin, ang = 0.08 * rng.normal(size=(K, 3)), 0.25 * rng.normal(size=(K, 3))
+    motion = _motion(pose, lin_amp=scale * lin, ang_amp=scale * ang)
+    return jnp.concatenate([TH_G, UT_G, UB_G]), motion
+
+
+@pytest.fixture(scope="module")
+def forward():
+    y0, motion = _general()
+    return y0, motion, run(FK, TIP, OBJ, motion, y0, 1.0, 1e-10)
+
+
+def test_matches_independent_numpy_solve_ivp(forward):
+    y0, motion, sol = forward
+    assert sol.result == kj.RollResult.successful
+    rhs = make_rhs(([0, 1.0, 0.8], [np.pi / 2, 0, 0], [0.2, 0, 0]), R_TIP, [0.5, 0.4, 0.3],
+                   SmoothMotionNP(motion))
+    ref = solve_ivp(rhs, (0, 1), np.asarray(y0), method="DOP853", rtol=1e-13, atol=1e-13,
+                    t_eval=np.asarray(sol.ts))
+    ys = np.concatenate([sol.theta, sol.tip_uv, sol.obj_uv], axis=1)
+    np.testing.assert_allclose(ys, ref.y.T, atol=1e-8)
+    assert np.max(np.abs(ys[-1] - ys[0])) > 0.05  # it did move
+
+
+def test_residual_target_without_stabilisation(forward):
+    _, _, sol = forward
+    assert float(jnp.max(sol.contact_residual)) <= 1e-9
+    assert float(jnp.max(sol.normal_residual)) <= 1e-9
+    assert float(jnp.max(sol.eq30_residual)) <= 1e-9
+    assert int(sol.stats["num_steps"]) > 0
+
+
+def test_forward_then_reversed_motion_returns_to_start(forward):
+    y0, motion, sol = forward
+    back = run(FK, TIP, OBJ, motion.reversed(1.0), sol.y_final, 1.0, 1e-10)
+    assert back.result == kj.RollResult.successful
+    np.testing.assert_allclose(back.y_final, y0, atol=1e-8)
+
+
+def test_stabilisation_bounds_drift_over_100_s():
+    # loose tolerance so the drift is visible; the README tabulates tighter ones
+    y0, motion = _general(seed=5, scale=0.3)
+    plain = run(FK, TIP, OBJ, motion, y0, 100.0, 1e-4)
+    stab = run(FK, TIP, OBJ, motion, y0, 100.0, 1e-4, stabilise=5.0)
+    assert plain.result == kj.RollResult.successful
+    assert stab.result == kj.RollResult.successful
+    drift = float(jnp.mean((plain.contact_residual + plain.normal_residual)[-5:]))
+    kept = float(jnp.mean((stab.contact_residual + stab.normal_residual)[-5:]))
+    print(f"t in [60, 100] s at rtol 1e-4: residual without {drift:.1e}, with k = 5/s {kept:.1e}")
+    assert kept < drift / 3
+
+
+# --- result codes --------------------------------------------------------------------------
+
+
+def test_elbow_singularity_stops_with_code():
+    y0, _ = _general()
+    pose = kj.place_object(FK, TIP, OBJ, TH_G, UT_G, UB_G, spin=0.3)
+    o_t, t_r = FK(TH_G)
+    away = o_t / jnp.linalg.norm(o_t)  # pull the object away from the palm: the finger stretches
+    sol = run(FK, TIP, OBJ, _motion(pose, v=1.5 * away), y0, 2.0, 1e-8)
+    assert sol.result == kj.RollResult.singular
+    assert 0.0 < float(sol.t_final) < 2.0
+    assert np.all(np.isfinite(sol.y_final))
+    assert np.all(np.isinf(sol.theta[-1]))  # saved times after the event are inf
+
+
+def test_chart_pole_stops_with_code():
+    y0, motion = _spin_setup(omega=3.0, pole_case=True)
+    sol = run(FK_AXIS, TIP, OBJ_SPHERE, motion, y0, 1.0, 1e-8, pole_tol=1e-3)
+    assert sol.result == kj.RollResult.chart_pole
+    # the object's contact latitude is 3 t: cos²(lat) = 1e-3 at t_tol, the pole at π/6; without a
+    # root finder the solve stops at the end of the step on which the (signed) margin crossed
+    t_tol = np.arccos(np.sqrt(1e-3)) / 3.0
+    assert t_tol <= float(sol.t_final) < np.pi / 6 + 0.1
+
+
+def test_joint_limit_and_domain_stop_with_codes():
+    y0, motion = _general()
+    limited = eqx.tree_at(lambda f: (f.lower, f.upper), FK, (TH_G - 0.02, TH_G + 0.02))
+    sol = run(limited, TIP, OBJ, motion, y0, 1.0, 1e-8)
+    assert sol.result == kj.RollResult.joint_limit
+    theta = sol.y_final[:3]
+    assert float(jnp.min(jnp.minimum(theta - limited.lower, limited.upper - theta))) < 1e-2
+    cap = kj.Sphere(R_TIP, lower=UT_G - 0.01, upper=UT_G + 0.01)
+    sol = run(FK, cap, OBJ, motion, y0, 1.0, 1e-8)
+    assert sol.result == kj.RollResult.left_domain
+
+
+def test_inconsistent_and_nonfinite_starts():
+    y0, motion = _general()
+    sol = run(FK, TIP, OBJ, motion, y0.at[0].add(1e-3), 1.0, 1e-8)
+    assert sol.result == kj.RollResult.inconsistent_start
+    assert float(sol.start_residual) > 1e-4
+    bad = eqx.tree_at(lambda m: m.lin_amp, motion, motion.lin_amp.at[0, 0].set(jnp.nan))
+    sol = run(FK, TIP, OBJ, bad, y0, 1.0, 1e-8)
+    assert sol.result == kj.RollResult.nonfinite
+
+
+def test_consistent_start_helpers():
+    y0, motion = _general()
+    pose = motion(0.0)
+    e_c, e_n = kj.contact_residuals(FK, TIP, OBJ, y0, pose)
+    assert float(jnp.linalg.norm(e_c) + jnp.linalg.norm(e_n)) < 1e-14
+    guess = y0 + jnp.array([0.02, -0.03, 0.01, 0.05, -0.02, 0.03, 0.01])
+    y, res = eqx.filter_jit(kj.solve_contact)(FK, TIP, OBJ, pose, guess)
+    assert float(res) < 1e-12
+    e_c, e_n = kj.contact_residuals(FK, TIP, OBJ, y, pose)
+    assert float(jnp.linalg.norm(e_c) + jnp.linalg.norm(e_n)) < 1e-12
+
+
+def test_bad_shapes_raise():
+    y0, motion = _general()
+    ts = jnp.linspace(0, 1, 3)
+    with pytest.raises(ValueError, match="n_joints \\+ 4"):
+        kj.roll(FK, TIP, OBJ, motion, y0[:6], ts)
+    with pytest.raises(ValueError, match="shape \\(3,\\)"):
+        kj.roll(FK, lambda u: jnp.ones(2), OBJ, motion, y0, ts)
+    with pytest.raises(ValueError, match="motion"):
+        kj.roll(FK, TIP, OBJ, lambda t: (jnp.zeros(3), jnp.eye(4)), y0, ts)
+    with pytest.raises(ValueError, match="ts"):
+        kj.roll(FK, TIP, OBJ, motion, y0, jnp.array([0.0]))
+
+
+# --- batching and gradients -----------------------------------------------------------------
+
+
+def test_vmap_over_starts_motions_and_geometry():
+    radii = jnp.array([0.28, 0.3, 0.33])
+    cases = [_general(seed=s, tip=kj.Sphere(r)) for s, r in zip(range(3), radii, strict=True)]
+    y0s = jnp.stack([c[0] for c in cases])
+    motions = jax.tree.map(lambda *x: jnp.stack(x), *[c[1] for c in cases])
+    batched = jax.vmap(lambda r, m, y: run(FK, kj.Sphere(r), OBJ, m, y, 1.0, 1e-9))(
+        radii, motions, y0s
+    )
+    assert batched.theta.shape == (3, T_SAVE, 3)
+    assert batched.tip_uv.shape == (3, T_SAVE, 2)
+    for i in (0, 2):
+        one = run(FK, kj.Sphere(radii[i]), OBJ, cases[i][1], y0s[i], 1.0, 1e-9)
+        np.testing.assert_allclose(batched.y_final[i], one.y_final, atol=1e-8)
+        assert batched.result._value[i] == kj.RollResult.successful._value
+
+
+def _loss_parts(y0, radius, amp, motion):
+    m = eqx.tree_at(lambda m: m.lin_amp, motion, amp)
+    return kj.Ellipsoid(jnp.stack([radius, 0.4, 0.3])), m
+
+
+def test_gradients_match_central_differences():
+    """d(final state)/d(initial state, object radius, motion amplitudes) through diffrax's
+    ForwardMode adjoint, against central differences of the forward solve (rtol 1e-12)."""
+    y0, motion = _general()
+    w = jnp.asarray(np.random.default_rng(7).normal(size=7))
+    ts = jnp.linspace(0.0, 0.5, 3)
+
+    @jax.jit
+    def jac(y0, radius, amp):
+        def loss(y0, radius, amp):
+            obj, m = _loss_parts(y0, radius, amp, motion)
+            sol = kj.roll(FK, TIP, obj, m, y0, ts, rtol=1e-12, atol=1e-14, events=False,
+                          adjoint=diffrax.ForwardMode(), start_tol=1.0)
+            return jnp.dot(w, sol.y_final)
+
+        return jax.jacfwd(loss, argnums=(0, 1, 2))(y0, radius, amp)
+
+    def loss_fd(y0, radius, amp):
+        obj, m = _loss_parts(y0, radius, amp, motion)
+        return jnp.dot(w, run(FK, TIP, obj, m, y0, 0.5, 1e-12, start_tol=1.0).y_final)
+
+    args = (y0, jnp.asarray(0.5), motion.lin_amp)
+    grads = jac(*args)
+    h = 1e-5
+    rng = np.random.default_rng(8)
+    dirs = [
+        (jnp.asarray(rng.normal(size=7)), 0.0, 0.0 * motion.lin_amp),
+        (0.0 * y0, 1.0, 0.0 * motion.lin_amp),
+        (0.0 * y0, 0.0, jnp.asarray(rng.normal(size=(K, 3)))),
+    ]
+    for dy, dr, da in dirs:
+        plus = loss_fd(args[0] + h * dy, args[1] + h * dr, args[2] + h * da)
+        minus = loss_fd(args[0] - h * dy, args[1] - h * dr, args[2] - h * da)
+        fd = (plus - minus) / (2 * h)
+        ad = jnp.dot(grads[0], dy) + grads[1] * dr + jnp.sum(grads[2] * da)
+        assert abs(fd) > 1e-3
+        np.testing.assert_allclose(ad, fd, rtol=1e-6, atol=1e-8)
