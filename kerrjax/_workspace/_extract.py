@@ -3,14 +3,13 @@
 from collections.abc import Callable
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .._types import Array, Float
 from ._common import RESULTS, polyline_length, shoelace
 from ._fourbar import BoundaryPiece, GrashofClass, analytic_boundary, hand_grashof
-from ._planar import _margin_one, bounding_box, prepare_hand
+from ._planar import _margin_flat, bounding_box, prepare_hand
 
 __all__ = ["PlanarWorkspace", "planar_workspace", "contour_region", "grid_axes"]
 
@@ -82,7 +81,7 @@ def contour_region(field: np.ndarray, x: np.ndarray, y: np.ndarray):
     return polys, area, perim, closed
 
 
-_flat_margin = jax.jit(jax.vmap(_margin_one, in_axes=(0, None, None, None)))
+_flat_margin = _margin_flat
 _CHUNK = 1 << 16
 
 

@@ -123,16 +123,108 @@ def _arcs_one(p, centers, radii, u):
     return centre, half, nonempty
 
 
-def _angle_between(e1, e2):
-    """Unsigned angle in [0, pi] between two unit complex numbers."""
-    prod = _cmul(e1, _conj(e2))
-    return jnp.abs(jnp.arctan2(prod[1], prod[0]))
-
-
 def _member_one(p, centers, radii, u):
-    centre, half, nonempty = _arcs_one(p, centers, radii, u)
-    delta = _angle_between(centre[0], centre[1])
-    return nonempty[0] & nonempty[1] & (delta <= half[0] + half[1])
+    """Arc overlap without transcendentals: with cos h_i = kappa_i (arc half-widths h_i) and
+    delta the angle between the arc centres, the arcs overlap iff h1 + h2 >= pi (i.e.
+    kappa_1 + kappa_2 <= 0) or cos(delta) >= cos(h1 + h2) = k1 k2 - sqrt(1 - k1^2) sqrt(1 - k2^2).
+    """
+    a, z = _sinusoids(p, centers, radii, u)
+    nz = safe_norm(z)
+    pos = nz > 0
+    kappa = jnp.where(pos, -a / jnp.where(pos, nz, 1.0), jnp.where(a >= 0, -2.0, 2.0))
+    nonempty = jnp.all(kappa <= 1)
+    k = jnp.clip(kappa, -1.0, 1.0)
+    s = jnp.sqrt(1 - k * k)
+    both = pos[0] & pos[1]
+    cos_delta = jnp.where(both, jnp.dot(z[0], z[1]) / jnp.where(both, nz[0] * nz[1], 1.0), 1.0)
+    overlap = (k[0] + k[1] <= 0) | (cos_delta >= k[0] * k[1] - s[0] * s[1])
+    return nonempty & overlap
+
+
+def _member_soa(px, py, centers, radii, u):
+    """``_member_one`` written on flat coordinate arrays (structure of arrays), so XLA fuses it
+    into one vectorised loop; same formulas."""
+    rr = jnp.maximum(radii, jnp.finfo(radii.dtype).tiny ** 0.25)
+    ks, zs, nzs, poss = [], [], [], []
+    for i in range(2):
+        wx, wy = centers[i, 0] - px, centers[i, 1] - py
+        a = (radii[i] ** 2 - (u[i, 0] ** 2 + u[i, 1] ** 2) - (wx * wx + wy * wy)) / (2 * rr[i])
+        # z = 2 conj(w) u / (2 r)
+        zr = (wx * u[i, 0] + wy * u[i, 1]) / rr[i]
+        zi = (wx * u[i, 1] - wy * u[i, 0]) / rr[i]
+        nz2 = zr * zr + zi * zi
+        pos = nz2 > 0
+        nz = jnp.sqrt(jnp.where(pos, nz2, 1.0))
+        kappa = jnp.where(pos, -a / nz, jnp.where(a >= 0, -2.0, 2.0))
+        ks.append(kappa)
+        zs.append((zr, zi))
+        nzs.append(nz)
+        poss.append(pos)
+    nonempty = (ks[0] <= 1) & (ks[1] <= 1)
+    k0, k1 = jnp.clip(ks[0], -1.0, 1.0), jnp.clip(ks[1], -1.0, 1.0)
+    s0s1 = jnp.sqrt((1 - k0 * k0) * (1 - k1 * k1))
+    both = poss[0] & poss[1]
+    dot = zs[0][0] * zs[1][0] + zs[0][1] * zs[1][1]
+    cos_delta = jnp.where(both, dot / (nzs[0] * nzs[1]), 1.0)
+    return nonempty & ((k0 + k1 <= 0) | (cos_delta >= k0 * k1 - s0s1))
+
+
+def _sdiv(a, b):
+    """a / b, 0 where b == 0, with finite gradients (double where)."""
+    ok = b != 0
+    return jnp.where(ok, a / jnp.where(ok, b, 1.0), 0.0)
+
+
+def _margin_soa(px, py, centers, radii, u):
+    """``_margin_one`` on flat coordinate arrays (structure of arrays): same closed form."""
+    rr = jnp.maximum(radii, jnp.finfo(radii.dtype).tiny ** 0.25)
+    a, zr, zi, nz = [], [], [], []
+    for i in range(2):
+        wx, wy = centers[i, 0] - px, centers[i, 1] - py
+        a.append((radii[i] ** 2 - (u[i, 0] ** 2 + u[i, 1] ** 2) - (wx * wx + wy * wy))
+                 / (2 * rr[i]))
+        zr.append((wx * u[i, 0] + wy * u[i, 1]) / rr[i])
+        zi.append((wx * u[i, 1] - wy * u[i, 0]) / rr[i])
+        n2 = zr[i] * zr[i] + zi[i] * zi[i]
+        pos = n2 > 0
+        nz.append(jnp.where(pos, jnp.sqrt(jnp.where(pos, n2, 1.0)), 0.0))
+
+    def at(er, ei):
+        return jnp.minimum(a[0] + zr[0] * er - zi[0] * ei, a[1] + zr[1] * er - zi[1] * ei)
+
+    cands = []
+    for i in range(2):
+        pos = nz[i] > 0
+        er = jnp.where(pos, _sdiv(zr[i], nz[i]), 1.0)
+        ei = jnp.where(pos, _sdiv(-zi[i], nz[i]), 0.0)
+        cands.append(at(er, ei))
+    Zr, Zi = zr[0] - zr[1], zi[0] - zi[1]
+    n2 = Zr * Zr + Zi * Zi
+    pos = n2 > 0
+    nZ = jnp.where(pos, jnp.sqrt(jnp.where(pos, n2, 1.0)), 0.0)
+    c = jnp.where(pos, _sdiv(-(a[0] - a[1]), nZ), 2.0)
+    ok = pos & (jnp.abs(c) <= 1)
+    cc = jnp.clip(c, -1.0, 1.0)
+    s2 = 1 - cc * cc
+    sp = s2 > 0
+    sn = jnp.where(sp, jnp.sqrt(jnp.where(sp, s2, 1.0)), 0.0)
+    br = jnp.where(pos, _sdiv(Zr, nZ), 1.0)
+    bi = jnp.where(pos, _sdiv(-Zi, nZ), 0.0)
+    for sg in (1.0, -1.0):
+        er = br * cc - bi * sg * sn
+        ei = br * sg * sn + bi * cc
+        cands.append(jnp.where(ok, at(er, ei), -jnp.inf))
+    return jnp.maximum(jnp.maximum(cands[0], cands[1]), jnp.maximum(cands[2], cands[3]))
+
+
+@jax.jit
+def _margin_flat(points, centers, radii, u):
+    return _margin_soa(points[..., 0], points[..., 1], centers, radii, u)
+
+
+@jax.jit
+def _member_flat(points, centers, radii, u):
+    return _member_soa(points[..., 0], points[..., 1], centers, radii, u)
 
 
 def _overlap_one(p, centers, radii, u):
@@ -189,7 +281,7 @@ def planar_workspace_member(
     """
     points = check_points("points", points, 2)
     centers, radii, u = prepare_hand(centers, radii, contacts, q)
-    return _batched(_member_one, points.astype(radii.dtype), centers, radii, u)
+    return _member_flat(points.astype(radii.dtype), centers, radii, u)
 
 
 def planar_workspace_margin(
@@ -212,7 +304,7 @@ def planar_workspace_margin(
     """
     points = check_points("points", points, 2)
     centers, radii, u = prepare_hand(centers, radii, contacts, q)
-    return _batched(_margin_one, points.astype(radii.dtype), centers, radii, u)
+    return _margin_flat(points.astype(radii.dtype), centers, radii, u)
 
 
 def planar_orientation_range(
@@ -342,9 +434,9 @@ def reference_area(centers, radii, contacts, q=None, n_rows: int = 4000, n_cols:
 def _row_lengths(n_cols, max_crossings, bisections):
     def one_row(y, xs, centers, radii, u):
         def m(x):
-            return _margin_one(jnp.stack([x, y]), centers, radii, u)
+            return _margin_soa(x, jnp.broadcast_to(y, x.shape), centers, radii, u)
 
-        vals = jax.vmap(m)(xs)
+        vals = m(xs)
         inside = vals >= 0
         change = inside[1:] != inside[:-1]
         (idx,) = jnp.nonzero(change, size=max_crossings, fill_value=n_cols - 2)
@@ -355,7 +447,7 @@ def _row_lengths(n_cols, max_crossings, bisections):
         def step(_, ab):
             a, b = ab
             mid = 0.5 * (a + b)
-            inm = jax.vmap(m)(mid) >= 0
+            inm = m(mid) >= 0
             same = inm == ina
             return jnp.where(same, mid, a), jnp.where(same, b, mid)
 
@@ -394,6 +486,6 @@ def planar_workspace_area_smooth(
     y = check_shape("y", y, (None,)).astype(radii.dtype)
     hx, hy = x[1] - x[0], y[1] - y[0]
     tau = jnp.maximum(hx, hy) if temperature is None else temperature
-    grid = jnp.stack(jnp.meshgrid(x, y, indexing="xy"), -1)
-    m = _batched(_margin_one, grid, centers, radii, u)
+    gx, gy = jnp.meshgrid(x, y, indexing="xy")
+    m = _margin_soa(gx, gy, centers, radii, u)
     return jnp.sum(jax.nn.sigmoid(m / tau)) * hx * hy
