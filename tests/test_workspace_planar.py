@@ -128,14 +128,15 @@ def _fd(f, x, eps=1e-6):
 
 
 def test_margin_gradients_match_finite_differences():
-    c, r, k, q = hand("crank_rocker")
+    c, r, k, _ = hand("crank_rocker")
     p = np.array([1.3, 0.7])
+    q = np.array([1.1, 0.2])  # the tracked point q, off the contact line
 
-    def m(p, c, r, k):
-        return kj.planar_workspace_margin(p, c, r, k)
+    def m(p, c, r, k, q):
+        return kj.planar_workspace_margin(p, c, r, k, q)
 
-    grads = jax.grad(m, argnums=(0, 1, 2, 3))(p, c, r, k)
-    args = [p, c, r, k]
+    grads = jax.jit(jax.grad(m, argnums=(0, 1, 2, 3, 4)))(p, c, r, k, q)
+    args = [p, c, r, k, q]
     for i, g in enumerate(grads):
         def fi(x, i=i):
             a = list(args)
@@ -145,7 +146,7 @@ def test_margin_gradients_match_finite_differences():
         np.testing.assert_allclose(g, _fd(fi, args[i]), atol=1e-6, rtol=1e-6)
     # Forward mode agrees with reverse mode.
     t = np.array([0.3, -0.8])
-    _, jv = jax.jvp(lambda p: m(p, c, r, k), (p,), (t,))
+    _, jv = jax.jvp(lambda p: m(p, c, r, k, q), (p,), (t,))
     np.testing.assert_allclose(jv, np.dot(grads[0], t), atol=1e-12)
 
 
@@ -367,3 +368,12 @@ def test_non_circular_fingertips():
                                   np.mean(np.concatenate(H.boundary), 0), [m, m2], kk,
                                   n_angles=180)
     assert np.isfinite(np.asarray(gm)).all()
+
+
+def test_demo_writes_the_figures(tmp_path):
+    pytest.importorskip("matplotlib")
+    from kerrjax._workspace._demo import gallery
+
+    rows = gallery(tmp_path, resolution=96)
+    assert (tmp_path / "workspace_fig10_gallery.png").stat().st_size > 10_000
+    assert len(rows) == 8 and len({r["grashof"].split(" (")[0] for r in rows}) >= 5
