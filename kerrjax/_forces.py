@@ -6,7 +6,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ._grasp import _as_float, _check_shape, _default_rtol, null_space, particular_solution
+from ._grasp import _as_float, _check_shape, _decompose, _default_rtol, _null_dim, _particular
 from ._jaxopt import custom_root
 from ._lp import LPSolution, _default_tol, solve_lp
 from ._results import RESULTS, result_from_code
@@ -58,10 +58,13 @@ def _check_inputs(W, F, A, P):
 
 
 def _polygon(W, F, A, P, null_dim, distance, N=None):
-    """Eq. 11 (λ-space rows) plus the row scaling of the chosen distance."""
-    if N is None:
-        N = null_space(W, dim=null_dim)
-    C_p, balance = particular_solution(W, F)
+    """Eq. 11 (λ-space rows) plus the row scaling of the chosen distance, from one SVD of W.
+
+    Returns ``(N, C_p, balance, AN, b, scale, sv)``."""
+    rtol = _default_rtol(W)
+    N_svd, Wp, sv = _decompose(W, _null_dim(W, null_dim, rtol), rtol)
+    N = N_svd if N is None else N
+    C_p, balance = _particular(Wp, W, F)
     AN = A @ N
     b = P - A @ C_p
     if distance == "euclidean":
@@ -70,7 +73,7 @@ def _polygon(W, F, A, P, null_dim, distance, N=None):
         scale = jnp.where(nrm > tiny, 1.0 / jnp.where(nrm > tiny, nrm, 1.0), 1.0)
     else:
         scale = jnp.ones_like(b)
-    return N, C_p, balance, AN, b, scale
+    return N, C_p, balance, AN, b, scale, sv
 
 
 def internal_forces(
@@ -142,7 +145,7 @@ def internal_forces(
         N = jnp.asarray(N, dt)
         _check_shape("N", N, (W.shape[1], None))
         N = jnp.where(jnp.isfinite(N).all(), N, 0.0)
-    N, C_p, balance, AN, b, scale = _polygon(W, F, A, P, null_dim, distance, N)
+    N, C_p, balance, AN, b, scale, sv = _polygon(W, F, A, P, null_dim, distance, N)
     m = N.shape[1]
     tol_ = _default_tol(dt) if tol is None else float(tol)
     # Eq. 14: variables λ_d = (λ, d); min -d  s.t.  [scale·AN | -1] λ_d >= scale·b.
@@ -164,8 +167,6 @@ def internal_forces(
     bal_tol = max(100.0 * tol_, float(_default_rtol(W)) * 100.0)
     code = jnp.where((code == RESULTS.successful._value) & (d < 0), RESULTS.impossible._value, code)
     if m < W.shape[1]:  # is the true null space larger than the static width?
-        sv = jnp.linalg.svd(W, compute_uv=False)
-        sv = jnp.concatenate([sv, jnp.zeros((max(W.shape[1] - sv.shape[0], 0),), dt)])
         extra = sv[W.shape[1] - m - 1] <= _default_rtol(W) * jnp.maximum(sv[0], jnp.finfo(dt).tiny)
         code = jnp.where(extra, RESULTS.rank_deficient._value, code)
     code = jnp.where(balance > bal_tol, RESULTS.unbalanced._value, code)
@@ -216,7 +217,7 @@ def smoothed_margin(
     """
     W, F, A, P = _check_inputs(W, F, A, P)
     T = jnp.asarray(temperature, W.dtype)
-    N, C_p, _, AN, b, scale = _polygon(W, F, A, P, null_dim, distance)
+    N, C_p, _, AN, b, scale, _ = _polygon(W, F, A, P, null_dim, distance)
     G, h = scale[:, None] * AN, scale * b
     m = N.shape[1]
     start = internal_forces(W, F, A, P, distance=distance, null_dim=N.shape[1], max_steps=100)

@@ -82,24 +82,49 @@ def _default_rtol(W) -> float:
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(1, 2))
-def _null_basis(W, dim: int, rtol: float):
-    n = W.shape[1]
-    _, sv, Vt = jnp.linalg.svd(W, full_matrices=True)
+def _decompose(W, dim: int, rtol: float):
+    """One SVD of W giving ``(N, W⁺, σ)``: a ``dim``-column null-space basis (columns whose
+    singular value is above the rank tolerance are zeroed), the pseudo-inverse and the
+    singular values (padded with zeros to length n)."""
+    r, n = W.shape
+    U, sv, Vt = jnp.linalg.svd(W, full_matrices=True)
     sv = jnp.concatenate([sv, jnp.zeros((max(n - sv.shape[0], 0),), W.dtype)])[:n]
     tol = rtol * jnp.maximum(sv[0], jnp.finfo(W.dtype).tiny)
+    keep = sv > tol
+    inv = jnp.where(keep, 1.0 / jnp.where(keep, sv, 1.0), 0.0)[: min(r, n)]
+    pinv = (Vt[: min(r, n)].T * inv) @ U[:, : min(r, n)].T
     cols = Vt[n - dim :].T  # the `dim` right singular vectors of the smallest singular values
-    is_null = sv[n - dim :] <= tol
-    return jnp.where(is_null[None, :], cols, 0.0)
+    N = jnp.where(keep[n - dim :][None, :], 0.0, cols)
+    return N, pinv, sv
 
 
-@_null_basis.defjvp
-def _null_basis_jvp(dim, rtol, primals, tangents):
+@_decompose.defjvp
+def _decompose_jvp(dim, rtol, primals, tangents):
     # Not the SVD's own derivative (undefined for the repeated zero singular values): any smooth
     # orthonormal basis of null(W) gives the same d* and C*, and dN = -W⁺ dW N keeps W N = 0 and
-    # NᵀN = I to first order. See `null_space`.
+    # NᵀN = I to first order. The pseudo-inverse has the classical derivative (Golub & Pereyra);
+    # the singular values are used for rank tests only and get no tangent.
     (W,), (dW,) = primals, tangents
-    N = _null_basis(W, dim, rtol)
-    return N, -jnp.linalg.pinv(W) @ (dW @ N)
+    N, Wp, sv = _decompose(W, dim, rtol)
+    dN = -Wp @ (dW @ N)
+    eye_r, eye_n = jnp.eye(W.shape[0], dtype=W.dtype), jnp.eye(W.shape[1], dtype=W.dtype)
+    dWp = -Wp @ dW @ Wp + Wp @ Wp.T @ dW.T @ (eye_r - W @ Wp) + (eye_n - Wp @ W) @ dW.T @ Wp.T @ Wp
+    return (N, Wp, sv), (dN, dWp, jnp.zeros_like(sv))
+
+
+def _null_dim(W, dim: int | None, rtol: float) -> int:
+    n = W.shape[1]
+    if dim is None:
+        if isinstance(W, jax.core.Tracer):
+            dim = n - min(6, n)
+        else:
+            sv = np.linalg.svd(np.asarray(W), compute_uv=False)
+            rank = int(np.sum(sv > rtol * max(sv[0], np.finfo(sv.dtype).tiny))) if sv.size else 0
+            dim = n - rank
+    dim = int(dim)
+    if not 0 <= dim <= n:
+        raise ValueError(f"dim: expected 0 <= dim <= n = {n}, got {dim}")
+    return dim
 
 
 def null_space(
@@ -127,19 +152,8 @@ def null_space(
     """
     W = _as_float(W)
     _check_shape("W", W, (6, None))
-    n = W.shape[1]
     rtol = _default_rtol(W) if rtol is None else float(rtol)
-    if dim is None:
-        if isinstance(W, jax.core.Tracer):
-            dim = n - min(6, n)
-        else:
-            sv = np.linalg.svd(np.asarray(W), compute_uv=False)
-            rank = int(np.sum(sv > rtol * max(sv[0], np.finfo(sv.dtype).tiny))) if sv.size else 0
-            dim = n - rank
-    dim = int(dim)
-    if not 0 <= dim <= n:
-        raise ValueError(f"dim: expected 0 <= dim <= n = {n}, got {dim}")
-    return _null_basis(W, dim, rtol)
+    return _decompose(W, _null_dim(W, dim, rtol), rtol)[0]
 
 
 def particular_solution(
@@ -156,9 +170,12 @@ def particular_solution(
     _check_shape("W", W, (6, None))
     _check_shape("F", F, (6,))
     rtol = _default_rtol(W) if rtol is None else float(rtol)
-    C_p = -jnp.linalg.pinv(W, rtol=rtol) @ F
-    res = jnp.linalg.norm(W @ C_p + F) / jnp.maximum(1.0, jnp.linalg.norm(F))
-    return C_p, res
+    return _particular(_decompose(W, 0, rtol)[1], W, F)
+
+
+def _particular(Wp, W, F):
+    C_p = -Wp @ F
+    return C_p, jnp.linalg.norm(W @ C_p + F) / jnp.maximum(1.0, jnp.linalg.norm(F))
 
 
 def _per_contact(name: str, value, k: int):

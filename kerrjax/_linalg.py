@@ -6,40 +6,53 @@ size, so that every scalar operation becomes one elementwise operation over the 
 batch, which XLA fuses. Larger matrices fall back to LAPACK.
 """
 
+import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 
 _UNROLL_MAX = 16
 
 
-def spd_solver(H):
-    """Factor the symmetric positive definite (n, n) matrix ``H``; return ``solve(rhs)``.
+def spd_solver(H, shift=0.0):
+    """Factor a batch of symmetric positive definite matrices ``H + shift I``; return
+    ``solve(rhs)``.
 
-    ``rhs`` has shape (n,) or (n, r). The caller adds any regularisation.
+    Batch-last layout: ``H`` is an (n, n, B) array or a nested list ``H[i][j]`` of (B,) arrays
+    (only ``i >= j`` is read); ``shift`` a scalar or (B,); ``rhs`` has shape (n, B) or (n, r, B).
     """
-    n = H.shape[-1]
+    n = len(H)
     if n > _UNROLL_MAX:
-        factor = jsl.cho_factor(H, lower=True)
-        return lambda rhs: jsl.cho_solve(factor, rhs)
-    # Unrolled Cholesky, H = L Lᵀ; L[i][j] are scalars (vectors under vmap).
+        Hm = jnp.stack([jnp.stack(list(row)) for row in H]) if isinstance(H, list) else H
+        Hm = Hm + shift * jnp.eye(n, dtype=Hm.dtype)[:, :, None]
+        factor = jsl.cho_factor(jnp.moveaxis(Hm, -1, 0), lower=True)
+
+        def solve_lapack(rhs):
+            r = jnp.moveaxis(rhs, -1, 0)
+            return jnp.moveaxis(jsl.cho_solve(factor, r), 0, -1)
+
+        return solve_lapack
+    # Unrolled Cholesky, H = L Lᵀ; L[i][j] are scalars (vectors under the batch axis).
+    # optimization_barrier materialises the inputs and the factor: without it XLA fuses the
+    # producer of H into every consumer of its entries and recomputes it dozens of times.
+    H = jax.lax.optimization_barrier(H)
     L = [[None] * n for _ in range(n)]
     inv_diag = [None] * n
     for j in range(n):
-        acc = H[j, j]
+        acc = H[j][j] + shift
         for k in range(j):
             acc = acc - L[j][k] * L[j][k]
-        d = jnp.sqrt(jnp.maximum(acc, jnp.finfo(H.dtype).tiny))
+        d = jnp.sqrt(jnp.maximum(acc, jnp.finfo(acc.dtype).tiny))
         L[j][j] = d
         inv_diag[j] = 1.0 / d
         for i in range(j + 1, n):
-            acc = H[i, j]
+            acc = H[i][j]
             for k in range(j):
                 acc = acc - L[i][k] * L[j][k]
             L[i][j] = acc * inv_diag[j]
+    L, inv_diag = jax.lax.optimization_barrier((L, inv_diag))
 
     def solve(rhs):
-        vec = rhs.ndim == 1
-        r = rhs[:, None] if vec else rhs
+        r = jax.lax.optimization_barrier(rhs)
         y = [None] * n
         for i in range(n):
             acc = r[i]
@@ -52,7 +65,6 @@ def spd_solver(H):
             for k in range(i + 1, n):
                 acc = acc - L[k][i] * x[k]
             x[i] = acc * inv_diag[i]
-        out = jnp.stack(x)
-        return out[:, 0] if vec else out
+        return jnp.stack(x)
 
     return solve

@@ -76,107 +76,147 @@ class _State(eqx.Module):
     dres: Array
 
 
-def _ipm(c, G, h, A, b, max_steps: int, tol: float):
-    """The interior-point loop on row-equilibrated data. Returns raw (x, y, z, code, stats).
+# Batch-last linear algebra: every array carries a trailing batch axis of size B, so that each
+# scalar operation of the small dense algebra is one contiguous vector operation over the batch.
+# XLA:CPU reduces over a non-minor axis slowly, so small contractions are unrolled into sums of
+# elementwise products (which XLA fuses); large ones use einsum.
+_UNROLL = 64
 
-    Internally uses the CVXOPT sign convention ``Gc x + s = hc`` with ``Gc = -G``, ``hc = -h``.
+
+def _mv(M, v):  # (r, c, B), (c, B) -> (r, B)
+    if M.shape[1] > _UNROLL or M.shape[1] == 0:
+        return jnp.einsum("rcb,cb->rb", M, v)
+    return functools.reduce(jnp.add, [M[:, j] * v[j] for j in range(M.shape[1])])
+
+
+def _mtv(M, v):  # (r, c, B), (r, B) -> (c, B)
+    if M.shape[0] > _UNROLL or M.shape[0] == 0:
+        return jnp.einsum("rcb,rb->cb", M, v)
+    return functools.reduce(jnp.add, [M[i] * v[i] for i in range(M.shape[0])])
+
+
+def _dot(u, v):  # (k, B), (k, B) -> (B,)
+    return jnp.sum(u * v, axis=0)
+
+
+def _norm(v):
+    return jnp.sqrt(jnp.sum(v * v, axis=0))
+
+
+def _gram(M, d):
+    """``Mᵀ diag(d) M`` for M (r, c, B), d (r, B), as a nested list ``H[i][j]`` of (B,) arrays."""
+    c = M.shape[1]
+    dM = d[:, None] * M
+    if M.shape[0] > _UNROLL or M.shape[0] == 0:
+        full = jnp.einsum("rib,rjb->ijb", M, dM)
+        return [[full[i, j] for j in range(c)] for i in range(c)]
+    full = functools.reduce(jnp.add, [M[k][:, None] * dM[k][None, :] for k in range(M.shape[0])])
+    # Materialise before slicing: XLA would otherwise recompute, for each slice, with the whole sum.
+    full = jax.lax.optimization_barrier(full)
+    return [[full[i, j] for j in range(c)] for i in range(c)]
+
+
+def _ipm(c, G, h, A, b, max_steps: int, tol: float) -> _State:
+    """The interior-point loop on row-equilibrated, batch-last data.
+
+    Shapes: c (n, B), G (m, n, B), h (m, B), A (p, n, B), b (p, B). Internally uses the CVXOPT
+    sign convention ``Gc x + s = hc`` with ``Gc = -G``, ``hc = -h``. Each iteration first
+    evaluates the current point from its residuals (which the Newton step needs anyway), then
+    steps; elements that have finished are frozen while the others iterate.
     """
-    n, m, p = c.shape[0], G.shape[0], A.shape[0]
+    n, m, p, B = c.shape[0], G.shape[0], A.shape[0], c.shape[-1]
     dt = c.dtype
     eps = jnp.finfo(dt).eps
-    tol_inf = tol * 100.0
+    feas_tol = 10.0 * tol
+    tol_inf = 100.0 * tol
     Gc, hc = -G, -h
-    nh, nb, nc = (1.0 + jnp.linalg.norm(v) for v in (hc, b, c))
-
-    def residuals(x, y, z, s, tau, kappa):
-        rx = A.T @ y + Gc.T @ z + c * tau
-        ry = -(A @ x) + b * tau
-        rz = -(Gc @ x) + hc * tau - s
-        rt = -(c @ x) - b @ y - hc @ z - kappa
-        return rx, ry, rz, rt
-
-    def evaluate(st: _State):
-        x, y, z, s, tau = st.x, st.y, st.z, st.s, st.tau
-        xh, yh, zh, sh = x / tau, y / tau, z / tau, s / tau
-        pres = jnp.maximum(
-            jnp.linalg.norm(Gc @ xh + sh - hc) / nh, jnp.linalg.norm(A @ xh - b) / nb
-        )
-        dres = jnp.linalg.norm(A.T @ yh + Gc.T @ zh + c) / nc
-        pcost = c @ xh
-        dcost = -(hc @ zh + b @ yh)
-        gap = jnp.abs(sh @ zh) / (1.0 + jnp.minimum(jnp.abs(pcost), jnp.abs(dcost)))
-        gap = jnp.minimum(gap, jnp.abs(pcost - dcost) / (1.0 + jnp.abs(pcost)))
-        optimal = (pres < tol) & (dres < tol) & (gap < tol)
-        hz = hc @ z + b @ y
-        pinf = (hz < 0) & (jnp.linalg.norm(A.T @ y + Gc.T @ z) / nc < -hz * tol_inf)
-        cx = c @ x
-        dinf = (cx < 0) & (
-            jnp.maximum(jnp.linalg.norm(Gc @ x + s) / nh, jnp.linalg.norm(A @ x) / nb)
-            < -cx * tol_inf
-        )
-        finite = jnp.isfinite(jnp.stack([pres, dres, gap, hz, cx, tau])).all()
-        code = jnp.where(optimal, _OK, jnp.where(pinf, _INFEAS, jnp.where(dinf, _UNBND, -1)))
-        code = jnp.where(finite, code, _NONF)
-        return code, gap, pres, dres
-
-    def direction(st: _State, solve_K, v_sol, den, rx, ry, rz, rt, sigma, xi_s, xi_k):
-        s, z, tau, kappa = st.s, st.z, st.tau, st.kappa
-        f = 1.0 - sigma
-        dxq, dyq, dzq = solve_K(-f * rx, -f * ry, -f * rz + xi_s / z)
-        q4 = -f * rt + xi_k / tau
-        dxv, dyv, dzv = v_sol
-        dtau = (q4 + c @ dxq + b @ dyq + hc @ dzq) / den
-        dx, dy, dz = dxq - dtau * dxv, dyq - dtau * dyv, dzq - dtau * dzv
-        ds = (xi_s - s * dz) / z
-        dkappa = (xi_k - kappa * dtau) / tau
-        return dx, dy, dz, ds, dtau, dkappa
-
-    def max_step(st: _State, ds, dz, dtau, dkappa):
-        v = jnp.concatenate([st.s, st.z, st.tau[None], st.kappa[None]])
-        dv = jnp.concatenate([ds, dz, dtau[None], dkappa[None]])
-        ratio = jnp.where(dv < 0, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
-        return jnp.minimum(1.0, jnp.min(ratio))
+    nh, nb, nc = (1.0 + _norm(v) for v in (hc, b, c))
 
     def body(st: _State) -> _State:
         x, y, z, s, tau, kappa = st.x, st.y, st.z, st.s, st.tau, st.kappa
+        # Residuals of the embedding (they also give the termination measures).
+        Aty, Gtz = _mtv(A, y), _mtv(Gc, z)
+        Ax, Gx = _mv(A, x), _mv(Gc, x)
+        cx, by, hz_ = _dot(c, x), _dot(b, y), _dot(hc, z)
+        rx = Aty + Gtz + c * tau
+        ry = -Ax + b * tau
+        rz = -Gx + hc * tau - s
+        rt = -cx - by - hz_ - kappa
+        sz = _dot(s, z)
+        # Termination tests at the current point.
+        pres = jnp.maximum(_norm(rz) / nh, _norm(ry) / nb) / tau
+        dres = _norm(rx) / nc / tau
+        pcost, dcost = cx / tau, -(hz_ + by) / tau
+        gap = jnp.minimum(
+            jnp.abs(sz) / tau**2 / (1.0 + jnp.minimum(jnp.abs(pcost), jnp.abs(dcost))),
+            jnp.abs(pcost - dcost) / (1.0 + jnp.abs(pcost)),
+        )
+        # Converged; or (degenerate problems, where the normal equations limit the attainable
+        # dual residual) the gap is far below tol, the primal residual within 10 tol and the
+        # dual residual within 1000 tol: more steps would not help.
+        optimal = ((pres < tol) & (dres < tol) & (gap < tol)) | (
+            (pres < feas_tol) & (dres < 100 * feas_tol) & (gap < 1e-2 * tol)
+        )
+        hzby = hz_ + by
+        pinf = (hzby < 0) & (_norm(Aty + Gtz) / nc < -hzby * tol_inf)
+        dinf = (cx < 0) & (jnp.maximum(_norm(Gx + s) / nh, _norm(Ax) / nb) < -cx * tol_inf)
+        finite = jnp.isfinite(pres) & jnp.isfinite(dres) & jnp.isfinite(gap) & jnp.isfinite(sz)
+        code = jnp.where(optimal, _OK, jnp.where(pinf, _INFEAS, jnp.where(dinf, _UNBND, -1)))
+        code = jnp.where(finite, code, _NONF)
+        code = jnp.where((code == -1) & (st.step >= max_steps), _MAXS, code)
+
+        # Newton system, reduced to normal equations H = Gcᵀ diag(z/s) Gc (+ tiny shift).
         Dinv = z / s
-        H = Gc.T @ (Dinv[:, None] * Gc)
-        H = H + (eps * 10.0 * (1.0 + jnp.max(jnp.abs(jnp.diag(H))))) * jnp.eye(n, dtype=dt)
-        H_solve = spd_solver(H)
+        H = _gram(Gc, Dinv)
+        shift = eps * 10.0 * (1.0 + functools.reduce(jnp.maximum, [H[i][i] for i in range(n)]))
+        H_solve = spd_solver(H, shift)
         if p:
-            HiAt = H_solve(A.T)
-            S = A @ HiAt
-            S = S + (eps * 10.0 * (1.0 + jnp.max(jnp.abs(jnp.diag(S))))) * jnp.eye(p, dtype=dt)
-            S_solve = spd_solver(S)
+            HiAt = H_solve(jnp.swapaxes(A, 0, 1))  # (n, p, B)
+            S = jnp.einsum("pnb,nqb->pqb", A, HiAt)  # (p, p, B)
+            S = [[S[i, j] for j in range(p)] for i in range(p)]
+            sshift = eps * 10.0 * (1.0 + functools.reduce(jnp.maximum, [S[i][i] for i in range(p)]))
+            S_solve = spd_solver(S, sshift)
 
         def solve_K(r1, r2, r3):
-            g = r1 - Gc.T @ (Dinv * r3)
+            g = r1 - _mtv(Gc, Dinv * r3)
             if p:
                 Hg = H_solve(g)
-                dy = S_solve(A @ Hg + r2)
-                dx = Hg - HiAt @ dy
+                dy = S_solve(_mv(A, Hg) + r2)
+                dx = Hg - _mv(HiAt, dy)
             else:
-                dy = jnp.zeros((0,), dt)
+                dy = jnp.zeros((0, B), dt)
                 dx = H_solve(g)
-            dz = Dinv * (r3 + Gc @ dx)
+            dz = Dinv * (r3 + _mv(Gc, dx))
             return dx, dy, dz
 
-        v_sol = solve_K(c, b, hc)
-        den = c @ v_sol[0] + b @ v_sol[1] + hc @ v_sol[2] + kappa / tau
-        rx, ry, rz, rt = residuals(x, y, z, s, tau, kappa)
-        mu = (s @ z + tau * kappa) / (m + 1)
-        # Predictor (affine scaling).
-        aff = direction(st, solve_K, v_sol, den, rx, ry, rz, rt, 0.0, -s * z, -tau * kappa)
-        a_aff = max_step(st, aff[3], aff[2], aff[4], aff[5])
-        sigma = (1.0 - a_aff) ** 3
-        # Corrector (centring + second order).
-        xi_s = -s * z + sigma * mu - aff[3] * aff[2]
-        xi_k = -tau * kappa + sigma * mu - aff[4] * aff[5]
-        dx, dy, dz, ds, dtau, dkappa = direction(
-            st, solve_K, v_sol, den, rx, ry, rz, rt, sigma, xi_s, xi_k
-        )
-        alpha = 0.99 * max_step(st, ds, dz, dtau, dkappa)
-        new = _State(
+        dxv, dyv, dzv = solve_K(c, b, hc)
+        den = _dot(c, dxv) + _dot(b, dyv) + _dot(hc, dzv) + kappa / tau
+        mu = (sz + tau * kappa) / (m + 1)
+
+        def direction(sigma, xi_s, xi_k):
+            f = 1.0 - sigma
+            dxq, dyq, dzq = solve_K(-f * rx, -f * ry, -f * rz + xi_s / z)
+            q4 = -f * rt + xi_k / tau
+            dtau = (q4 + _dot(c, dxq) + _dot(b, dyq) + _dot(hc, dzq)) / den
+            dx, dy, dz = dxq - dtau * dxv, dyq - dtau * dyv, dzq - dtau * dzv
+            ds = (xi_s - s * dz) / z
+            dkappa = (xi_k - kappa * dtau) / tau
+            return dx, dy, dz, ds, dtau, dkappa
+
+        def max_step(ds, dz, dtau, dkappa):
+            v = jnp.concatenate([s, z, tau[None], kappa[None]])
+            dv = jnp.concatenate([ds, dz, dtau[None], dkappa[None]])
+            ratio = jnp.where(dv < 0, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
+            return jnp.minimum(1.0, jnp.min(ratio, axis=0))
+
+        # Predictor (affine scaling), then corrector (centring + second-order term).
+        _, _, dz_a, ds_a, dtau_a, dkappa_a = direction(0.0, -s * z, -tau * kappa)
+        sigma = (1.0 - max_step(ds_a, dz_a, dtau_a, dkappa_a)) ** 3
+        xi_s = -s * z + sigma * mu - ds_a * dz_a
+        xi_k = -tau * kappa + sigma * mu - dtau_a * dkappa_a
+        dx, dy, dz, ds, dtau, dkappa = direction(sigma, xi_s, xi_k)
+        alpha = 0.99 * max_step(ds, dz, dtau, dkappa)
+        stepped = _State(
             x + alpha * dx,
             y + alpha * dy,
             z + alpha * dz,
@@ -184,76 +224,119 @@ def _ipm(c, G, h, A, b, max_steps: int, tol: float):
             tau + alpha * dtau,
             kappa + alpha * dkappa,
             st.step + 1,
-            st.code,
+            code,
             st.done,
-            st.gap,
-            st.pres,
-            st.dres,
+            gap,
+            pres,
+            dres,
         )
-        code, gap, pres, dres = evaluate(new)
-        code = jnp.where((code == -1) & (new.step >= max_steps), _MAXS, code)
-        return eqx.tree_at(
-            lambda t: (t.code, t.done, t.gap, t.pres, t.dres),
-            new,
-            (code, code != -1, gap, pres, dres),
-        )
+        # A point that passed a test (or an element already done) is kept, not stepped.
+        stop = st.done | (code != -1)
+        held = _State(x, y, z, s, tau, kappa, st.step, code, stop, gap, pres, dres)
+        held = jax.tree.map(lambda a, b: jnp.where(st.done, a, b), st, held)
+        return jax.tree.map(lambda a, b: jnp.where(stop, a, b), held, stepped)
 
-    one = jnp.ones((), dt)
+    ones = jnp.ones((B,), dt)
     st0 = _State(
-        jnp.zeros((n,), dt),
-        jnp.zeros((p,), dt),
-        jnp.ones((m,), dt),
-        jnp.ones((m,), dt),
-        one,
-        one,
-        jnp.zeros((), jnp.int32),
-        jnp.asarray(-1, jnp.int32),
-        jnp.asarray(False),
-        jnp.asarray(jnp.inf, dt),
-        jnp.asarray(jnp.inf, dt),
-        jnp.asarray(jnp.inf, dt),
+        jnp.zeros((n, B), dt),
+        jnp.zeros((p, B), dt),
+        jnp.ones((m, B), dt),
+        jnp.ones((m, B), dt),
+        ones,
+        ones,
+        jnp.zeros((B,), jnp.int32),
+        jnp.full((B,), -1, jnp.int32),
+        jnp.zeros((B,), bool),
+        jnp.full((B,), jnp.inf, dt),
+        jnp.full((B,), jnp.inf, dt),
+        jnp.full((B,), jnp.inf, dt),
     )
-    st = jax.lax.while_loop(lambda st: ~st.done, body, st0)
-    return st
+    return jax.lax.while_loop(lambda st: ~jnp.all(st.done), body, st0)
 
 
-def _solve_raw(c, G, h, A, b, max_steps, tol):
-    """Equilibrate rows, run the IPM, map back to the caller's problem. No derivatives."""
-    dt = c.dtype
-    n, m, p = c.shape[0], G.shape[0], A.shape[0]
-    finite = jnp.all(
-        jnp.stack([jnp.isfinite(v).all() for v in (c, G, h, A, b) if v.size] or [jnp.asarray(True)])
-    )
-    clean = [jnp.where(finite, v, 0.0) for v in (c, G, h, A, b)]
-    c0, G0, h0, A0, b0 = clean
-    gnorm = jnp.linalg.norm(G0, axis=1)
+def _solve_batch(c, G, h, A, b, max_steps, tol):
+    """Equilibrate rows, run the IPM, map back to the caller's problem (batch-last)."""
+    m = G.shape[0]
+    finite = jnp.ones(c.shape[-1:], bool)
+    for v in (c, G, h, A, b):
+        if v.size:
+            finite &= jnp.isfinite(v).reshape(-1, v.shape[-1]).all(0)
+    c0, G0, h0, A0, b0 = (jnp.where(finite, v, 0.0) for v in (c, G, h, A, b))
+    gnorm = jnp.sqrt(jnp.sum(G0 * G0, axis=1))  # (m, B)
     w = jnp.where(gnorm > 0, 1.0 / jnp.where(gnorm > 0, gnorm, 1.0), 1.0)
     st = _ipm(c0, G0 * w[:, None], h0 * w, A0, b0, max_steps, tol)
     code = jnp.where(finite, st.code, _NONF)
-    tau = st.tau
-    ok = code == _OK
+    ok = (code == _OK) | (code == _MAXS)
     unb = code == _UNBND
     inf = code == _INFEAS
 
     def unit(v):
-        nv = jnp.linalg.norm(v)
+        nv = _norm(v)
         return v / jnp.where(nv > 0, nv, 1.0)
 
-    safe_tau = jnp.where(tau > 0, tau, 1.0)
-    x_opt, z_opt, y_opt = st.x / safe_tau, w * st.z / safe_tau, -st.y / safe_tau
+    safe_tau = jnp.where(st.tau > 0, st.tau, 1.0)
     zy_cert = unit(jnp.concatenate([w * st.z, -st.y]))
-    x = jnp.where(ok | (code == _MAXS), x_opt, jnp.where(unb, unit(st.x), 0.0))
-    z = jnp.where(ok | (code == _MAXS), z_opt, jnp.where(inf, zy_cert[:m], 0.0))
-    y = jnp.where(ok | (code == _MAXS), y_opt, jnp.where(inf, zy_cert[m:], 0.0))
+    x = jnp.where(ok, st.x / safe_tau, jnp.where(unb, unit(st.x), 0.0))
+    z = jnp.where(ok, w * st.z / safe_tau, jnp.where(inf, zy_cert[:m], 0.0))
+    y = jnp.where(ok, -st.y / safe_tau, jnp.where(inf, zy_cert[m:], 0.0))
     x, z, y = (jnp.where(jnp.isfinite(v), v, 0.0) for v in (x, z, y))
-    del n, p, dt
     stats = dict(num_steps=st.step, gap=st.gap, primal_residual=st.pres, dual_residual=st.dres)
     return x, z, y, code, stats
 
 
+#: Target number of LP-data entries (G is m x n per LP) per chunk of a vmapped batch.
+_CHUNK_ENTRIES = 2**22
+
+
+def _chunk_size(batch: int, entries_per_lp: int) -> int:
+    return max(32, min(batch, _CHUNK_ENTRIES // max(entries_per_lp, 1)))
+
+
+@functools.cache
+def _raw_solver(max_steps: int, tol: float):
+    """The un-differentiated solve for one LP, with a batching rule into the batch-last kernel."""
+
+    @jax.custom_batching.custom_vmap
+    def solve(c, G, h, A, b):
+        out = _solve_batch(*(v[..., None] for v in (c, G, h, A, b)), max_steps, tol)
+        return jax.tree.map(lambda v: v[..., 0], out)
+
+    @solve.def_vmap
+    def solve_vmap(axis_size, in_batched, c, G, h, A, b):
+        # Move (or broadcast) the vmapped axis to the end: the kernel is batch-last. Large
+        # batches run in chunks (sequentially, by lax.map) so that each chunk's data stays in
+        # cache and each chunk iterates only until its own slowest element has converged.
+        args = [
+            jnp.moveaxis(v, 0, -1)
+            if batched
+            else jnp.broadcast_to(v[..., None], (*v.shape, axis_size))
+            for v, batched in zip((c, G, h, A, b), in_batched)
+        ]
+        chunk = _chunk_size(axis_size, G.shape[-2] * G.shape[-1] if G.ndim else 1)
+        if chunk >= axis_size:
+            out = _solve_batch(*args, max_steps, tol)
+        else:
+            k = -(-axis_size // chunk)
+            pad = k * chunk - axis_size
+            # Padding repeats the last element (a valid LP), then is dropped.
+            args = [jnp.concatenate([v, jnp.repeat(v[..., -1:], pad, -1)], -1) for v in args]
+            args = [jnp.moveaxis(v.reshape(*v.shape[:-1], k, chunk), -2, 0) for v in args]
+            out = jax.lax.map(lambda a: _solve_batch(*a, max_steps, tol), args)
+            out = jax.tree.map(
+                lambda v: jnp.moveaxis(v, 0, -2).reshape(*v.shape[1:-1], k * chunk)[
+                    ..., :axis_size
+                ],
+                out,
+            )
+        out = jax.tree.map(lambda v: jnp.moveaxis(v, -1, 0), out)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return solve
+
+
 @functools.partial(jax.custom_jvp, nondiff_argnums=(5, 6))
 def _solve(c, G, h, A, b, max_steps, tol):
-    return _solve_raw(c, G, h, A, b, max_steps, tol)
+    return _raw_solver(max_steps, tol)(c, G, h, A, b)
 
 
 @_solve.defjvp
