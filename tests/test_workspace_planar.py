@@ -377,3 +377,39 @@ def test_demo_writes_the_figures(tmp_path):
     rows = gallery(tmp_path, resolution=96)
     assert (tmp_path / "workspace_fig10_gallery.png").stat().st_size > 10_000
     assert len(rows) == 8 and len({r["grashof"].split(" (")[0] for r in rows}) >= 5
+
+
+def test_remaining_public_functions_under_transforms():
+    c, r, k, _ = hand("triple_rocker")
+    # Sampler: jit with static n gives the same draws as eager.
+    key = jax.random.PRNGKey(3)
+    eager = kj.planar_workspace_sample(key, 256, c, r, k)
+    jitted = jax.jit(kj.planar_workspace_sample, static_argnums=1)(key, 256, c, r, k)
+    for a, b in zip(eager, jitted, strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-12)
+    # Orientation range: vmap over hands (radii) equals a loop.
+    pts = np.array([[1.5, 0.1], [1.4, -0.3]])
+    radii = np.array([[1.2, 1.4], [1.3, 1.5]])
+    vm = jax.vmap(lambda rr: kj.planar_orientation_range(pts, c, rr, k))(radii)
+    for i, rr in enumerate(radii):
+        np.testing.assert_allclose(vm[i], kj.planar_orientation_range(pts, c, rr, k), atol=1e-14)
+    # Coupler curve and sextic under jit; sextic gradient against finite differences.
+    cc = jax.jit(kj.coupler_curve, static_argnums=(4, 5))(c, r, k, None, 64, 0)
+    np.testing.assert_allclose(cc[0], kj.coupler_curve(c, r, k, n=64)[0], atol=1e-12)
+    x0 = np.array([1.3, 0.9])
+    gs = jax.grad(lambda x: kj.coupler_sextic(x, c, r, k))(x0)
+    np.testing.assert_allclose(gs, _fd(lambda x: float(kj.coupler_sextic(x, c, r, k)), x0),
+                               rtol=1e-6)
+    # General (sampled-angle) margin: jit and gradient against finite differences.
+    fingers = [kj.disk_margin(c[0], r[0]), kj.disk_margin(c[1], r[1])]
+
+    def gm(p, kk):
+        return kj.general_planar_margin(p, fingers, kk, n_angles=90)
+
+    np.testing.assert_allclose(jax.jit(gm)(x0, k), gm(x0, k), atol=1e-14)
+    gg = jax.grad(gm, argnums=(0, 1))(x0, k)
+    np.testing.assert_allclose(gg[0], _fd(lambda x: float(gm(x, k)), x0), atol=1e-6)
+    np.testing.assert_allclose(gg[1], _fd(lambda kk: float(gm(x0, kk)), k), atol=1e-6)
+    # Grashof excess s + l - p - q is differentiable (the coupler 2.5 is neither s nor l).
+    ge = jax.grad(lambda L: kj.grashof(3.0, 1.2, L, 1.4).excess)(2.5)
+    assert float(ge) == -1.0

@@ -216,14 +216,15 @@ def analytic_boundary(
 
     Trimming: every point of S1, S2, S3 is the position of q in some pose with one or two contacts
     on their boundaries, so it is on the boundary of W iff the exact margin there is zero; a
-    sample is kept when ``|margin| <= tol`` (default 1e-9 times the hand's size). Pieces are
-    returned as (m, 2) numpy polylines with ``n`` samples per curve. Not jittable (data-dependent
-    output).
+    sample is kept when ``|margin| <= tol`` (default max(1e-9, 100 eps) times the hand's
+    size). Pieces are returned as (m, 2) numpy polylines with ``n`` samples per curve. Not
+    jittable (data-dependent output).
     """
     centers, radii, u = prepare_hand(centers, radii, contacts, q)
     d = np.linalg.norm(np.asarray(u), axis=1)
     scale = float(np.max(np.asarray(radii)) + np.max(d) + 1e-300)
-    tol = 1e-9 * scale if tol is None else tol
+    eps = float(jnp.finfo(radii.dtype).eps)
+    tol = max(1e-9, 100 * eps) * scale if tol is None else tol
     pieces: list[BoundaryPiece] = []
     t = np.linspace(0, 2 * np.pi, n, endpoint=False)
     circ = np.stack([np.cos(t), np.sin(t)], -1)
