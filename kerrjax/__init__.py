@@ -70,11 +70,16 @@ from ._workspace._fourbar import coupler_sextic as coupler_sextic
 from ._workspace._fourbar import grashof as grashof
 from ._workspace._fourbar import hand_grashof as hand_grashof
 from ._workspace._general import disk_margin as disk_margin
+from ._workspace._general import disk_sampler as disk_sampler
+from ._workspace._general import fk_sampler as fk_sampler
 from ._workspace._general import general_planar_margin as general_planar_margin
+from ._workspace._general import general_planar_sample as general_planar_sample
 from ._workspace._general import general_planar_workspace as general_planar_workspace
 from ._workspace._general import two_link_finger as two_link_finger
 from ._workspace._orientation import DexterousWorkspace as DexterousWorkspace
+from ._workspace._orientation import SpatialDexterousWorkspace as SpatialDexterousWorkspace
 from ._workspace._orientation import planar_dexterous_workspace as planar_dexterous_workspace
+from ._workspace._orientation import spatial_dexterous_workspace as spatial_dexterous_workspace
 from ._workspace._orientation import spatial_orientation_range as spatial_orientation_range
 from ._workspace._planar import planar_orientation_range as planar_orientation_range
 from ._workspace._planar import planar_workspace_area_smooth as planar_workspace_area_smooth

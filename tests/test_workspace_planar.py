@@ -413,3 +413,30 @@ def test_remaining_public_functions_under_transforms():
     # Grashof excess s + l - p - q is differentiable (the coupler 2.5 is neither s nor l).
     ge = jax.grad(lambda L: kj.grashof(3.0, 1.2, L, 1.4).excess)(2.5)
     assert float(ge) == -1.0
+
+
+def test_configuration_sampling_for_non_circular_fingertips():
+    c, r, k, _ = hand("double_rocker")
+    fingers = [kj.disk_margin(c[0], r[0]), kj.disk_margin(c[1], r[1])]
+    pts, phi, ok = jax.jit(kj.general_planar_sample, static_argnums=(1, 2, 3))(
+        jax.random.PRNGKey(0), 4096, kj.disk_sampler(c[0], r[0]), tuple(fingers), k)
+    pts, ok = np.asarray(pts), np.asarray(ok)
+    assert ok.mean() > 0.1
+    # Valid configurations are in the exact workspace; rejected ones violate finger 2 at phi.
+    assert np.all(np.asarray(kj.planar_workspace_margin(pts[ok], c, r, k)) >= -1e-12)
+    # Two 2R fingers: contact 1 from the finger's sampled kinematics, contact 2 checked by its
+    # margin; every valid q is inside the sampled-angle workspace (up to the angle sampling).
+    lim1, lim2 = np.array([-0.3, 1.8]), np.array([0.2, 2.2])
+    m1, fk1 = kj.two_link_finger(np.array([0.0, 0]), np.array([1.2, 0.9]), lim1, lim2)
+    m2, _ = kj.two_link_finger(np.array([2.5, 0]), np.array([1.2, 0.9]), np.array([1.3, 3.4]),
+                               np.array([-2.2, -0.2]))
+    kk = np.array([[0.0, 0], [0.8, 0]])
+    pts, phi, ok = kj.general_planar_sample(jax.random.PRNGKey(1), 4096,
+                                            kj.fk_sampler(fk1, lim1, lim2), [m1, m2], kk)
+    pts, phi, ok = np.asarray(pts), np.asarray(phi), np.asarray(ok)
+    assert ok.sum() > 50
+    u = kk - kk.mean(0)
+    for i, mi in enumerate((m1, m2)):
+        ci = pts[ok] + np.stack([np.cos(phi[ok]) * u[i, 0] - np.sin(phi[ok]) * u[i, 1],
+                                 np.sin(phi[ok]) * u[i, 0] + np.cos(phi[ok]) * u[i, 1]], -1)
+        assert np.asarray(jax.vmap(mi)(jnp.asarray(ci))).min() > -1e-9

@@ -247,3 +247,20 @@ def test_orientation_workspace():
         ranges.append(t[hi] - t[lo])
     _, rng_p, _ = kj.spatial_orientation_range(p[None], O, R, C)
     np.testing.assert_allclose(float(rng_p[0]), min(ranges), atol=2 * np.pi / 90)
+
+
+def test_spatial_dexterous_workspace():
+    # chunk=16 and the default rotation sets share compilations with test_orientation_workspace.
+    D0 = kj.spatial_dexterous_workspace(O, R, C, required=0.0, resolution=12, chunk=16)
+    assert D0.result == kj.WORKSPACE_RESULTS.successful
+    np.testing.assert_allclose(D0.dexterous_volume, D0.volume)
+    D = kj.spatial_dexterous_workspace(O, R, C, required=np.radians(30), resolution=12,
+                                       chunk=16)
+    assert 0 < D.dexterous_volume < D.volume
+    assert np.all(D.min_range[~D.member] == 0) and np.all(D.fraction <= 1)
+    # The grids agree with the pointwise function.
+    i = np.argwhere(D.member)[len(np.argwhere(D.member)) // 2]
+    p = np.array([D.x[i[0]], D.y[i[1]], D.z[i[2]]])
+    f, rr, _ = kj.spatial_orientation_range(p[None], O, R, C)
+    np.testing.assert_allclose([float(f[0]), float(rr[0])],
+                               [D.fraction[tuple(i)], D.min_range[tuple(i)]], atol=1e-12)

@@ -27,6 +27,7 @@ __all__ = [
     "two_link_finger",
     "general_planar_margin",
     "general_planar_workspace",
+    "general_planar_sample",
 ]
 
 
@@ -177,3 +178,64 @@ def general_planar_workspace(
     result = (RESULTS.empty if not polys else
               RESULTS.successful if closed else RESULTS.open_boundary)
     return PlanarWorkspace(area, perim, polys, x, y, field, None, None, None, result)
+
+
+def general_planar_sample(
+    key,
+    n: int,
+    sample_first: Callable,
+    finger_margins: Sequence[Callable],
+    contacts: Float[ArrayLike, "m 2"],
+    q: Float[ArrayLike, "2"] | None = None,
+) -> tuple[Float[Array, "n 2"], Float[Array, " n"], Float[Array, " n"]]:
+    """Sample hand configurations for arbitrary fingertip workspaces and map them to q.
+
+    Contact 1 is drawn by ``sample_first(key, n) -> (n, 2)`` (points of V_1, e.g. the forward
+    kinematics of uniformly drawn joint angles, or uniform in a disk), the object angle uniformly;
+    a configuration is valid when every other contact is inside its workspace
+    (``finger_margins[i](c_i) >= 0`` for i >= 1; ``finger_margins[0]`` is not used).
+
+    Returns ``(points, angles, valid)``: (n, 2) palm positions of q, (n,) object angles [rad] and
+    the (n,) validity mask. Jittable with static ``n`` and static callables.
+    """
+    m = len(finger_margins)
+    contacts = check_shape("contacts", contacts, (m, 2))
+    if q is None:
+        q = jnp.mean(contacts, 0)
+    q = check_shape("q", q, (2,))
+    u = contacts - q
+    k1, k2 = jax.random.split(key)
+    c1 = sample_first(k1, n)
+    phi = jax.random.uniform(k2, (n,), c1.dtype, 0.0, 2 * jnp.pi)
+    rots = jax.vmap(_rot)(phi)
+    pts = c1 - jnp.einsum("nab,b->na", rots, u[0])
+    valid = jnp.ones(n, bool)
+    for i in range(1, m):
+        ci = pts + jnp.einsum("nab,b->na", rots, u[i])
+        valid = valid & (jax.vmap(finger_margins[i])(ci) >= 0)
+    return pts, phi, valid
+
+
+def disk_sampler(center: Float[ArrayLike, "2"], radius: float) -> Callable:
+    """``(key, n) -> (n, 2)`` points uniform in a disk (for :func:`general_planar_sample`)."""
+
+    def sample(key, n):
+        k1, k2 = jax.random.split(key)
+        rad = radius * jnp.sqrt(jax.random.uniform(k1, (n,)))
+        ang = 2 * jnp.pi * jax.random.uniform(k2, (n,))
+        return jnp.asarray(center) + rad[:, None] * jnp.stack([jnp.cos(ang), jnp.sin(ang)], -1)
+
+    return sample
+
+
+def fk_sampler(fk: Callable, limits1, limits2) -> Callable:
+    """``(key, n) -> (n, 2)`` fingertip points from uniformly drawn joint angles within the
+    limits (the reachable set by sampling the forward kinematics)."""
+    lo = jnp.array([limits1[0], limits2[0]])
+    hi = jnp.array([limits1[1], limits2[1]])
+
+    def sample(key, n):
+        th = lo + (hi - lo) * jax.random.uniform(key, (n, 2))
+        return jax.vmap(fk)(th)
+
+    return sample

@@ -28,6 +28,8 @@ __all__ = [
     "DexterousWorkspace",
     "planar_dexterous_workspace",
     "spatial_orientation_range",
+    "SpatialDexterousWorkspace",
+    "spatial_dexterous_workspace",
 ]
 
 
@@ -156,3 +158,74 @@ def spatial_orientation_range(
     frac, rng, m = fn(flat, centers, radii, u)
     shp = points.shape[:-1]
     return frac.reshape(shp), rng.reshape(shp), m.reshape(shp)
+
+
+class SpatialDexterousWorkspace(eqx.Module):
+    """Orientation maps of a spatial hand on the grid of its workspace.
+
+    Fields: x, y, z grid axes [length]; member (nx, ny, nz) bool (in W); fraction and
+    min_range grids (feasible SO(3) fraction, smallest range about any axis [rad], 0 outside
+    W); volume: voxel volume of W [length^3]; dexterous_volume: voxel volume of
+    ``min_range >= required`` [length^3]; required [rad]; result.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    member: np.ndarray
+    fraction: np.ndarray
+    min_range: np.ndarray
+    volume: float
+    dexterous_volume: float
+    required: float
+    result: RESULTS
+
+
+def spatial_dexterous_workspace(
+    centers: Float[ArrayLike, "3 3"],
+    radii: Float[ArrayLike, "3"],
+    contacts: Float[ArrayLike, "3 3"],
+    q: Float[ArrayLike, "3"] | None = None,
+    *,
+    required: float = 0.0,
+    resolution: int = 24,
+    n_rotations: int = 4096,
+    n_axes: int = 48,
+    n_angles: int = 90,
+    chunk: int = 2048,
+) -> SpatialDexterousWorkspace:
+    """The dexterous workspace of a spatial hand: grid points of W (``spatial_workspace`` at
+    ``resolution``) where the smallest range of rotation about any axis is at least
+    ``required`` [rad], with the feasible SO(3) fraction and range maps (see
+    :func:`spatial_orientation_range`). Volumes are voxel counts times the cell volume (the
+    range is piecewise constant, so no iso-surface is fitted). Points are processed in chunks of
+    ``chunk``."""
+    from ._spatial import spatial_workspace
+
+    W = spatial_workspace(centers, radii, contacts, q, resolution=resolution)
+    shape = W.member.shape
+    frac = np.zeros(shape)
+    rng = np.zeros(shape)
+    if W.result == RESULTS.empty:
+        return SpatialDexterousWorkspace(W.x, W.y, W.z, W.member, frac, rng, 0.0, 0.0,
+                                         float(required), RESULTS.empty)
+    centers_, radii_, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
+    fn = _orient_fn(n_rotations, n_axes, n_angles, _Opts())
+    idx = np.flatnonzero(W.member.ravel())
+    ii, jj, kk = np.unravel_index(idx, shape)
+    pts = np.stack([W.x[ii], W.y[jj], W.z[kk]], -1)
+    f_out = np.empty(len(idx))
+    r_out = np.empty(len(idx))
+    for s in range(0, len(idx), chunk):
+        blk = pts[s : s + chunk]
+        pad = np.concatenate([blk, np.repeat(blk[:1], chunk - len(blk), 0)])
+        f, r, _ = fn(jnp.asarray(pad, radii_.dtype), centers_, radii_, u)
+        f_out[s : s + len(blk)] = np.asarray(f)[: len(blk)]
+        r_out[s : s + len(blk)] = np.asarray(r)[: len(blk)]
+    frac.ravel()[idx] = f_out
+    rng.ravel()[idx] = r_out
+    h = W.x[1] - W.x[0]
+    vol = float(W.member.sum() * h**3)
+    dex = float(np.sum(W.member & (rng >= required)) * h**3)
+    return SpatialDexterousWorkspace(W.x, W.y, W.z, W.member, frac, rng, vol, dex,
+                                     float(required), RESULTS.successful)
