@@ -130,7 +130,7 @@ def orientation_map(outdir: pathlib.Path) -> dict:
                 spatial_max_min_range_deg=float(np.degrees(np.max(mrng))))
 
 
-def spatial_picture(outdir: pathlib.Path, resolution: int = 36) -> dict:
+def spatial_picture(outdir: pathlib.Path, resolution: int = 32) -> dict:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -170,9 +170,57 @@ def spatial_picture(outdir: pathlib.Path, resolution: int = 36) -> dict:
                 faces_per_surface={f"S{i + 1}": int(n) for i, n in enumerate(counts)})
 
 
+def non_circular(outdir: pathlib.Path) -> dict:
+    """A hand of two planar 2R fingers with joint limits (item 7), and the circular check."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import jax
+    import jax.numpy as jnp
+    import matplotlib.pyplot as plt
+
+    from ._extract import planar_workspace
+    from ._general import disk_margin, general_planar_workspace, two_link_finger
+
+    lim = [(np.array([-0.3, 1.8]), np.array([0.2, 2.2])),
+           (np.array([1.3, 3.4]), np.array([-2.2, -0.2]))]
+    bases = [np.array([0.0, 0.0]), np.array([2.5, 0.0])]
+    fingers = [two_link_finger(b, np.array([1.2, 0.9]), *lm) for b, lm in zip(bases, lim,
+                                                                              strict=True)]
+    contacts = np.array([[0.0, 0.0], [0.8, 0.0]])
+    box = (np.array([-1.0, -1.0]), np.array([3.5, 3.0]))
+    H = general_planar_workspace([f[0] for f in fingers], contacts, box=box, resolution=120,
+                                 n_angles=240)
+    # The circular case through the general route against the exact section-1 answer.
+    title, c, r, k, _ = GALLERY[2]
+    c, r, k = np.array(c), np.array(r), np.array(k)
+    exact = planar_workspace(c, r, k, resolution=256).area
+    gen = general_planar_workspace([disk_margin(c[0], r[0]), disk_margin(c[1], r[1])], k,
+                                   box=(np.array([-2.5, -3.0]), np.array([5.5, 3.0])),
+                                   resolution=120, n_angles=240).area
+    fig, ax = plt.subplots(figsize=(6.5, 5.5))
+    rng = np.random.default_rng(0)
+    for (_m, fk), (l1, l2), col in zip(fingers, lim, ("tab:blue", "tab:green"), strict=True):
+        th = np.stack([rng.uniform(*l1, 4000), rng.uniform(min(l2), max(l2), 4000)], -1)
+        pts = np.asarray(jax.vmap(fk)(jnp.asarray(th)))
+        ax.plot(pts[:, 0], pts[:, 1], ".", ms=1, c=col, alpha=0.3)
+    for b in H.boundary:
+        bb = np.concatenate([b, b[:1]])
+        ax.fill(bb[:, 0], bb[:, 1], color="0.6", alpha=0.6)
+        ax.plot(bb[:, 0], bb[:, 1], "k-", lw=1)
+    ax.set_aspect("equal")
+    ax.set_title(f"two 2R fingers with joint limits (dots: sampled fingertip reach)\n"
+                 f"total workspace of q (grey), area {H.area:.4f}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(outdir / "workspace_two_link_hand.png", dpi=110)
+    plt.close(fig)
+    return dict(area=H.area, circular_general=gen, circular_exact=exact)
+
+
 def demo(outdir: pathlib.Path) -> None:
     """Print the workspace results and write the section-3 figures into ``outdir``:
-    ``workspace_fig10_gallery.png``, ``workspace_orientation.png``, ``workspace_spatial.png``."""
+    ``workspace_fig10_gallery.png``, ``workspace_orientation.png``, ``workspace_spatial.png``
+    and ``workspace_two_link_hand.png``."""
     outdir = pathlib.Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -186,6 +234,10 @@ def demo(outdir: pathlib.Path) -> None:
           + ", ".join(f">= {k} rad: {v:.4f}" for k, v in o["dexterous_areas"].items()))
     print(f"spatial slice: max feasible SO(3) fraction {o['spatial_max_fraction']:.4f}, "
           f"max min-range {o['spatial_max_min_range_deg']:.1f} deg")
+    nc = non_circular(outdir)
+    print(f"two 2R fingers with joint limits: workspace area {nc['area']:.4f}; circular hand via "
+          f"the general (sampled-angle) route {nc['circular_general']:.4f} vs exact "
+          f"{nc['circular_exact']:.4f}")
     s = spatial_picture(outdir)
     print(f"spatial workspace ({s['resolution']}^3 grid): volume {s['volume']:.4f} in "
           f"{s['seconds']:.1f} s; boundary triangles per surface {s['faces_per_surface']}")
