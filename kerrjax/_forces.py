@@ -1,10 +1,12 @@
 """Optimal internal grasp forces: the max–min margin LP of eqs. 12–15, and a smoothed margin."""
 
+import functools
 from typing import Literal
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ._grasp import _as_float, _check_shape, _decompose, _default_rtol, _null_dim, _particular
 from ._jaxopt import custom_root
@@ -131,6 +133,19 @@ def internal_forces(
     if distance not in ("paper", "euclidean"):
         raise ValueError(f"distance: expected 'paper' or 'euclidean', got {distance!r}")
     W, F, A, P = _check_inputs(W, F, A, P)
+    if N is not None:
+        N = jnp.asarray(N, W.dtype)
+        _check_shape("N", N, (W.shape[1], None))
+        null_dim = N.shape[1]
+    elif null_dim is None and not isinstance(W, jax.core.Tracer) and not np.isfinite(W).all():
+        null_dim = W.shape[1] - min(6, W.shape[1])
+    null_dim = _null_dim(W, null_dim, _default_rtol(W))
+    tol = _default_tol(W.dtype) if tol is None else float(tol)
+    return _internal_forces(W, F, A, P, N, distance, null_dim, int(max_steps), tol, bool(throw))
+
+
+@functools.partial(jax.jit, static_argnums=(5, 6, 7, 8, 9))
+def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, throw):
     dt = W.dtype
     finite = jnp.all(
         jnp.stack(
@@ -142,12 +157,10 @@ def internal_forces(
     # A zeroed W is rank 0; keep the shapes sane for the (discarded) computation.
     W = jnp.where(finite, W, jnp.eye(6, W.shape[1], dtype=dt))
     if N is not None:
-        N = jnp.asarray(N, dt)
-        _check_shape("N", N, (W.shape[1], None))
         N = jnp.where(jnp.isfinite(N).all(), N, 0.0)
     N, C_p, balance, AN, b, scale, sv = _polygon(W, F, A, P, null_dim, distance, N)
     m = N.shape[1]
-    tol_ = _default_tol(dt) if tol is None else float(tol)
+    tol_ = tol
     # Eq. 14: variables λ_d = (λ, d); min -d  s.t.  [scale·AN | -1] λ_d >= scale·b.
     G = jnp.concatenate([scale[:, None] * AN, -jnp.ones((AN.shape[0], 1), dt)], axis=1)
     c = jnp.zeros((m + 1,), dt).at[m].set(-1.0)

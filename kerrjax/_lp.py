@@ -375,6 +375,11 @@ def _solve_jvp(max_steps, tol, primals, tangents):
     return (x, z, y, code, stats), (dx, dz, dy, dcode, zero_stats)
 
 
+# Jitted so that eager (notebook) calls reuse one compilation per shape instead of re-tracing
+# the while loop each time; under an outer jit/vmap/grad it simply inlines.
+_solve_jit = jax.jit(_solve, static_argnums=(5, 6))
+
+
 def _check(name, x, shape):
     if x.ndim != len(shape) or any(s is not None and s != t for s, t in zip(shape, x.shape)):
         want = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
@@ -438,7 +443,7 @@ def solve_lp(
     _check("A", A, (None, n))
     _check("b", b, (A.shape[0],))
     tol = _default_tol(dt) if tol is None else float(tol)
-    x, z, y, code, stats = _solve(c, G, h, A, b, int(max_steps), tol)
+    x, z, y, code, stats = _solve_jit(c, G, h, A, b, int(max_steps), tol)
     value = jnp.where(
         code == _OK,
         c @ x,

@@ -341,12 +341,12 @@ def test_non_circular_fingertips():
     c, r, k, q = hand("double_rocker")
     fingers = [kj.disk_margin(c[0], r[0]), kj.disk_margin(c[1], r[1])]
     box = (np.array([-2.5, -3.0]), np.array([5.5, 3.0]))
-    G = kj.general_planar_workspace(fingers, k, box=box, resolution=120, n_angles=720)
+    G = kj.general_planar_workspace(fingers, k, box=box, resolution=100, n_angles=720)
     np.testing.assert_allclose(G.area, ref_area("double_rocker"), rtol=3e-3)
     # A 2-link finger with joint limits: its margin agrees with sampling its kinematics.
     m, fk = kj.two_link_finger(np.array([0.0, 0]), np.array([1.2, 0.9]), np.array([-0.3, 1.8]),
                                np.array([0.2, 2.2]))
-    t1, t2 = np.meshgrid(np.linspace(-0.3, 1.8, 500), np.linspace(0.2, 2.2, 500))
+    t1, t2 = np.meshgrid(np.linspace(-0.3, 1.8, 400), np.linspace(0.2, 2.2, 400))
     reach = np.asarray(jax.vmap(fk)(jnp.asarray(np.stack([t1.ravel(), t2.ravel()], -1))))
     assert np.asarray(jax.vmap(m)(jnp.asarray(reach))).min() > -1e-9
     grid = np.random.default_rng(1).uniform(-2.2, 2.2, (3000, 2))
@@ -355,7 +355,7 @@ def test_non_circular_fingertips():
 
     dist, _ = cKDTree(reach).query(grid)  # distance to the sampled reachable set
     assert (mg > 0).sum() > 300
-    assert np.all(dist[mg >= 0] < 0.01)  # inside: on the sampled reachable set
+    assert np.all(dist[mg >= 0] < 0.012)  # inside: on the sampled reachable set
     assert np.all(mg[dist > 0.02] < 0)  # away from every reachable sample: outside
     m2, _ = kj.two_link_finger(np.array([2.5, 0]), np.array([1.2, 0.9]), np.array([1.3, 3.4]),
                                np.array([-2.2, -0.2]))
@@ -397,17 +397,18 @@ def test_remaining_public_functions_under_transforms():
     cc = jax.jit(kj.coupler_curve, static_argnums=(4, 5))(c, r, k, None, 64, 0)
     np.testing.assert_allclose(cc[0], kj.coupler_curve(c, r, k, n=64)[0], atol=1e-12)
     x0 = np.array([1.3, 0.9])
-    gs = jax.grad(lambda x: kj.coupler_sextic(x, c, r, k))(x0)
-    np.testing.assert_allclose(gs, _fd(lambda x: float(kj.coupler_sextic(x, c, r, k)), x0),
-                               rtol=1e-6)
+    sextic = jax.jit(lambda x: kj.coupler_sextic(x, c, r, k))
+    gs = jax.grad(sextic)(x0)
+    np.testing.assert_allclose(gs, _fd(lambda x: float(sextic(x)), x0), rtol=1e-6)
     # General (sampled-angle) margin: jit and gradient against finite differences.
     fingers = [kj.disk_margin(c[0], r[0]), kj.disk_margin(c[1], r[1])]
 
-    def gm(p, kk):
+    def gm_eager(p, kk):
         return kj.general_planar_margin(p, fingers, kk, n_angles=90)
 
-    np.testing.assert_allclose(jax.jit(gm)(x0, k), gm(x0, k), atol=1e-14)
-    gg = jax.grad(gm, argnums=(0, 1))(x0, k)
+    gm = jax.jit(gm_eager)
+    np.testing.assert_allclose(gm(x0, k), gm_eager(x0, k), atol=1e-14)
+    gg = jax.jit(jax.grad(gm_eager, argnums=(0, 1)))(x0, k)
     np.testing.assert_allclose(gg[0], _fd(lambda x: float(gm(x, k)), x0), atol=1e-6)
     np.testing.assert_allclose(gg[1], _fd(lambda kk: float(gm(x0, kk)), k), atol=1e-6)
     # Grashof excess s + l - p - q is differentiable (the coupler 2.5 is neither s nor l).

@@ -1,0 +1,266 @@
+"""Section 1, eqs. 12–15: optimal internal forces against HiGHS, codes, invariances, gradients."""
+
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from grasp_refs import COMPONENTS, margin_lp_highs, random_frame
+
+import kerrjax as kj
+
+R = kj.RESULTS
+
+# (models, joints per finger or 0 for friction rows only, null_dim for jit)
+CONFIGS = [
+    (("soft", "soft"), 2, 2),
+    (("point", "point"), 2, 1),  # rank-deficient W (rank 5)
+    (("soft", "point", "frictionless"), 3, 2),
+    (("point", "soft", "soft", "frictionless"), 3, 6),
+    (("soft", "soft", "soft"), 0, 6),  # friction rows only: often unbounded
+]
+PER_CONFIG = 45  # 225 grasps in all
+
+
+def random_grasp(rng, models, joints):
+    k = len(models)
+    p = rng.normal(size=(k, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    frames = np.stack([random_frame(rng, -p[i] + 0.3 * rng.normal(size=3)) for i in range(k)])
+    W = kj.grasp_matrix(p, frames, models)
+    mu = rng.uniform(0.2, 0.9, k)
+    mu_t = rng.uniform(0.05, 0.3, k)
+    rows = [kj.friction_constraints(models, mu, mu_t)]
+    if joints:
+        o = p[:, None, :] * rng.uniform(1.5, 3.0, (k, joints, 1)) + 0.4 * rng.normal(size=(k, joints, 3))
+        a = rng.normal(size=(k, joints, 3))
+        a /= np.linalg.norm(a, axis=-1, keepdims=True)
+        J = kj.hand_jacobian(p, frames, models, o, a)
+        tau = rng.uniform(1.0, 8.0, k * joints)
+        rows.append(kj.torque_constraints(J, -tau, tau))
+    A, P = kj.stack_constraints(*rows)
+    n = sum(COMPONENTS[m] for m in models)
+    F = -np.asarray(W) @ (rng.normal(size=n) * rng.uniform(0.2, 2.0))  # in the range of W
+    return np.asarray(W), F, np.asarray(A), np.asarray(P)
+
+
+@pytest.fixture(scope="module")
+def batches():
+    rng = np.random.default_rng(2024)
+    out = []
+    for models, joints, null_dim in CONFIGS:
+        inst = [random_grasp(rng, models, joints) for _ in range(PER_CONFIG)]
+        W, F, A, P = (np.stack(v) for v in zip(*inst))
+        solve = jax.jit(jax.vmap(lambda W, F, A, P, nd=null_dim: kj.internal_forces(W, F, A, P, null_dim=nd)))
+        out.append((models, (W, F, A, P), solve(W, F, A, P)))
+    return out
+
+
+def test_internal_forces_match_highs_on_random_grasps(batches):
+    seen = set()
+    for models, (W, F, A, P), sol in batches:
+        codes = np.asarray(sol.result._value)
+        for i in range(len(W)):
+            d_ref, _, _, _, status = margin_lp_highs(W[i], F[i], A[i], P[i])
+            d = float(sol.d[i])
+            if status == "unbounded":
+                assert codes[i] == R.unbounded._value and d == np.inf
+                seen.add("unbounded")
+                continue
+            assert abs(d - d_ref) <= 1e-8 * max(1.0, abs(d_ref)), (models, i, d, d_ref)
+            expect = R.successful if d_ref >= 0 else R.impossible
+            assert codes[i] == expect._value or abs(d_ref) < 1e-9
+            seen.add("negative" if d_ref < 0 else "positive")
+            C = np.asarray(sol.C[i])
+            np.testing.assert_allclose(W[i] @ C, -F[i], atol=1e-9 * (1 + np.abs(F[i]).max()))
+            assert np.all(A[i] @ C - P[i] >= d - 1e-8 * max(1.0, abs(d)))  # every margin >= d*
+        for leaf in (sol.d, sol.lam, sol.C, sol.margins):
+            assert not np.any(np.isnan(np.asarray(leaf)))
+    assert seen == {"unbounded", "negative", "positive"}
+    assert "point" in batches[1][0]  # the rank-deficient configuration was exercised
+
+
+def test_basis_invariance_of_d_and_C(batches):
+    _, (W, F, A, P), sol = batches[3]
+    rng = np.random.default_rng(1)
+    for i in range(5):
+        N = np.asarray(sol.N[i])
+        Q, _ = np.linalg.qr(rng.normal(size=(N.shape[1], N.shape[1])))
+        other = kj.internal_forces(W[i], F[i], A[i], P[i], N=N @ Q)
+        np.testing.assert_allclose(other.d, sol.d[i], rtol=1e-9, atol=1e-10)
+        np.testing.assert_allclose(other.C, sol.C[i], rtol=1e-6, atol=1e-6)
+
+
+def test_paper_example_end_to_end():
+    ex = kj.paper_example()
+    sol = kj.internal_forces(ex.W, ex.F, ex.A, ex.P, N=ex.N)
+    d_ref, _, _, _, _ = margin_lp_highs(ex.W, ex.F, ex.A, ex.P)
+    assert sol.result == R.successful
+    np.testing.assert_allclose(sol.d, d_ref, rtol=1e-9)
+    np.testing.assert_allclose(sol.d, 0.3, rtol=1e-9)  # by hand: see README, section 1
+    np.testing.assert_allclose(sol.C_p, [-0.5, 0, -0.5, 0, 0, -0.5, 0.5, 0], atol=1e-12)
+    # Binding rows: c1x >= -mu c1n (friction) and tau21 <= tau_max.
+    binding = {ex.labels[i] for i in np.flatnonzero(np.asarray(sol.margins) < 0.3 + 1e-7)}
+    assert binding == {"c1x >= -mu c1n (7)", "tau21 <= tau_max (9)"}
+    # By hand from the two binding rows (README): with s = λ1/√2, c1x + μ c1n = -0.625 + s/4
+    # and τ_max - τ21 = 4 - s are equal at s = 3.7, so λ1 = 3.7√2 and d* = 0.3.
+    np.testing.assert_allclose(sol.lam[0], 3.7 * np.sqrt(2.0), rtol=1e-9)
+    euc = kj.internal_forces(ex.W, ex.F, ex.A, ex.P, N=ex.N, distance="euclidean")
+    d_euc, _, _, _, _ = margin_lp_highs(ex.W, ex.F, ex.A, ex.P, distance="euclidean")
+    np.testing.assert_allclose(euc.d, d_euc, rtol=1e-9)
+    # Chebyshev centre: the ball of radius d* around λ* lies in the polygon.
+    AN, b = np.asarray(ex.A @ ex.N), np.asarray(ex.P - ex.A @ sol.C_p)
+    nrm = np.linalg.norm(AN, axis=1)
+    assert np.all(AN @ np.asarray(euc.lam) - nrm * float(euc.d) >= b - 1e-9)
+
+
+def test_result_codes_and_no_nan():
+    ex = kj.paper_example()
+    # Friction rows only: squeezing raises every margin without limit.
+    Af, Pf = kj.friction_constraints(ex.model, ex.mu, ex.mu_t)
+    sol = kj.internal_forces(ex.W, ex.F, Af, Pf)
+    assert sol.result == R.unbounded and sol.d == np.inf
+    assert np.isfinite(np.asarray(sol.lam)).all()
+    # Impossible grasp: torque limits too small to hold the object.
+    Jrows = kj.torque_constraints(ex.J, -0.1, 0.1)
+    A, P = kj.stack_constraints((Af, Pf), Jrows)
+    sol = kj.internal_forces(ex.W, ex.F, A, P)
+    assert sol.result == R.impossible and float(sol.d) < 0
+    assert not sol.feasible
+    # Unbalanced: one frictionless contact cannot resist a sideways force.
+    W1 = kj.grasp_matrix(np.zeros((1, 3)), np.eye(3)[None], "frictionless")
+    A1, P1 = kj.friction_constraints("frictionless", 0.5, num_contacts=1)
+    sol = kj.internal_forces(W1, jnp.array([1.0, 0, 0, 0, 0, 0]), A1, P1)
+    assert sol.result == R.unbalanced
+    # Nonfinite input.
+    for bad in (ex.P.at[3].set(jnp.nan), ex.P.at[0].set(jnp.inf)):
+        sol = kj.internal_forces(ex.W, ex.F, ex.A, bad)
+        assert sol.result == R.nonfinite
+        for leaf in jax.tree.leaves(sol):
+            assert not np.any(np.isnan(np.asarray(leaf)))
+    sol = jax.jit(kj.internal_forces)(ex.W.at[0, 0].set(jnp.nan), ex.F, ex.A, ex.P)
+    assert sol.result == R.nonfinite
+    # Rank deficiency under jit: the default static width is too small for two point contacts.
+    rng = np.random.default_rng(3)
+    W, F, A, P = random_grasp(rng, ("point", "point"), 2)
+    sol = jax.jit(kj.internal_forces)(W, F, A, P)
+    assert sol.result == R.rank_deficient
+    ok = jax.jit(lambda *a: kj.internal_forces(*a, null_dim=1))(W, F, A, P)
+    np.testing.assert_allclose(ok.d, margin_lp_highs(W, F, A, P)[0], rtol=1e-9, atol=1e-10)
+    # throw=True raises for failures, not for a reported impossible grasp.
+    with pytest.raises(Exception, match="range of W"):
+        jax.block_until_ready(kj.internal_forces(W1, jnp.array([1.0, 0, 0, 0, 0, 0]), A1, P1, throw=True).d)
+
+
+def test_shape_errors():
+    ex = kj.paper_example()
+    with pytest.raises(ValueError, match="W"):
+        kj.internal_forces(ex.W[:5], ex.F, ex.A, ex.P)
+    with pytest.raises(ValueError, match="F"):
+        kj.internal_forces(ex.W, ex.F[:5], ex.A, ex.P)
+    with pytest.raises(ValueError, match="A"):
+        kj.internal_forces(ex.W, ex.F, ex.A[:, :7], ex.P)
+    with pytest.raises(ValueError, match="P"):
+        kj.internal_forces(ex.W, ex.F, ex.A, ex.P[:-1])
+    with pytest.raises(ValueError, match="N"):
+        kj.internal_forces(ex.W, ex.F, ex.A, ex.P, N=np.zeros((7, 2)))
+    with pytest.raises(ValueError, match="distance"):
+        kj.internal_forces(ex.W, ex.F, ex.A, ex.P, distance="manhattan")
+
+
+def _grasp_from_geometry(p, normals, mu, tau):
+    frames = jax.vmap(kj.contact_frame)(normals)
+    W = kj.grasp_matrix(p, frames, "soft")
+    o = 1.8 * p[:, None, :] + jnp.array([[0.3, -0.2, 0.1], [-0.1, 0.4, 0.2], [0.2, 0.1, -0.3]])[:, None, :] * jnp.arange(1, 3)[None, :, None]
+    a = jnp.broadcast_to(jnp.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]), (3, 2, 3))
+    J = kj.hand_jacobian(p, frames, "soft", o, a)
+    A, P = kj.stack_constraints(
+        kj.friction_constraints("soft", mu, 0.15, num_contacts=3), kj.torque_constraints(J, -tau, tau)
+    )
+    return W, A, P
+
+
+P0 = jnp.array([[1.0, 0.1, 0.0], [-0.5, 0.85, 0.1], [-0.45, -0.9, 0.05]])
+F0 = jnp.array([0.1, 0.3, -1.0, 0.05, 0.0, 0.02])
+
+
+def _margin(p, mu, tau, F):
+    W, A, P = _grasp_from_geometry(p, -p, mu, tau)
+    return kj.internal_forces(W, F, A, P, null_dim=6)
+
+
+def test_gradients_against_finite_differences():
+    args = (P0, jnp.asarray(0.5), jnp.asarray(3.0), F0)
+    sol = _margin(*args)
+    assert sol.result == R.successful
+    # Non-degenerate: exactly m + 1 = 7 rows bind.
+    assert int(np.sum(np.asarray(sol.lp.z) > 1e-8)) == 7
+    f = jax.jit(lambda *a: _margin(*a).d)
+    grads = jax.jit(jax.grad(lambda *a: _margin(*a).d, argnums=(0, 1, 2, 3)))(*args)
+    rng = np.random.default_rng(0)
+    eps = 1e-6
+    for k in range(4):
+        for _ in range(2):
+            d = jnp.asarray(rng.normal(size=np.shape(args[k])))
+            plus = list(args)
+            minus = list(args)
+            plus[k] = args[k] + eps * d
+            minus[k] = args[k] - eps * d
+            fd = (f(*plus) - f(*minus)) / (2 * eps)
+            np.testing.assert_allclose(jnp.sum(grads[k] * d), fd, rtol=1e-5, atol=1e-8)
+    # jvp of the contact vector C* (it moves with the geometry).
+    dp = jnp.asarray(rng.normal(size=P0.shape))
+    C_of = jax.jit(lambda p: _margin(p, *args[1:]).C)
+    _, dC = jax.jvp(C_of, (P0,), (dp,))
+    fdC = (C_of(P0 + eps * dp) - C_of(P0 - eps * dp)) / (2 * eps)
+    np.testing.assert_allclose(dC, fdC, rtol=1e-4, atol=1e-6)
+    # vmap of grad.
+    taus = jnp.array([2.5, 3.0, 3.5])
+    gv = jax.vmap(jax.grad(lambda tau: _margin(P0, 0.5, tau, F0).d))(taus)
+    assert gv.shape == (3,) and np.all(np.isfinite(gv))
+    np.testing.assert_allclose(gv[1], grads[2], rtol=1e-8)
+    assert abs(float(grads[2])) > 1e-3  # the torque limit binds
+
+
+def test_degenerate_gradient_is_finite():
+    ex = kj.paper_example()  # λ2 has a plateau: λ* is not unique
+    g = jax.grad(lambda A, P, W: kj.internal_forces(W, ex.F, A, P).d, argnums=(0, 1, 2))(ex.A, ex.P, ex.W)
+    for leaf in g:
+        assert np.all(np.isfinite(np.asarray(leaf)))
+    np.testing.assert_allclose(np.asarray(g[1]).sum(), -1.0, atol=1e-9)  # shifting every row by t lowers d* by t
+
+
+def test_smoothed_margin_converges_and_differentiates():
+    ex = kj.paper_example()
+    d_star = float(kj.internal_forces(ex.W, ex.F, ex.A, ex.P).d)
+    r = ex.A.shape[0]
+    prev = -np.inf
+    for T in (1e-1, 1e-2, 1e-3, 1e-4):
+        d_T, _ = kj.smoothed_margin(ex.W, ex.F, ex.A, ex.P, T)
+        assert d_star - T * np.log(r) - 1e-9 <= float(d_T) <= d_star + 1e-9
+        assert float(d_T) >= prev
+        prev = float(d_T)
+    assert d_star - prev < 1e-3
+    f = jax.jit(lambda P: kj.smoothed_margin(ex.W, ex.F, ex.A, P, 0.05)[0])
+    g = jax.grad(lambda P: kj.smoothed_margin(ex.W, ex.F, ex.A, P, 0.05)[0])(ex.P)
+    dP = jnp.asarray(np.random.default_rng(0).normal(size=ex.P.shape))
+    fd = (f(ex.P + 1e-6 * dP) - f(ex.P - 1e-6 * dP)) / 2e-6
+    np.testing.assert_allclose(jnp.sum(g * dP), fd, rtol=1e-6)
+    # Unbounded polygons give +inf, not NaN.
+    Af, Pf = kj.friction_constraints(ex.model, ex.mu, ex.mu_t)
+    assert kj.smoothed_margin(ex.W, ex.F, Af, Pf, 0.1)[0] == np.inf
+
+
+def test_import_changes_no_global_config_and_prints_nothing():
+    code = (
+        "import warnings; warnings.simplefilter('error');"
+        "import jax; before = jax.config.jax_enable_x64;"
+        "import kerrjax; assert jax.config.jax_enable_x64 == before == False;"
+        "import kerrjax as kj; ex = kj.paper_example(); s = kj.internal_forces(ex.W, ex.F, ex.A, ex.P);"
+        "assert s.d.dtype == jax.numpy.float32 and abs(float(s.d) - 0.3) < 1e-4, s.d"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout == "" and out.stderr == ""

@@ -1,0 +1,188 @@
+"""The LP solver against scipy's HiGHS, its certificates, result codes and derivatives."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+import kerrjax as kj
+
+R = kj.RESULTS
+N_VARS, N_ROWS, N_EQ = 5, 14, 2
+
+# One compiled solver for every batched test of this shape.
+_solve_batch = jax.jit(jax.vmap(lambda c, G, h: kj.solve_lp(c, G, h)))
+_solve_batch_eq = jax.jit(jax.vmap(lambda c, G, h, A, b: kj.solve_lp(c, G, h, A, b)))
+
+
+def random_lps(seed, count, kind):
+    """Random LPs min cᵀx s.t. G x >= h (+ A x = b) of a given kind."""
+    rng = np.random.default_rng(seed)
+    cs, Gs, hs, As, bs = [], [], [], [], []
+    for _ in range(count):
+        G = rng.normal(size=(N_ROWS, N_VARS))
+        x0 = rng.normal(size=N_VARS)
+        A = rng.normal(size=(N_EQ, N_VARS))
+        b = A @ x0
+        if kind == "bounded":  # c in the cone of the rows: bounded below; x0 strictly feasible
+            h = G @ x0 - rng.uniform(0.1, 1.0, N_ROWS)
+            c = G.T @ rng.uniform(0.0, 1.0, N_ROWS)
+        elif kind == "unbounded":  # a ray d with G d >= 0 and cᵀd < 0
+            d = rng.normal(size=N_VARS)
+            G = G * np.sign(G @ d)[:, None]
+            h = G @ x0 - rng.uniform(0.1, 1.0, N_ROWS)
+            c = -d + 0.1 * rng.normal(size=N_VARS)
+            c = np.where(c @ d < 0, c, -d)
+            A = np.zeros((N_EQ, N_VARS))
+            b = np.zeros(N_EQ)
+        else:  # infeasible (dual feasible): contradictory rows g x >= 1 and -g x >= 0
+            h = G @ x0 - rng.uniform(0.1, 1.0, N_ROWS)
+            G[1] = -G[0]
+            h[0], h[1] = G[0] @ x0 + 1.0, -(G[0] @ x0)
+            c = G.T @ rng.uniform(0.0, 1.0, N_ROWS)
+        cs.append(c), Gs.append(G), hs.append(h), As.append(A), bs.append(b)
+    return tuple(jnp.asarray(np.array(v)) for v in (cs, Gs, hs, As, bs))
+
+
+def highs(c, G, h, A=None, b=None):
+    r = linprog(
+        np.asarray(c), A_ub=-np.asarray(G), b_ub=-np.asarray(h),
+        A_eq=None if A is None else np.asarray(A), b_eq=None if b is None else np.asarray(b),
+        bounds=[(None, None)] * len(c), method="highs",
+    )
+    return r
+
+
+def test_bounded_lps_match_highs():
+    c, G, h, A, b = random_lps(0, 60, "bounded")
+    sol = _solve_batch(c, G, h)
+    sol_eq = _solve_batch_eq(c, G, h, A, b)
+    assert np.all(np.asarray(sol.result._value) == R.successful._value)
+    for i in range(60):
+        r = highs(c[i], G[i], h[i])
+        np.testing.assert_allclose(sol.value[i], r.fun, rtol=1e-9, atol=1e-9)
+        # KKT: duals are a certificate of optimality on their own.
+        z = np.asarray(sol.z[i])
+        assert np.all(z >= -1e-12)
+        np.testing.assert_allclose(np.asarray(G[i]).T @ z, c[i], atol=1e-8)
+        np.testing.assert_allclose(np.asarray(h[i]) @ z, r.fun, rtol=1e-8, atol=1e-8)
+        re = highs(c[i], G[i], h[i], A[i], b[i])
+        if re.status == 0:
+            np.testing.assert_allclose(sol_eq.value[i], re.fun, rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(A[i] @ sol_eq.x[i], b[i], atol=1e-9)
+
+
+def test_unbounded_and_infeasible_are_detected():
+    c, G, h, _, _ = random_lps(1, 20, "unbounded")
+    sol = _solve_batch(c, G, h)
+    assert np.all(np.asarray(sol.result._value) == R.unbounded._value)
+    assert np.all(np.isneginf(sol.value))
+    for i in range(20):
+        assert highs(c[i], G[i], h[i]).status == 3
+        ray = np.asarray(sol.x[i])
+        assert c[i] @ ray < 0 and np.all(np.asarray(G[i]) @ ray >= -1e-7)
+    c, G, h, _, _ = random_lps(2, 20, "infeasible")
+    sol = _solve_batch(c, G, h)
+    assert np.all(np.asarray(sol.result._value) == R.infeasible._value)
+    assert np.all(np.isposinf(sol.value))
+    for i in range(20):
+        assert highs(c[i], G[i], h[i]).status == 2
+        z = np.asarray(sol.z[i])  # Farkas: z >= 0, Gᵀz = 0, hᵀz > 0
+        assert np.all(z >= -1e-9) and h[i] @ z > 0
+        np.testing.assert_allclose(np.asarray(G[i]).T @ z, 0, atol=1e-7)
+
+
+def test_mixed_batch_freezes_finished_elements_and_stays_finite():
+    parts = [random_lps(s, 4, k) for s, k in ((3, "bounded"), (4, "unbounded"), (5, "infeasible"))]
+    c, G, h = (jnp.concatenate([p[i] for p in parts]) for i in range(3))
+    G = G.at[0, 0, 0].set(jnp.nan)  # one nonfinite element
+    sol = _solve_batch(c, G, h)
+    codes = np.asarray(sol.result._value)
+    assert codes[0] == R.nonfinite._value
+    assert np.all(codes[1:4] == R.successful._value)
+    assert np.all(codes[4:8] == R.unbounded._value)
+    assert np.all(codes[8:] == R.infeasible._value)
+    for leaf in jax.tree.leaves((sol.x, sol.z, sol.y, sol.stats)):
+        assert not np.any(np.isnan(np.asarray(leaf)))
+    # Each element's answer is what it gets alone: the batch does not disturb finished ones.
+    single = kj.solve_lp(c[2], G[2], h[2])
+    np.testing.assert_allclose(sol.x[2], single.x, rtol=1e-12, atol=1e-12)
+    steps = np.asarray(sol.stats["num_steps"])
+    assert steps.min() < steps.max()
+
+
+def test_gradients_match_finite_differences():
+    c, G, h, A, b = (v[0] for v in random_lps(6, 1, "bounded"))
+    rng = np.random.default_rng(7)
+    dirs = [jnp.asarray(rng.normal(size=v.shape)) for v in (c, G, h, A, b)]
+
+    def value(c, G, h, A, b):
+        return kj.solve_lp(c, G, h, A, b).value
+
+    def xnorm(c, G, h, A, b):
+        return jnp.sum(kj.solve_lp(c, G, h, A, b).x ** 2)
+
+    for f in (value, xnorm):
+        grads = jax.grad(f, argnums=(0, 1, 2, 3, 4))(c, G, h, A, b)
+        eps = 1e-6
+        plus = f(*(v + eps * d for v, d in zip((c, G, h, A, b), dirs)))
+        minus = f(*(v - eps * d for v, d in zip((c, G, h, A, b), dirs)))
+        fd = (plus - minus) / (2 * eps)
+        ad = sum(jnp.sum(g * d) for g, d in zip(grads, dirs))
+        np.testing.assert_allclose(ad, fd, rtol=1e-5, atol=1e-8)
+        _, tangent = jax.jvp(f, (c, G, h, A, b), tuple(dirs))
+        np.testing.assert_allclose(tangent, fd, rtol=1e-5, atol=1e-8)
+    # Envelope theorem: d value / d h = z.
+    g_h = jax.grad(value, argnums=2)(c, G, h, A, b)
+    np.testing.assert_allclose(g_h, kj.solve_lp(c, G, h, A, b).z, rtol=1e-7, atol=1e-9)
+    # Under vmap too.
+    cb, Gb, hb, _, _ = random_lps(8, 3, "bounded")
+    gv = jax.vmap(jax.grad(lambda c, G, h: kj.solve_lp(c, G, h).value, argnums=2))(cb, Gb, hb)
+    np.testing.assert_allclose(gv, _solve_batch(cb, Gb, hb).z, rtol=1e-7, atol=1e-9)
+
+
+def test_degenerate_gradient_is_finite():
+    # min x s.t. x >= 0 twice (duplicated active row) and y free between bounds: degenerate.
+    c = jnp.array([1.0, 0.0])
+    G = jnp.array([[1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+    h = jnp.array([0.0, 0.0, -1.0, -1.0])
+    sol = kj.solve_lp(c, G, h)
+    assert sol.result == R.successful
+    np.testing.assert_allclose(sol.value, 0.0, atol=1e-9)
+    grads = jax.grad(lambda c, G, h: kj.solve_lp(c, G, h).value, argnums=(0, 1, 2))(c, G, h)
+    assert all(np.all(np.isfinite(g)) for g in grads)
+    np.testing.assert_allclose(grads[2][:2].sum(), 1.0, atol=1e-6)  # total dual on x >= 0
+
+
+def test_nonfinite_input_and_throw():
+    c, G, h, _, _ = (v[0] for v in random_lps(9, 1, "bounded"))
+    sol = kj.solve_lp(c, G, h.at[0].set(jnp.inf))
+    assert sol.result == R.nonfinite
+    assert not np.any(np.isnan(np.asarray(sol.x))) and np.isposinf(sol.value)
+    cu, Gu, hu, _, _ = (v[0] for v in random_lps(10, 1, "unbounded"))
+    with pytest.raises(Exception, match="unbounded"):
+        jax.block_until_ready(kj.solve_lp(cu, Gu, hu, throw=True).x)
+    assert "unbounded" in R[kj.solve_lp(cu, Gu, hu).result]
+
+
+def test_shape_errors():
+    with pytest.raises(ValueError, match="G"):
+        kj.solve_lp(jnp.zeros(3), jnp.zeros((4, 2)), jnp.zeros(4))
+    with pytest.raises(ValueError, match="h"):
+        kj.solve_lp(jnp.zeros(3), jnp.zeros((4, 3)), jnp.zeros(5))
+    with pytest.raises(ValueError, match="A, b"):
+        kj.solve_lp(jnp.zeros(3), jnp.zeros((4, 3)), jnp.zeros(4), A=jnp.zeros((1, 3)))
+    with pytest.raises(ValueError, match="b"):
+        kj.solve_lp(jnp.zeros(3), jnp.zeros((4, 3)), jnp.zeros(4), jnp.zeros((1, 3)), jnp.zeros(2))
+
+
+def test_float32_works_with_looser_tolerance():
+    c, G, h, _, _ = (v[:4] for v in random_lps(11, 4, "bounded"))
+    sol = jax.vmap(lambda c, G, h: kj.solve_lp(c, G, h))(
+        c.astype(jnp.float32), G.astype(jnp.float32), h.astype(jnp.float32)
+    )
+    assert sol.x.dtype == jnp.float32
+    assert np.all(np.asarray(sol.result._value) == R.successful._value)
+    for i in range(4):
+        np.testing.assert_allclose(sol.value[i], highs(c[i], G[i], h[i]).fun, rtol=1e-4, atol=1e-4)
