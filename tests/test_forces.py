@@ -34,7 +34,9 @@ def random_grasp(rng, models, joints):
     mu_t = rng.uniform(0.05, 0.3, k)
     rows = [kj.friction_constraints(models, mu, mu_t)]
     if joints:
-        o = p[:, None, :] * rng.uniform(1.5, 3.0, (k, joints, 1)) + 0.4 * rng.normal(size=(k, joints, 3))
+        o = p[:, None, :] * rng.uniform(1.5, 3.0, (k, joints, 1)) + 0.4 * rng.normal(
+            size=(k, joints, 3)
+        )
         a = rng.normal(size=(k, joints, 3))
         a /= np.linalg.norm(a, axis=-1, keepdims=True)
         J = kj.hand_jacobian(p, frames, models, o, a)
@@ -53,7 +55,9 @@ def batches():
     for models, joints, null_dim in CONFIGS:
         inst = [random_grasp(rng, models, joints) for _ in range(PER_CONFIG)]
         W, F, A, P = (np.stack(v) for v in zip(*inst))
-        solve = jax.jit(jax.vmap(lambda W, F, A, P, nd=null_dim: kj.internal_forces(W, F, A, P, null_dim=nd)))
+        solve = jax.jit(
+            jax.vmap(lambda W, F, A, P, nd=null_dim: kj.internal_forces(W, F, A, P, null_dim=nd))
+        )
         out.append((models, (W, F, A, P), solve(W, F, A, P)))
     return out
 
@@ -151,7 +155,9 @@ def test_result_codes_and_no_nan():
     np.testing.assert_allclose(ok.d, margin_lp_highs(W, F, A, P)[0], rtol=1e-9, atol=1e-10)
     # throw=True raises for failures, not for a reported impossible grasp.
     with pytest.raises(Exception, match="range of W"):
-        jax.block_until_ready(kj.internal_forces(W1, jnp.array([1.0, 0, 0, 0, 0, 0]), A1, P1, throw=True).d)
+        jax.block_until_ready(
+            kj.internal_forces(W1, jnp.array([1.0, 0, 0, 0, 0, 0]), A1, P1, throw=True).d
+        )
 
 
 def test_shape_errors():
@@ -173,11 +179,16 @@ def test_shape_errors():
 def _grasp_from_geometry(p, normals, mu, tau):
     frames = jax.vmap(kj.contact_frame)(normals)
     W = kj.grasp_matrix(p, frames, "soft")
-    o = 1.8 * p[:, None, :] + jnp.array([[0.3, -0.2, 0.1], [-0.1, 0.4, 0.2], [0.2, 0.1, -0.3]])[:, None, :] * jnp.arange(1, 3)[None, :, None]
+    o = (
+        1.8 * p[:, None, :]
+        + jnp.array([[0.3, -0.2, 0.1], [-0.1, 0.4, 0.2], [0.2, 0.1, -0.3]])[:, None, :]
+        * jnp.arange(1, 3)[None, :, None]
+    )
     a = jnp.broadcast_to(jnp.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]), (3, 2, 3))
     J = kj.hand_jacobian(p, frames, "soft", o, a)
     A, P = kj.stack_constraints(
-        kj.friction_constraints("soft", mu, 0.15, num_contacts=3), kj.torque_constraints(J, -tau, tau)
+        kj.friction_constraints("soft", mu, 0.15, num_contacts=3),
+        kj.torque_constraints(J, -tau, tau),
     )
     return W, A, P
 
@@ -226,10 +237,14 @@ def test_gradients_against_finite_differences():
 
 def test_degenerate_gradient_is_finite():
     ex = kj.paper_example()  # λ2 has a plateau: λ* is not unique
-    g = jax.grad(lambda A, P, W: kj.internal_forces(W, ex.F, A, P).d, argnums=(0, 1, 2))(ex.A, ex.P, ex.W)
+    g = jax.grad(lambda A, P, W: kj.internal_forces(W, ex.F, A, P).d, argnums=(0, 1, 2))(
+        ex.A, ex.P, ex.W
+    )
     for leaf in g:
         assert np.all(np.isfinite(np.asarray(leaf)))
-    np.testing.assert_allclose(np.asarray(g[1]).sum(), -1.0, atol=1e-9)  # shifting every row by t lowers d* by t
+    np.testing.assert_allclose(
+        np.asarray(g[1]).sum(), -1.0, atol=1e-9
+    )  # shifting every row by t lowers d* by t
 
 
 def test_smoothed_margin_converges_and_differentiates():

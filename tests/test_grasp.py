@@ -16,8 +16,15 @@ import kerrjax as kj
 MODELS = ["frictionless", "point", "soft"]
 
 
-@pytest.mark.parametrize("models", [("frictionless",) * 3, ("point",) * 3, ("soft",) * 3,
-                                    ("soft", "frictionless", "point", "soft")])
+@pytest.mark.parametrize(
+    "models",
+    [
+        ("frictionless",) * 3,
+        ("point",) * 3,
+        ("soft",) * 3,
+        ("soft", "frictionless", "point", "soft"),
+    ],
+)
 def test_grasp_matrix_against_hand_built(models):
     rng = np.random.default_rng(len(models))
     k = len(models)
@@ -202,8 +209,12 @@ def test_transforms_of_geometry_functions():
     R = jnp.asarray(np.stack([[random_frame(rng) for _ in range(3)] for _ in range(5)]))
     Wv = jax.jit(jax.vmap(lambda p, R: kj.grasp_matrix(p, R, "soft")))(p, R)
     assert Wv.shape == (5, 6, 12)
-    np.testing.assert_allclose(Wv[2], grasp_matrix_ref(np.asarray(p[2]), np.asarray(R[2]), ["soft"] * 3), atol=1e-14)
-    Av, _ = jax.vmap(lambda mu: kj.friction_constraints("soft", mu, 0.1, num_contacts=3))(jnp.linspace(0.1, 0.5, 4))
+    np.testing.assert_allclose(
+        Wv[2], grasp_matrix_ref(np.asarray(p[2]), np.asarray(R[2]), ["soft"] * 3), atol=1e-14
+    )
+    Av, _ = jax.vmap(lambda mu: kj.friction_constraints("soft", mu, 0.1, num_contacts=3))(
+        jnp.linspace(0.1, 0.5, 4)
+    )
     assert Av.shape == (4, 21, 12)
     g = jax.grad(lambda mu: kj.friction_constraints("soft", mu, 0.1, num_contacts=3)[0].sum())(0.3)
     np.testing.assert_allclose(g, 3 * 4, rtol=1e-14)  # μ enters 4 rows per contact, coefficient 1

@@ -47,9 +47,13 @@ def random_lps(seed, count, kind):
 
 def highs(c, G, h, A=None, b=None):
     r = linprog(
-        np.asarray(c), A_ub=-np.asarray(G), b_ub=-np.asarray(h),
-        A_eq=None if A is None else np.asarray(A), b_eq=None if b is None else np.asarray(b),
-        bounds=[(None, None)] * len(c), method="highs",
+        np.asarray(c),
+        A_ub=-np.asarray(G),
+        b_ub=-np.asarray(h),
+        A_eq=None if A is None else np.asarray(A),
+        b_eq=None if b is None else np.asarray(b),
+        bounds=[(None, None)] * len(c),
+        method="highs",
     )
     return r
 

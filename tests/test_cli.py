@@ -1,0 +1,122 @@
+"""The command line (section 1 parts) and the README's section-1 example."""
+
+import json
+import pathlib
+import re
+
+import numpy as np
+import pytest
+from grasp_refs import margin_lp_highs
+
+import kerrjax as kj
+from kerrjax._cli import main
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+PAPER_GRASP = {
+    "contacts": [
+        {"position": [0, -1, 0], "frame": [[0, 0, 1], [1, 0, 0], [0, 1, 0]], "model": "soft"},
+        {"position": [0, 1, 0], "frame": [[1, 0, 0], [0, 0, 1], [0, -1, 0]], "model": "soft"},
+    ],
+    "mu": 0.25,
+    "mu_t": 0.5,
+    "F": [0, 1, 1, 0, 0, 0],
+    "J": [
+        [1, 0.5, 0, 0],
+        [0, 0, 0, 0],
+        [-1, -0.5, 0, 0],
+        [0, 0, 0, 0],
+        [0, 0, 0, 0],
+        [0, 0, -1, -0.5],
+        [0, 0, 1, 0.5],
+        [0, 0, 0, 0],
+    ],
+    "tau_min": -5,
+    "tau_max": 5,
+}
+
+
+def test_paper_grasp_job_prints_results_and_writes_figure(tmp_path, capsys):
+    from kerrjax._cli import _grasp_job
+
+    assert _grasp_job(tmp_path) == 0
+    out = capsys.readouterr().out
+    assert "d* = 0.300000" in out
+    assert "lambda* = [5.2326" in out
+    assert (tmp_path / "fig3_constraint_polygon.png").stat().st_size > 10_000
+
+
+def test_grasp_file_json_and_toml(tmp_path, capsys):
+    f = tmp_path / "g.json"
+    f.write_text(json.dumps(PAPER_GRASP))
+    assert main(["grasp", str(f)]) == 0
+    out = capsys.readouterr().out
+    assert "d* = 0.3" in out and "successful" in out
+    toml = tmp_path / "g.toml"
+    rows = "\n".join(f"  {r}," for r in PAPER_GRASP["J"])
+    toml.write_text(
+        "mu = 0.25\nmu_t = 0.5\nF = [0, 1, 1, 0, 0, 0]\ntau_min = -5\ntau_max = 5\n"
+        f"J = [\n{rows}\n]\n"
+        '[[contacts]]\nposition = [0, -1, 0]\nnormal = [0, 1, 0]\nmodel = "soft"\n'
+        '[[contacts]]\nposition = [0, 1, 0]\nnormal = [0, -1, 0]\nmodel = "soft"\n'
+    )
+    # With normals only, the tangent frames differ from the paper's, so J must be rebuilt for
+    # them; here we only need the file to parse and the answer to match HiGHS on the same input.
+    assert main(["grasp", str(toml)]) in (0, 1)
+    out = capsys.readouterr().out
+    from kerrjax._grasp_file import load_grasp
+
+    g = load_grasp(toml)
+    W = kj.grasp_matrix(g["positions"], g["frames"], g["model"])
+    A, P = kj.stack_constraints(
+        kj.friction_constraints(g["model"], g["mu"], g["mu_t"]),
+        kj.torque_constraints(g["J"], g["tau_min"], g["tau_max"]),
+    )
+    d_ref = margin_lp_highs(W, g["F"], A, P)[0]
+    d_out = float(re.search(r"d\* = (\S+)", out).group(1))
+    np.testing.assert_allclose(d_out, d_ref, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "mutate, field",
+    [
+        (lambda g: g.pop("F"), "F"),
+        (lambda g: g.update(F=[0, 1]), "F"),
+        (lambda g: g.update(mu="high"), "mu"),
+        (lambda g: g["contacts"][1].update(model="sticky"), r"contacts\[1\].model"),
+        (lambda g: g["contacts"][0].pop("position"), r"contacts\[0\].position"),
+        (
+            lambda g: g["contacts"][0].update(frame=[[1, 0, 0], [1, 0, 0], [0, 0, 1]]),
+            r"contacts\[0\].frame",
+        ),
+        (lambda g: g.update(J=[[1, 2]]), "J"),
+        (lambda g: g.pop("tau_max"), "tau_max"),
+        (lambda g: g.update(contacts=[]), "contacts"),
+        (lambda g: g.update(facets=2), "facets"),
+    ],
+)
+def test_malformed_grasp_file(tmp_path, capsys, mutate, field):
+    g = json.loads(json.dumps(PAPER_GRASP))
+    mutate(g)
+    f = tmp_path / "bad.json"
+    f.write_text(json.dumps(g))
+    assert main(["grasp", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert re.search(field + ": expected", err), err
+
+
+def test_unparsable_file(tmp_path, capsys):
+    f = tmp_path / "bad.json"
+    f.write_text("{not json")
+    assert main(["grasp", str(f)]) == 2
+    assert "FILE: expected valid JSON" in capsys.readouterr().err
+    assert main(["grasp", str(tmp_path / "missing.json")]) == 2
+
+
+def test_readme_section_1_example_runs():
+    text = (ROOT / "README.md").read_text()
+    block = text.split("## Internal grasp forces")[1].split("```python")[1].split("```")[0]
+    namespace = {}
+    exec(compile(block, "README.md", "exec"), namespace)
+    np.testing.assert_allclose(namespace["sol"].d, 0.3, rtol=1e-9)
+    assert namespace["grad_P"].shape == (22,)
