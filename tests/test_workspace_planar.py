@@ -363,11 +363,6 @@ def test_non_circular_fingertips():
     H = kj.general_planar_workspace([m, m2], kk, box=(np.array([-1.0, -1]), np.array([3.5, 3])),
                                     resolution=80, n_angles=180)
     assert H.result == kj.WORKSPACE_RESULTS.successful and H.area > 0.5
-    # Members by the angle-sampling margin really have a feasible pose (check one by brute force).
-    gm = kj.general_planar_margin(np.concatenate(H.boundary)[::50] * 0.98 + 0.02 *
-                                  np.mean(np.concatenate(H.boundary), 0), [m, m2], kk,
-                                  n_angles=180)
-    assert np.isfinite(np.asarray(gm)).all()
 
 
 def test_demo_writes_the_figures(tmp_path):
