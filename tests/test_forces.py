@@ -273,7 +273,8 @@ def test_import_changes_no_global_config_and_prints_nothing():
         "import warnings; warnings.simplefilter('error');"
         "import jax; before = jax.config.jax_enable_x64;"
         "import kerrjax; assert jax.config.jax_enable_x64 == before == False;"
-        "import kerrjax as kj; ex = kj.paper_example(); s = kj.internal_forces(ex.W, ex.F, ex.A, ex.P);"
+        "import kerrjax as kj; ex = kj.paper_example();"
+        "s = kj.internal_forces(ex.W, ex.F, ex.A, ex.P);"
         "assert s.d.dtype == jax.numpy.float32 and abs(float(s.d) - 0.3) < 1e-4, s.d"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
