@@ -21,7 +21,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ._geometry import so3_exp, vee
+from ._geometry import so3_exp
 from ._types import Array, ArrayLike, Float
 
 __all__ = [
@@ -121,10 +121,15 @@ class DHFinger(eqx.Module):
         """Forward kinematics: ``(O_t (3,), T_r (3, 3))`` in the palm frame."""
         theta = _check_theta(theta, self.n_joints)
         p, r = self.base_p, self.base_R
+        # columns of R updated in closed form (no 3 × 3 products: this fuses well under vmap)
+        x, y, z = r[:, 0], r[:, 1], r[:, 2]
         for i in range(self.n_joints):
-            rz = _rz(theta[i] + self.offset[i])
-            p = p + r @ (rz @ jnp.stack([self.a[i], 0.0 * self.a[i], self.d[i]]))
-            r = r @ rz @ _rx(self.alpha[i])
+            c, s_ = jnp.cos(theta[i] + self.offset[i]), jnp.sin(theta[i] + self.offset[i])
+            x, y = c * x + s_ * y, c * y - s_ * x  # R · Rot_z
+            p = p + self.a[i] * x + self.d[i] * z
+            ca, sa = jnp.cos(self.alpha[i]), jnp.sin(self.alpha[i])
+            y, z = ca * y + sa * z, ca * z - sa * y  # R · Rot_x
+        r = jnp.stack([x, y, z], axis=1)
         return p + r @ self.tool_p, r @ self.tool_R
 
 
@@ -208,7 +213,14 @@ def finger_jacobians(fk: Callable, theta: Float[ArrayLike, " n"]):
         return (o, r), (o, r)
 
     (jp, jr), (o, r) = jax.jacfwd(f, has_aux=True)(theta)
-    jo = jax.vmap(lambda dr: vee(dr @ r.T), in_axes=2, out_axes=1)(jr)
+    # vee(∂T_r/∂θ_i T_rᵀ), written as elementwise sums (fuses under vmap)
+    jo = jnp.stack(
+        [
+            jnp.sum(jr[2] * r[1][:, None], axis=0) - jnp.sum(jr[1] * r[2][:, None], axis=0),
+            jnp.sum(jr[0] * r[2][:, None], axis=0) - jnp.sum(jr[2] * r[0][:, None], axis=0),
+            jnp.sum(jr[1] * r[0][:, None], axis=0) - jnp.sum(jr[0] * r[1][:, None], axis=0),
+        ]
+    ) * 0.5
     return o, r, jp, jo
 
 

@@ -169,24 +169,101 @@ def _assemble(k, b_r, n, length_scale):
     return m, r
 
 
-def _solve(k, b_r, do_b, w_b, e_c, e_n, gain):
-    """Block solve of eq. 30: θ̇ from the eq.-22 rows, then the surface rates from 27 and 29."""
+def _solve3(a, b):
+    # exact 3 × 3 solve by the adjugate (Cramer); elementwise, so it fuses well under vmap
+    c0, c1, c2 = a[:, 0], a[:, 1], a[:, 2]
+    adj = jnp.stack([jnp.cross(c1, c2), jnp.cross(c2, c0), jnp.cross(c0, c1)])
+    det = jnp.dot(c0, adj[0])
+    det = jnp.where(det == 0, jnp.finfo(a.dtype).tiny, det)
+    return adj @ b / det
+
+
+def _inv2(m):
+    det = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
+    det = jnp.where(det == 0, jnp.finfo(m.dtype).tiny, det)
+    return jnp.array([[m[1, 1], -m[0, 1]], [-m[1, 0], m[0, 0]]]) / det
+
+
+def _tangent_basis(n):
+    # an orthonormal basis of the contact plane ⟂ n (the solution does not depend on the choice)
+    i = jnp.argmin(jnp.abs(n))
+    e1 = normalise(jnp.cross(n, jnp.eye(3, dtype=n.dtype)[i]))
+    return jnp.stack([e1, jnp.cross(n, e1)], axis=1)
+
+
+def _surface_blocks(k, b_r):
+    return (k.t_r @ k.tip.J_c, b_r @ k.obj.J_c, k.t_r @ k.tip.J_n, b_r @ k.obj.J_n)
+
+
+def _solve(k, b_r, do_b, w_b, e_c, e_n, gain, method="qr"):
+    """Block solve of eq. 30: θ̇ from the eq.-22 rows, then the surface rates from 27 and 29.
+
+    ``method="qr"``: QR least squares of the 3 × n eq.-22 block and of the 6 × 4 eq.-27/29 block.
+    ``method="direct"``: the same solution of the consistent system by exact small solves -- the
+    3 × 3 eq.-22 block by its adjugate (3-joint fingers; QR otherwise) and eqs. 27/29 projected
+    on the contact plane (their two independent rows each), eliminated through 2 × 2 inverses.
+    """
     a22 = k.j_p - skew(k.c_t) @ k.j_o
     rhs22 = do_b - jnp.cross(k.c_b, w_b) - gain * e_c
-    thetadot = _lstsq(a22, rhs22)
-    s = jnp.concatenate(
-        [
-            jnp.concatenate([k.t_r @ k.tip.J_c, -b_r @ k.obj.J_c], axis=1),
-            jnp.concatenate([k.t_r @ k.tip.J_n, -b_r @ k.obj.J_n], axis=1),
-        ],
-        axis=0,
-    )
+    n = a22.shape[1]
+    thetadot = _solve3(a22, rhs22) if (method == "direct" and n == 3) else _lstsq(a22, rhs22)
+    tc, bc, tn, bn = _surface_blocks(k, b_r)
     w_t = k.j_o @ thetadot
-    rhs = jnp.concatenate(
-        [jnp.zeros(3), jnp.cross(k.n_t, w_t) - jnp.cross(k.n_b, w_b) - gain * e_n]
-    )
-    udot = _lstsq(s, rhs)
+    g = jnp.cross(k.n_t, w_t) - jnp.cross(k.n_b, w_b) - gain * e_n
+    if method == "qr":
+        s = jnp.concatenate(
+            [jnp.concatenate([tc, -bc], axis=1), jnp.concatenate([tn, -bn], axis=1)], axis=0
+        )
+        udot = _lstsq(s, jnp.concatenate([jnp.zeros(3), g]))
+    elif method == "direct":
+        e = _tangent_basis(k.n_t)
+        a, b, c, d = e.T @ tc, e.T @ bc, e.T @ tn, e.T @ bn
+        b_inv_a = _inv2(b) @ a  # eq. 27: obj rates = B⁻¹ A tip rates
+        ut = _inv2(c - d @ b_inv_a) @ (e.T @ g)  # eq. 29
+        udot = jnp.concatenate([ut, b_inv_a @ ut])
+    else:
+        raise ValueError(f"`linear_solve` must be 'qr' or 'direct', got {method!r}")
     return jnp.concatenate([thetadot, udot])
+
+
+def _sym3_min_eig(g):
+    # smallest eigenvalue of a symmetric 3 × 3 matrix (trigonometric closed form)
+    q = jnp.trace(g) / 3.0
+    p1 = g[0, 1] ** 2 + g[0, 2] ** 2 + g[1, 2] ** 2
+    p2 = (g[0, 0] - q) ** 2 + (g[1, 1] - q) ** 2 + (g[2, 2] - q) ** 2 + 2.0 * p1
+    p = jnp.sqrt(jnp.maximum(p2, 1e-300) / 6.0)
+    b = (g - q * jnp.eye(3, dtype=g.dtype)) / p
+    r = jnp.clip(jnp.linalg.det(b) / 2.0, -1.0, 1.0)
+    phi = jnp.arccos(r) / 3.0
+    return jnp.where(p2 > 0, q + 2.0 * p * jnp.cos(phi + 2.0 * jnp.pi / 3.0), q)
+
+
+def _sym2_min_eig(g):
+    tr = g[0, 0] + g[1, 1]
+    disc = jnp.sqrt((g[0, 0] - g[1, 1]) ** 2 + 4.0 * g[0, 1] ** 2)
+    return 0.5 * (tr - disc)
+
+
+def _singular_measure(k, b_r, length_scale):
+    """Cheap (closed-form) singularity measure with the zero set of σ_min(M).
+
+    M is block lower-triangular, so it loses rank exactly when the eq.-22 block ``A = J_p −
+    c_t⊗ J_o`` does (the finger) or the eq.-27/29 block does (the contact: a chart pole or a
+    degenerate relative curvature). Returns ``min(σ_min(A), length_scale · σ_min(K_rel))``, with
+    ``K_rel`` the 2 × 2 relative-curvature operator of the contact plane.
+    """
+    k = jax.lax.stop_gradient(k)
+    a22 = k.j_p - skew(k.c_t) @ k.j_o
+    if a22.shape[1] == 3:
+        s_f = jnp.sqrt(jnp.maximum(_sym3_min_eig(a22 @ a22.T), 0.0))
+    else:
+        s_f = jnp.linalg.svd(a22, compute_uv=False)[-1]
+    tc, bc, tn, bn = _surface_blocks(k, b_r)
+    e = _tangent_basis(k.n_t)
+    a, b, c, d = e.T @ tc, e.T @ bc, e.T @ tn, e.T @ bn
+    krel = (c @ _inv2(a) - d @ _inv2(b))  # maps the contact velocity (length) to normal rates
+    s_c = jnp.sqrt(jnp.maximum(_sym2_min_eig(krel.T @ krel), 0.0))
+    return jnp.minimum(s_f, length_scale * s_c)
 
 
 class Eq30(eqx.Module):
@@ -234,6 +311,7 @@ def eq30(
     length_scale: float = 1.0,
     stabilise: float = 0.0,
     n_joints: int | None = None,
+    linear_solve: str = "qr",
 ) -> Eq30:
     """Assemble and solve eq. 30, ``M θ̇′ = R V_b``, at one state.
 
@@ -250,6 +328,8 @@ def eq30(
             solution of a consistent system. Use a typical size of the bodies.
         stabilise: drift-correction gain ``k`` (1/s), see :func:`roll`; 0 is the paper's system.
         n_joints: number of joints, if ``fk`` has no ``n_joints`` attribute.
+        linear_solve: ``"qr"`` (default; QR least squares of the blocks) or ``"direct"`` (the
+            same solution by exact 3 × 3 / 2 × 2 solves on the contact plane; faster under vmap).
 
     Returns:
         An :class:`Eq30`. The solve exploits the block structure: the eq.-22 rows contain only
@@ -268,7 +348,7 @@ def eq30(
         raise ValueError(f"`twist` must have shape (6,) = (Ȯ_b, ω_b), got {twist.shape}")
     k = _kinematics(fk, tip, obj, y, o_b, b_r, n)
     e_c, e_n = _errors(k, o_b)
-    rates = _solve(k, b_r, twist[:3], twist[3:], e_c, e_n, stabilise)
+    rates = _solve(k, b_r, twist[:3], twist[3:], e_c, e_n, stabilise, linear_solve)
     m, r = _assemble(k, b_r, n, length_scale)
     res = safe_norm(m @ rates - r @ twist)
     smin = jnp.linalg.svd(m, compute_uv=False)[-1]
@@ -627,6 +707,7 @@ def roll(
     n_joints: int | None = None,
     throw: bool = False,
     root_finder: optx.AbstractRootFinder | None = None,
+    linear_solve: str = "qr",
 ) -> RollSolution:
     """Finger-joint motion that keeps a fingertip rolling on a moving object (eq. 30).
 
@@ -654,17 +735,27 @@ def roll(
             Zero (default) integrates the paper's equations unchanged. ``k`` of order 1-10 / s.
         length_scale: length that scales the eq.-29 rows of M (see :func:`eq30`) and the eq.-24
             residual in ``start_residual``.
-        singular_tol: stop with ``singular`` when ``sigma_min(M)`` falls below this.
+        singular_tol: stop with ``singular`` when the singularity measure falls below this. The
+            per-step event uses a closed-form measure with the same zero set as ``σ_min(M)``:
+            ``min(σ_min(J_p − c_t⊗J_o), length_scale · σ_min(K_rel))`` (finger block of eq. 22;
+            relative curvature of the contact), since M is block lower-triangular; an SVD of M
+            at every step costs more than the vector field under ``vmap``. The true ``σ_min(M)``
+            is reported at the saved times (``sigma_min``).
         pole_tol: stop with ``chart_pole`` when a surface's ``(σ_min/σ_max)²`` of ``J_c`` falls
             below this.
         start_tol: tolerance of the start check (max of ``‖eq. 23‖/length_scale``, ``‖eq. 24‖``).
         max_steps: solver step limit (static).
         events: watch singularity, chart pole, joint limit, parameter domain and non-finite
-            state with diffrax events (root-found, so the solve stops at the event time).
+            state with diffrax events: the solve stops at the event (at the end of that step, or
+            at the exact time with ``root_finder``) with the matching ``result`` code.
         dt0: initial step (default: chosen by the controller).
         n_joints: number of joints if ``fk`` has no ``n_joints`` attribute.
         throw: raise (at run time, after the solve) if ``result`` is not successful. Under
             ``vmap`` one failing element raises for the whole batch.
+        root_finder: an optimistix root finder (e.g. ``optx.Newton(1e-10, 1e-10)``) to locate
+            an event's time exactly; default ``None`` stops at the end of the step on which the
+            event's margin crossed zero (cheaper to compile).
+        linear_solve: ``"qr"`` or ``"direct"``, see :func:`eq30`.
 
     Returns:
         A :class:`RollSolution`. Failures end with a ``result`` code (never raise inside jit).
@@ -695,16 +786,16 @@ def roll(
         o_b, b_r, do_b, w_b = _pose_twist(motion, t)
         k = _kinematics(fk, tip, obj, y, o_b, b_r, n)
         e_c, e_n = _errors(k, o_b)
-        return _solve(k, b_r, do_b, w_b, e_c, e_n, stabilise)
+        return _solve(k, b_r, do_b, w_b, e_c, e_n, stabilise, linear_solve)
 
     def safe_y(y):
         return jnp.where(jnp.isfinite(y), y, 0.0)
 
-    def stacked_margins(k, m, fk, tip, obj, y):
+    def stacked_margins(k, fk, tip, obj, y):
         theta, ut, ub = _split(y, n)
         return jnp.stack(
             [
-                jnp.linalg.svd(jax.lax.stop_gradient(m), compute_uv=False)[-1] - singular_tol,
+                _singular_measure(k, k.b_r, length_scale) - singular_tol,
                 _pole_margin(k) - pole_tol,
                 _joint_margin(fk, theta),
                 jnp.minimum(_domain_margin(tip, ut), _domain_margin(obj, ub)),
@@ -717,8 +808,7 @@ def roll(
         y = safe_y(y)
         o_b, b_r = motion(t)
         k = _kinematics(fk, tip, obj, y, jnp.asarray(o_b), jnp.asarray(b_r), n)
-        m, _ = _assemble(k, b_r, n, length_scale)
-        return stacked_margins(k, m, fk, tip, obj, y)
+        return stacked_margins(k, fk, tip, obj, y)
 
     names = ("singular", "chart_pole", "joint_limit", "left_domain")
     priority = (1, 3, 2, 0)  # chart_pole, left_domain, joint_limit, singular
@@ -766,13 +856,14 @@ def roll(
         o_b, b_r, do_b, w_b = _pose_twist(motion, t)
         k = _kinematics(fk, tip, obj, y, o_b, b_r, n)
         e_c, e_n = _errors(k, o_b)
-        rates = _solve(k, b_r, do_b, w_b, e_c, e_n, stabilise)
+        rates = _solve(k, b_r, do_b, w_b, e_c, e_n, stabilise, linear_solve)
         m, r = _assemble(k, b_r, n, length_scale)
         v = jnp.concatenate([do_b, w_b])
-        mg = stacked_margins(k, m, fk, tip, obj, y)
-        return safe_norm(e_c), safe_norm(e_n), safe_norm(m @ rates - r @ v), mg
+        mg = stacked_margins(k, fk, tip, obj, y)
+        smin = jnp.linalg.svd(jax.lax.stop_gradient(m), compute_uv=False)[-1]
+        return safe_norm(e_c), safe_norm(e_n), safe_norm(m @ rates - r @ v), mg, smin
 
-    ec, en, r30, mg = jax.vmap(diag)(all_t, all_y)
+    ec, en, r30, mg, smin = jax.vmap(diag)(all_t, all_y)
     mg = jax.lax.stop_gradient(mg)
     start_res = jnp.maximum(ec[0] / length_scale, en[0])
 
@@ -811,7 +902,7 @@ def roll(
 
     inf = jnp.inf
     ec, en, r30 = (jnp.where(valid, x[1:-1], inf) for x in (ec, en, r30))
-    smin = jnp.where(valid, mg[1:-1, 0] + singular_tol, inf)
+    smin = jnp.where(valid, smin[1:-1], inf)
     if throw:
         y_final = result.error_if(y_final, result != RollResult.successful)
     return RollSolution(

@@ -100,3 +100,11 @@ def test_vmap_and_grad():
     h = 1e-6
     fd = [(f(y + h * e) - f(y - h * e)) / (2 * h) for e in jnp.eye(7)]
     np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-8)
+
+
+def test_direct_solve_equals_qr_on_consistent_states():
+    y, pose = _state()
+    for twist in (TWIST, jnp.asarray(np.random.default_rng(2).normal(size=6))):
+        qr = kj.eq30(FK, TIP, OBJ, y, pose, twist)
+        direct = kj.eq30(FK, TIP, OBJ, y, pose, twist, linear_solve="direct")
+        np.testing.assert_allclose(direct.rates, qr.rates, atol=1e-12)

@@ -1,0 +1,141 @@
+"""Benchmark: batched rolling-contact integration, kerrjax jit(vmap(roll)) vs scipy solve_ivp.
+
+A 3R finger with a spherical tip (r = 0.3) rolls on an ellipsoidal object (0.5, 0.4, 0.3) that
+follows random smooth motions for 1 s, from random consistent starts (``place_object``), at
+rtol = 1e-8 (atol = 1e-10). kerrjax integrates the whole batch with ``jit(vmap(roll))`` (Dopri8,
+events on); the peer is ``scipy.integrate.solve_ivp`` (DOP853, same tolerances) looping over a
+NumPy right-hand side with hand-derived derivatives (``tests/rolling_numpy.py``), timed on the
+first ``--n-scipy`` successful trajectories. Starts are drawn away from the elbow singularity
+(θ₃ ∈ [0.9, 1.9] rad and σ_min(M) ≥ 0.3 at the start) and the singularity event fires at 0.1;
+trajectories that still end with a result code are counted and left out of the comparison.
+
+    python experiments/benchmarks/rolling.py [--n 1024] [--n-scipy 32] [--linear-solve qr]
+"""
+
+import argparse
+import pathlib
+import sys
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+from scipy.integrate import solve_ivp  # noqa: E402
+
+import kerrjax as kj  # noqa: E402
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "tests"))
+from rolling_numpy import SmoothMotionNP, make_rhs  # noqa: E402
+
+LENGTHS = (0.2, 1.0, 0.8)
+R_TIP = 0.3
+AXES = (0.5, 0.4, 0.3)
+RTOL, ATOL = 1e-8, 1e-10
+K = 2
+
+
+def cases(n, seed=0, min_sigma=0.3):
+    """Random consistent starts and random smooth motions, stacked as pytrees.
+
+    Draws 2n candidates and keeps the first n whose eq.-30 matrix has σ_min(M) ≥ ``min_sigma``
+    at the start (away from the elbow singularity).
+    """
+    n_req, n = n, 2 * n
+    rng = np.random.default_rng(seed)
+    fk, tip, obj = kj.finger_3r(LENGTHS), kj.Sphere(R_TIP), kj.Ellipsoid(jnp.array(AXES))
+    th = np.stack(
+        [rng.uniform(-0.5, 0.5, n), rng.uniform(0.3, 0.9, n), rng.uniform(0.9, 1.9, n)], 1
+    )
+    ut = np.stack([rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n)], 1)
+    ub = np.stack([rng.uniform(-np.pi, np.pi, n), rng.uniform(-0.6, 0.6, n)], 1)
+    spin = rng.uniform(-np.pi, np.pi, n)
+
+    @jax.vmap
+    def make(th, ut, ub, spin, la, lf, lp, aa, af, ap):
+        pose = kj.place_object(fk, tip, obj, th, ut, ub, spin)
+        m = kj.SmoothMotion.through(pose, lin_amp=la, lin_freq=lf, lin_phase=lp, ang_amp=aa,
+                                    ang_freq=af, ang_phase=ap)
+        return jnp.concatenate([th, ut, ub]), m
+
+    y0, motions = make(
+        *(jnp.asarray(x) for x in (th, ut, ub, spin)),
+        jnp.asarray(0.05 * rng.normal(size=(n, K, 3))),
+        jnp.asarray(rng.uniform(0.5, 3.0, (n, K))),
+        jnp.asarray(rng.uniform(0, 2 * np.pi, (n, K))),
+        jnp.asarray(0.2 * rng.normal(size=(n, K, 3))),
+        jnp.asarray(rng.uniform(0.5, 3.0, (n, K))),
+        jnp.asarray(rng.uniform(0, 2 * np.pi, (n, K))),
+    )
+    sig = jax.jit(jax.vmap(lambda y, m: kj.eq30(fk, tip, obj, y, m(0.0), jnp.zeros(6)).sigma_min))
+    keep = np.flatnonzero(np.asarray(sig(y0, motions)) >= min_sigma)[:n_req]
+    if len(keep) < n_req:
+        raise RuntimeError(f"only {len(keep)} of {n} candidate starts are well conditioned")
+    return fk, tip, obj, y0[keep], jax.tree.map(lambda x: x[keep], motions)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--n", type=int, default=1024)
+    p.add_argument("--n-scipy", type=int, default=32)
+    p.add_argument("--linear-solve", default="direct", choices=["direct", "qr"])
+    a = p.parse_args(argv)
+    fk, tip, obj, y0, motions = cases(a.n)
+    ts = jnp.array([0.0, 1.0])
+
+    @jax.jit
+    def batch(y0, motions):
+        def one(y, m):
+            return kj.roll(fk, tip, obj, m, y, ts, rtol=RTOL, atol=ATOL, singular_tol=0.1,
+                           linear_solve=a.linear_solve)
+
+        return jax.vmap(one)(y0, motions)
+
+    t = time.perf_counter()
+    sol = jax.block_until_ready(batch(y0, motions))
+    first = time.perf_counter() - t
+    runs = []
+    for _ in range(2):
+        t = time.perf_counter()
+        sol = jax.block_until_ready(batch(y0, motions))
+        runs.append(time.perf_counter() - t)
+    t_jax = min(runs)
+    codes = np.asarray(sol.result._value)
+    ok = codes == kj.RollResult.successful._value
+    res = np.maximum(np.asarray(sol.contact_residual), np.asarray(sol.normal_residual))
+
+    rhs_dh = ([0.0, LENGTHS[1], LENGTHS[2]], [np.pi / 2, 0, 0], [LENGTHS[0], 0, 0])
+    idx = [i for i in range(a.n) if ok[i]][: a.n_scipy]
+    diffs, t_sc = [], 0.0
+    for i in idx:
+        m = SmoothMotionNP(jax.tree.map(lambda x, i=i: x[i], motions))
+        rhs = make_rhs(rhs_dh, R_TIP, AXES, m)
+        t = time.perf_counter()
+        ref = solve_ivp(rhs, (0.0, 1.0), np.asarray(y0[i]), method="DOP853", rtol=RTOL, atol=ATOL)
+        t_sc += time.perf_counter() - t
+        assert ref.success
+        diffs.append(np.max(np.abs(ref.y[:, -1] - np.asarray(sol.y_final[i]))))
+    per_sc = t_sc / len(idx)
+    per_jax = t_jax / a.n
+    print(f"machine: {jax.devices()[0].device_kind}, {a.n} trajectories x 1 s, rtol {RTOL:g}")
+    print(f"kerrjax jit(vmap(roll)) [linear_solve={a.linear_solve}]: "
+          f"compile+first run {first:.1f} s, run {t_jax:.3f} s "
+          f"= {1e3 * per_jax:.3f} ms/trajectory "
+          f"(steps: max {int(np.max(sol.stats['num_steps']))}, "
+          f"mean {np.mean(sol.stats['num_steps']):.0f})")
+    print(f"scipy solve_ivp DOP853 loop over {len(idx)}: {t_sc:.2f} s "
+          f"= {1e3 * per_sc:.2f} ms/trajectory")
+    print(f"ratio (scipy / kerrjax per trajectory): {per_sc / per_jax:.0f}x")
+    names = {int(getattr(kj.RollResult, nm)._value): nm for nm in (
+        "inconsistent_start", "singular", "chart_pole", "joint_limit", "left_domain",
+        "nonfinite", "max_steps_reached", "solver_failed")}
+    other = {names.get(int(c), int(c)): int((codes == c).sum()) for c in np.unique(codes[~ok])}
+    print(f"successful: {int(ok.sum())}/{a.n}; stopped by events/codes: {other}")
+    print(f"max |state diff| kerrjax vs scipy at t = 1 s: {max(diffs):.1e}")
+    print(f"max contact residual (eqs. 23/24) over successful: {res[ok].max():.1e}")
+
+
+if __name__ == "__main__":
+    main()
