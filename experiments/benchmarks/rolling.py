@@ -81,7 +81,11 @@ def main(argv=None):
     p.add_argument("--n", type=int, default=1024)
     p.add_argument("--n-scipy", type=int, default=32)
     p.add_argument("--linear-solve", default="direct", choices=["direct", "qr"])
+    p.add_argument("--drift", action="store_true",
+                   help="instead: residual drift over 100 s with and without stabilisation")
     a = p.parse_args(argv)
+    if a.drift:
+        return drift()
     fk, tip, obj, y0, motions = cases(a.n)
     ts = jnp.array([0.0, 1.0])
 
@@ -135,6 +139,28 @@ def main(argv=None):
     print(f"successful: {int(ok.sum())}/{a.n}; stopped by events/codes: {other}")
     print(f"max |state diff| kerrjax vs scipy at t = 1 s: {max(diffs):.1e}")
     print(f"max contact residual (eqs. 23/24) over successful: {res[ok].max():.1e}")
+
+
+def drift():
+    """Eq. 23/24 residual over a 100 s run, without and with the drift correction (k = 5 /s)."""
+    fk, tip, obj, y0, motions = cases(8, seed=1)
+    m = jax.tree.map(lambda x: x[0], motions)  # halve the amplitudes, same start pose
+    m = kj.SmoothMotion.through(m(0.0), lin_amp=0.5 * m.lin_amp, lin_freq=m.lin_freq,
+                                lin_phase=m.lin_phase, ang_amp=0.5 * m.ang_amp,
+                                ang_freq=m.ang_freq, ang_phase=m.ang_phase)
+    ts = jnp.linspace(0.0, 100.0, 101)
+    print("residual max(|eq. 23|, |eq. 24|) over 100 s (3R finger, sphere on ellipsoid)")
+    print(f"{'rtol':>6} {'k [1/s]':>8} {'result':>10} {'steps':>6} {'at 1 s':>9} {'at 10 s':>9} "
+          f"{'at 100 s':>9} {'max':>9}")
+    for rtol in (1e-4, 1e-6, 1e-8, 1e-10):
+        for k in (0.0, 5.0):
+            sol = jax.jit(lambda y, rtol=rtol, k=k: kj.roll(
+                fk, tip, obj, m, y, ts, rtol=rtol, atol=rtol * 1e-2, stabilise=k,
+                max_steps=100_000))(y0[0])
+            r = np.maximum(np.asarray(sol.contact_residual), np.asarray(sol.normal_residual))
+            name = kj.RollResult[sol.result] and "stopped" or "ok"
+            print(f"{rtol:6.0e} {k:8.1f} {name:>10} {int(sol.stats['num_steps']):6d} "
+                  f"{r[1]:9.1e} {r[10]:9.1e} {r[100]:9.1e} {r.max():9.1e}")
 
 
 if __name__ == "__main__":
