@@ -6,7 +6,6 @@ size, so that every scalar operation becomes one elementwise operation over the 
 batch, which XLA fuses. Larger matrices fall back to LAPACK.
 """
 
-import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 
@@ -31,10 +30,8 @@ def spd_solver(H, shift=0.0):
             return jnp.moveaxis(jsl.cho_solve(factor, r), 0, -1)
 
         return solve_lapack
-    # Unrolled Cholesky, H = L Lᵀ; L[i][j] are scalars (vectors under the batch axis).
-    # optimization_barrier materialises the inputs and the factor: without it XLA fuses the
-    # producer of H into every consumer of its entries and recomputes it dozens of times.
-    H = jax.lax.optimization_barrier(H)
+    # Unrolled Cholesky, H = L Lᵀ; L[i][j] are scalars (vectors under the batch axis). XLA fuses
+    # cheap producers into each consumer, so H should come from a materialised op (a dot).
     L = [[None] * n for _ in range(n)]
     inv_diag = [None] * n
     for j in range(n):
@@ -49,10 +46,9 @@ def spd_solver(H, shift=0.0):
             for k in range(j):
                 acc = acc - L[i][k] * L[j][k]
             L[i][j] = acc * inv_diag[j]
-    L, inv_diag = jax.lax.optimization_barrier((L, inv_diag))
 
     def solve(rhs):
-        r = jax.lax.optimization_barrier(rhs)
+        r = rhs
         y = [None] * n
         for i in range(n):
             acc = r[i]

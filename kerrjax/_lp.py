@@ -95,25 +95,34 @@ def _mtv(M, v):  # (r, c, B), (r, B) -> (c, B)
     return functools.reduce(jnp.add, [M[i] * v[i] for i in range(M.shape[0])])
 
 
+# Per-LP scalars (shape (B,)) come from real reduce ops: XLA does not fuse (and so recompute) a
+# reduce into its consumers, whereas an unrolled sum would be recomputed once per row of every
+# (m, B) consumer.
+def _sum0(x):  # (k, B) -> (B,)
+    return jnp.sum(x, axis=0)
+
+
+def _min0(x):  # (k, B) -> (B,)
+    return jnp.min(x, axis=0)
+
+
 def _dot(u, v):  # (k, B), (k, B) -> (B,)
-    return jnp.sum(u * v, axis=0)
+    return _sum0(u * v)
 
 
 def _norm(v):
-    return jnp.sqrt(jnp.sum(v * v, axis=0))
+    return jnp.sqrt(_sum0(v * v))
 
 
 def _gram(M, d):
-    """``Mᵀ diag(d) M`` for M (r, c, B), d (r, B), as a nested list ``H[i][j]`` of (B,) arrays."""
-    c = M.shape[1]
-    dM = d[:, None] * M
-    if M.shape[0] > _UNROLL or M.shape[0] == 0:
-        full = jnp.einsum("rib,rjb->ijb", M, dM)
-        return [[full[i, j] for j in range(c)] for i in range(c)]
-    full = functools.reduce(jnp.add, [M[k][:, None] * dM[k][None, :] for k in range(M.shape[0])])
-    # Materialise before slicing: XLA would otherwise recompute, for each slice, with the whole sum.
-    full = jax.lax.optimization_barrier(full)
-    return [[full[i, j] for j in range(c)] for i in range(c)]
+    """``Mᵀ diag(d) M`` for M (r, c, B), d (r, B), as a nested list ``H[i][j]`` of (B,) arrays.
+
+    An einsum (a dot, whose result XLA materialises): the unrolled factorisation reads each
+    entry many times, and an elementwise-fused gram would be recomputed inside every reader
+    (measured: about 2x slower per iteration; a plain reduce over rows is slower still).
+    """
+    full = jnp.einsum("rib,rjb->ijb", M, d[:, None] * M)
+    return [[full[i, j] for j in range(M.shape[1])] for i in range(M.shape[1])]
 
 
 def _ipm(c, G, h, A, b, max_steps: int, tol: float) -> _State:
@@ -207,7 +216,7 @@ def _ipm(c, G, h, A, b, max_steps: int, tol: float) -> _State:
             v = jnp.concatenate([s, z, tau[None], kappa[None]])
             dv = jnp.concatenate([ds, dz, dtau[None], dkappa[None]])
             ratio = jnp.where(dv < 0, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
-            return jnp.minimum(1.0, jnp.min(ratio, axis=0))
+            return jnp.minimum(1.0, _min0(ratio))
 
         # Predictor (affine scaling), then corrector (centring + second-order term).
         _, _, dz_a, ds_a, dtau_a, dkappa_a = direction(0.0, -s * z, -tau * kappa)
@@ -285,7 +294,7 @@ def _solve_batch(c, G, h, A, b, max_steps, tol):
 
 
 #: Target number of LP-data entries (G is m x n per LP) per chunk of a vmapped batch.
-_CHUNK_ENTRIES = 2**22
+_CHUNK_ENTRIES = 2**17
 
 
 def _chunk_size(batch: int, entries_per_lp: int) -> int:
@@ -347,20 +356,36 @@ def _solve_jvp(max_steps, tol, primals, tangents):
     n, m, p = c.shape[0], G.shape[0], A.shape[0]
     # Linearised KKT conditions (c = Gᵀz + Aᵀy, G x - s = h, A x = b, z∘s = 0):
     #   Gᵀ dz + Aᵀ dy             = dc - dGᵀ z - dAᵀ y
-    #   z∘(G dx) + s∘dz           = -z∘(dG x - dh)            (row i scaled by 1/(z_i + s_i))
+    #   z∘(G dx) + s∘dz           = -z∘(dG x - dh)
     #   A dx                      = db - dA x
-    # Solved in the least-squares sense: at a non-degenerate optimum the system is square and
-    # nonsingular and this is the exact derivative; at a degenerate one (ties, kinks) it is the
-    # minimum-norm solution, finite, and one of the one-sided derivatives' average-like values.
-    s = jnp.maximum(G @ x - h, 0.0)
-    wz = z / (z + s + jnp.finfo(c.dtype).tiny)
-    ws = s / (z + s + jnp.finfo(c.dtype).tiny)
-    top = jnp.concatenate([jnp.zeros((n, n), c.dtype), G.T, A.T], axis=1)
-    mid = jnp.concatenate([wz[:, None] * G, jnp.diag(ws), jnp.zeros((m, p), c.dtype)], axis=1)
-    bot = jnp.concatenate([A, jnp.zeros((p, m + p), c.dtype)], axis=1)
-    M = jnp.concatenate([top, mid, bot], axis=0)
-    rhs = jnp.concatenate([dc - dG.T @ z - dA.T @ y, -wz * (dG @ x - dh), db - dA @ x])
-    sol = jnp.linalg.lstsq(M, rhs)[0]
+    # Eliminating dz = -D (G dx + dG x - dh), D = z/s, leaves normal equations in dx (the same
+    # structure as the interior-point steps): exact dx at a non-degenerate optimum, where D is
+    # huge on the active rows and negligible on the others; finite at degenerate ones (the
+    # shift regularises directions no active row pins). dz is then accurate to about
+    # eps·max(D), which is why only x (and what is computed from x) should be differentiated
+    # to high accuracy.
+    dt = c.dtype
+    eps = jnp.finfo(dt).eps
+    s = jnp.maximum(G @ x - h, eps * (1.0 + jnp.abs(h)))
+    D = z / s
+    r1 = dc - dG.T @ z - dA.T @ y
+    r2 = dG @ x - dh
+    r3 = db - dA @ x
+    H = G.T @ (D[:, None] * G)
+    H = H + eps * 10.0 * (1.0 + jnp.max(jnp.abs(jnp.diag(H)))) * jnp.eye(n, dtype=dt)
+    factor = jax.scipy.linalg.cho_factor(H, lower=True)
+    g = -r1 - G.T @ (D * r2)
+    if p:
+        HiAt = jax.scipy.linalg.cho_solve(factor, A.T)
+        S = A @ HiAt
+        S = S + eps * 10.0 * (1.0 + jnp.max(jnp.abs(jnp.diag(S)))) * jnp.eye(p, dtype=dt)
+        Hg = jax.scipy.linalg.cho_solve(factor, g)
+        dnu = jnp.linalg.solve(S, r3 - A @ Hg)
+        dxs = Hg + HiAt @ dnu
+    else:
+        dnu = jnp.zeros((0,), dt)
+        dxs = jax.scipy.linalg.cho_solve(factor, g)
+    sol = jnp.concatenate([dxs, -D * (G @ dxs + r2), dnu])
     ok = code == _OK
     dx = jnp.where(ok, sol[:n], 0.0)
     dz = jnp.where(ok, sol[n : n + m], 0.0)
