@@ -218,3 +218,41 @@ def test_transforms_of_geometry_functions():
     assert Av.shape == (4, 21, 12)
     g = jax.grad(lambda mu: kj.friction_constraints("soft", mu, 0.1, num_contacts=3)[0].sum())(0.3)
     np.testing.assert_allclose(g, 3 * 4, rtol=1e-14)  # μ enters 4 rows per contact, coefficient 1
+
+
+def test_transforms_of_constraint_builders():
+    """jit, vmap and grad of the remaining public builders, against finite differences."""
+    rng = np.random.default_rng(9)
+    p = jnp.asarray(rng.normal(size=(2, 3)))
+    R = jnp.asarray(np.stack([random_frame(rng) for _ in range(2)]))
+    o = jnp.asarray(rng.normal(size=(2, 2, 3)))
+    a = jnp.asarray(rng.normal(size=(2, 2, 3)))
+    C = jnp.asarray(rng.normal(size=8))
+    F = jnp.asarray(rng.normal(size=6))
+
+    def scalar(p, tau, cmax):
+        J = kj.hand_jacobian(p, R, "soft", o, a)
+        A, P = kj.stack_constraints(
+            kj.torque_constraints(J, -tau, tau),
+            kj.normal_force_limits("soft", cmax, num_contacts=2),
+        )
+        W = kj.grasp_matrix(p, R, "soft")
+        AN, b = kj.constraint_polygon(W, F, A, P, null_dim=2)
+        # Basis-invariant functions of the polygon (λ coordinates depend on the basis of N).
+        return jnp.sum((A @ C - P) ** 2) + jnp.sum(AN @ AN.T) + jnp.sum(b**2)
+
+    args = (p, jnp.asarray(2.0), jnp.asarray(3.0))
+    f = jax.jit(scalar)
+    np.testing.assert_allclose(f(*args), scalar(*args), rtol=1e-12)
+    g = jax.grad(scalar, argnums=(0, 1, 2))(*args)
+    eps = 1e-6
+    for k in range(3):
+        d = jnp.asarray(rng.normal(size=np.shape(args[k])))
+        plus, minus = list(args), list(args)
+        plus[k], minus[k] = args[k] + eps * d, args[k] - eps * d
+        fd = (f(*plus) - f(*minus)) / (2 * eps)
+        np.testing.assert_allclose(jnp.sum(g[k] * d), fd, rtol=1e-6)
+    vals = jax.vmap(scalar, in_axes=(None, 0, None))(p, jnp.array([1.0, 2.0, 3.0]), 3.0)
+    np.testing.assert_allclose(vals[1], scalar(*args), rtol=1e-12)
+    Ns = jax.vmap(lambda p: kj.null_space(kj.grasp_matrix(p, R, "soft"), dim=2))(jnp.stack([p, 2 * p]))
+    assert Ns.shape == (2, 8, 2)
