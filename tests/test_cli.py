@@ -42,7 +42,8 @@ def test_paper_grasp_job_prints_results_and_writes_figure(tmp_path, capsys):
     assert _grasp_job(tmp_path) == 0
     out = capsys.readouterr().out
     assert "d* = 0.300000" in out
-    assert "lambda* = [5.2326" in out
+    lam = re.search(r"lambda\* = \[\s*(\S+)", out).group(1)
+    np.testing.assert_allclose(float(lam), 3.7 * np.sqrt(2.0), rtol=1e-4)
     assert (tmp_path / "fig3_constraint_polygon.png").stat().st_size > 10_000
 
 
