@@ -25,6 +25,7 @@ from ._lp import solve_lp as solve_lp
 from ._paper import paper_example as paper_example
 from ._results import RESULTS as RESULTS
 
+# isort: split
 # --- section 2: rolling contact (issue 3) ---
 from ._fingers import DHFinger as DHFinger
 from ._fingers import PoEFinger as PoEFinger
@@ -59,6 +60,7 @@ from ._surfaces import flipped as flipped
 from ._surfaces import surface_frame as surface_frame
 from ._surfaces import surface_normal as surface_normal
 
+# isort: split
 # --- section 3: workspaces (issue 4) ---
 from ._workspace._common import WORKSPACE_RESULTS as WORKSPACE_RESULTS
 from ._workspace._extract import PlanarWorkspace as PlanarWorkspace

@@ -8,11 +8,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._grasp import _as_float, _check_shape, _decompose, _default_rtol, _null_dim, _particular
+from ._grasp import _decompose, _default_rtol, _null_dim, _particular
 from ._jaxopt import custom_root
 from ._lp import LPSolution, _default_tol, solve_lp
 from ._results import RESULTS, result_from_code
 from ._types import Array, ArrayLike, Float
+from ._validate import as_float as _as_float
+from ._validate import check_shape as _check_shape
 
 __all__ = ["GraspForces", "internal_forces", "smoothed_margin"]
 

@@ -15,6 +15,8 @@ import numpy as np
 
 from ._contacts import CONTACT_MODELS, contact_models, contact_slices
 from ._types import Array, ArrayLike, Float
+from ._validate import as_float as _as_float
+from ._validate import check_shape as _check_shape
 
 __all__ = [
     "constraint_polygon",
@@ -27,17 +29,6 @@ __all__ = [
     "stack_constraints",
     "torque_constraints",
 ]
-
-
-def _as_float(x):
-    x = jnp.asarray(x)
-    return x if jnp.issubdtype(x.dtype, jnp.floating) else x.astype(jnp.result_type(float))
-
-
-def _check_shape(name: str, x, shape: tuple) -> None:
-    if x.ndim != len(shape) or any(s is not None and s != t for s, t in zip(shape, x.shape)):
-        want = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
-        raise ValueError(f"{name}: expected shape {want}, got {tuple(x.shape)}")
 
 
 def grasp_matrix(
@@ -178,6 +169,14 @@ def _particular(Wp, W, F):
     return C_p, jnp.linalg.norm(W @ C_p + F) / jnp.maximum(1.0, jnp.linalg.norm(F))
 
 
+def _models(model, num_contacts) -> tuple[str, ...]:
+    if isinstance(model, str):
+        if num_contacts is None:
+            raise ValueError("num_contacts: required when model is a single name")
+        return contact_models(model, int(num_contacts))
+    return contact_models(model, len(model))
+
+
 def _per_contact(name: str, value, k: int):
     v = _as_float(value)
     if v.ndim == 0:
@@ -214,13 +213,8 @@ def friction_constraints(
     ``point``/``soft`` contacts the pyramid rows, then for ``soft`` contacts the two torsion rows
     ``±c_t + μ_t c_n >= 0``.
     """
-    if isinstance(model, str):
-        if num_contacts is None:
-            raise ValueError("num_contacts: required when model is a single name")
-        k = int(num_contacts)
-    else:
-        k = len(model)
-    models = contact_models(model, k)
+    models = _models(model, num_contacts)
+    k = len(models)
     mu = _per_contact("mu", mu, k)
     mu_t = _per_contact("mu_t", mu_t, k)
     if facets is not None and int(facets) < 3:
@@ -288,13 +282,8 @@ def normal_force_limits(
 
     **Returns:** ``(A, P)`` with one row ``-c_normal >= -c_max`` per contact.
     """
-    if isinstance(model, str):
-        if num_contacts is None:
-            raise ValueError("num_contacts: required when model is a single name")
-        k = int(num_contacts)
-    else:
-        k = len(model)
-    models = contact_models(model, k)
+    models = _models(model, num_contacts)
+    k = len(models)
     c_max = _per_contact("c_max", c_max, k)
     n = sum(CONTACT_MODELS[m] for m in models)
     A = np.zeros((k, n))

@@ -24,6 +24,7 @@ import numpy as np
 from ._linalg import spd_solver
 from ._results import RESULTS, result_from_code
 from ._types import Array, ArrayLike, Float
+from ._validate import check_shape
 
 __all__ = ["LPSolution", "solve_lp"]
 
@@ -405,12 +406,6 @@ def _solve_jvp(max_steps, tol, primals, tangents):
 _solve_jit = jax.jit(_solve, static_argnums=(5, 6))
 
 
-def _check(name, x, shape):
-    if x.ndim != len(shape) or any(s is not None and s != t for s, t in zip(shape, x.shape)):
-        want = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
-        raise ValueError(f"{name}: expected shape {want}, got {tuple(x.shape)}")
-
-
 def solve_lp(
     c: Float[ArrayLike, " n"],
     G: Float[ArrayLike, "m n"],
@@ -454,10 +449,10 @@ def solve_lp(
     c = c.astype(dt)
     G = jnp.asarray(G, dt)
     h = jnp.asarray(h, dt)
-    _check("c", c, (None,))
+    check_shape("c", c, (None,))
     n = c.shape[0]
-    _check("G", G, (None, n))
-    _check("h", h, (G.shape[0],))
+    check_shape("G", G, (None, n))
+    check_shape("h", h, (G.shape[0],))
     if (A is None) != (b is None):
         raise ValueError("A, b: give both equality arguments or neither")
     if A is None:
@@ -465,8 +460,8 @@ def solve_lp(
         b = jnp.zeros((0,), dt)
     A = jnp.asarray(A, dt)
     b = jnp.asarray(b, dt)
-    _check("A", A, (None, n))
-    _check("b", b, (A.shape[0],))
+    check_shape("A", A, (None, n))
+    check_shape("b", b, (A.shape[0],))
     tol = _default_tol(dt) if tol is None else float(tol)
     x, z, y, code, stats = _solve_jit(c, G, h, A, b, int(max_steps), tol)
     value = jnp.where(
