@@ -254,5 +254,7 @@ def test_transforms_of_constraint_builders():
         np.testing.assert_allclose(jnp.sum(g[k] * d), fd, rtol=1e-6)
     vals = jax.vmap(scalar, in_axes=(None, 0, None))(p, jnp.array([1.0, 2.0, 3.0]), 3.0)
     np.testing.assert_allclose(vals[1], scalar(*args), rtol=1e-12)
-    Ns = jax.vmap(lambda p: kj.null_space(kj.grasp_matrix(p, R, "soft"), dim=2))(jnp.stack([p, 2 * p]))
+    Ns = jax.vmap(lambda p: kj.null_space(kj.grasp_matrix(p, R, "soft"), dim=2))(
+        jnp.stack([p, 2 * p])
+    )
     assert Ns.shape == (2, 8, 2)
