@@ -6,7 +6,7 @@ external wrench: 21 friction rows + 18 torque rows = 39 constraint rows, a 6-dim
 space, so the LP of eq. 14 has 7 variables. Both solvers get the same (W, F, A, P); HiGHS solves
 eq. 14 built in numpy (SVD null space) and its time includes that build.
 
-Usage: python experiments/benchmarks/grasp_lp.py [--n 10000] [--highs 1000]
+Usage: python experiments/benchmarks/grasp_lp.py [--n 10000] [--highs N]
 """
 
 import argparse
@@ -66,7 +66,7 @@ def highs_margin(W, F, A, P):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=10_000)
-    ap.add_argument("--highs", type=int, default=1_000, help="instances timed with HiGHS")
+    ap.add_argument("--highs", type=int, default=None, help="HiGHS instances (default: all)")
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
 
@@ -85,6 +85,12 @@ def main():
     t_kj = min(times) / args.n
     compile_s = first - min(times)
 
+    poly = jax.jit(jax.vmap(kj.constraint_polygon))
+    jax.block_until_ready(poly(W, F, A, P))
+    t0 = time.perf_counter()
+    jax.block_until_ready(poly(W, F, A, P))
+    t_poly = (time.perf_counter() - t0) / args.n
+
     grad = jax.jit(jax.vmap(jax.grad(lambda W, F, A, P: kj.internal_forces(W, F, A, P).d, (0, 3))))
     ng = min(args.n, 2_000)
     jax.block_until_ready(grad(W[:ng], F[:ng], A[:ng], P[:ng]))
@@ -93,7 +99,7 @@ def main():
     t_grad = (time.perf_counter() - t0) / ng
 
     Wn, Fn, An, Pn = (np.asarray(x) for x in (W, F, A, P))
-    nh = min(args.highs, args.n)
+    nh = args.n if args.highs is None else min(args.highs, args.n)
     t0 = time.perf_counter()
     d_ref = np.array([highs_margin(Wn[i], Fn[i], An[i], Pn[i]) for i in range(nh)])
     t_highs = (time.perf_counter() - t0) / nh
@@ -114,6 +120,7 @@ def main():
     print(f"instances: {args.n} grasps, 39 rows x 7 LP variables; HiGHS timed on {nh}")
     print(f"{'':24s}{'per LP':>12s}{'LPs/s':>12s}")
     print(f"{'kerrjax jit(vmap)':24s}{t_kj * 1e6:10.1f}us{1 / t_kj:12.0f}")
+    print(f"{'  of which N, C_p, AN':24s}{t_poly * 1e6:10.1f}us")
     print(f"{'scipy HiGHS loop':24s}{t_highs * 1e6:10.1f}us{1 / t_highs:12.0f}")
     print(f"{'kerrjax grad of d*':24s}{t_grad * 1e6:10.1f}us{1 / t_grad:12.0f}")
     print(f"speed-up (HiGHS time / kerrjax time): {t_highs / t_kj:.0f}x")
