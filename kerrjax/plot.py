@@ -79,7 +79,8 @@ def constraint_polygon_figure(
     if len(verts) >= 3:
         ax.fill(verts[:, 0], verts[:, 1], color="tab:green", alpha=0.25, label="feasible λ")
     seen = {}
-    cmap = plt.get_cmap("tab20")
+    cmap = plt.get_cmap("tab10")
+    styles = ["-", "--", "-.", ":"]
     t = np.linspace(-1.0, 1.0, 2)
     span = 4.0 * max(xlim[1] - xlim[0], ylim[1] - ylim[0])
     for i, (g, hi_) in enumerate(zip(AN, b)):
@@ -94,7 +95,8 @@ def constraint_polygon_figure(
         d = np.array([-g[1], g[0]]) / ng
         line = x0[:, None] + np.outer(d, t * span)
         lab = labels[i] if labels is not None else f"row {i}"
-        ax.plot(line[0], line[1], color=cmap(len(seen) % 20), lw=1.2, label=lab)
+        k = len(seen) - 1
+        ax.plot(line[0], line[1], color=cmap(k % 10), ls=styles[(k // 10) % 4], lw=1.4, label=lab)
     if lam_star is not None:
         ls = np.asarray(lam_star, float)
         ax.plot(*ls, "k*", ms=14, label="λ*")
