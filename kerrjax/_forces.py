@@ -166,7 +166,9 @@ def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, throw):
     # Eq. 14: variables λ_d = (λ, d); min -d  s.t.  [scale·AN | -1] λ_d >= scale·b.
     G = jnp.concatenate([scale[:, None] * AN, -jnp.ones((AN.shape[0], 1), dt)], axis=1)
     c = jnp.zeros((m + 1,), dt).at[m].set(-1.0)
-    lp = solve_lp(c, G, scale * b, max_steps=max_steps, tol=tol_)
+    # A strictly feasible start: λ = 0 and d one unit below every row's margin there.
+    x0 = jnp.zeros((m + 1,), dt).at[m].set(jnp.min(-scale * b, initial=0.0) - 1.0)
+    lp = solve_lp(c, G, scale * b, x0=jax.lax.stop_gradient(x0), max_steps=max_steps, tol=tol_)
     lam = lp.x[:m]
     code = lp.result._value
     d = jnp.where(code == RESULTS.unbounded._value, jnp.inf, lp.x[m])

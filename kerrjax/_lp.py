@@ -126,7 +126,7 @@ def _gram(M, d):
     return [[full[i, j] for j in range(M.shape[1])] for i in range(M.shape[1])]
 
 
-def _ipm(c, G, h, A, b, max_steps: int, tol: float) -> _State:
+def _ipm(c, G, h, A, b, x0, max_steps: int, tol: float, warm: bool) -> _State:
     """The interior-point loop on row-equilibrated, batch-last data.
 
     Shapes: c (n, B), G (m, n, B), h (m, B), A (p, n, B), b (p, B). Internally uses the CVXOPT
@@ -247,11 +247,17 @@ def _ipm(c, G, h, A, b, max_steps: int, tol: float) -> _State:
         return jax.tree.map(lambda a, b: jnp.where(stop, a, b), held, stepped)
 
     ones = jnp.ones((B,), dt)
+    # Cold start: x = 0, s = 1. Warm start: x0 with its slacks where they are positive, else 1.
+    if warm:
+        s0 = _mv(G, x0) - h
+        s0 = jnp.where(s0 > 1e-3, s0, 1.0)
+    else:
+        s0 = jnp.ones((m, B), dt)
     st0 = _State(
-        jnp.zeros((n, B), dt),
+        x0,
         jnp.zeros((p, B), dt),
         jnp.ones((m, B), dt),
-        jnp.ones((m, B), dt),
+        s0,
         ones,
         ones,
         jnp.zeros((B,), jnp.int32),
@@ -264,7 +270,7 @@ def _ipm(c, G, h, A, b, max_steps: int, tol: float) -> _State:
     return jax.lax.while_loop(lambda st: ~jnp.all(st.done), body, st0)
 
 
-def _solve_batch(c, G, h, A, b, max_steps, tol):
+def _solve_batch(c, G, h, A, b, x0, max_steps, tol, warm):
     """Equilibrate rows, run the IPM, map back to the caller's problem (batch-last)."""
     m = G.shape[0]
     finite = jnp.ones(c.shape[-1:], bool)
@@ -274,7 +280,8 @@ def _solve_batch(c, G, h, A, b, max_steps, tol):
     c0, G0, h0, A0, b0 = (jnp.where(finite, v, 0.0) for v in (c, G, h, A, b))
     gnorm = jnp.sqrt(jnp.sum(G0 * G0, axis=1))  # (m, B)
     w = jnp.where(gnorm > 0, 1.0 / jnp.where(gnorm > 0, gnorm, 1.0), 1.0)
-    st = _ipm(c0, G0 * w[:, None], h0 * w, A0, b0, max_steps, tol)
+    x0 = jnp.where(finite & jnp.isfinite(x0).all(0), x0, 0.0)
+    st = _ipm(c0, G0 * w[:, None], h0 * w, A0, b0, x0, max_steps, tol, warm)
     code = jnp.where(finite, st.code, _NONF)
     ok = (code == _OK) | (code == _MAXS)
     unb = code == _UNBND
@@ -294,8 +301,10 @@ def _solve_batch(c, G, h, A, b, max_steps, tol):
     return x, z, y, code, stats
 
 
-#: Target number of LP-data entries (G is m x n per LP) per chunk of a vmapped batch.
-_CHUNK_ENTRIES = 2**17
+#: Target number of LP-data entries (G is m x n per LP) per chunk of a vmapped batch. Measured
+#: on 10,000 LPs of 39 x 7: chunks of 32 LPs cost 53 us/LP, 240 to 960 about 37 us/LP, one
+#: unchunked batch 81 us/LP (cache misses, and every element waits for the slowest).
+_CHUNK_ENTRIES = 2**16
 
 
 def _chunk_size(batch: int, entries_per_lp: int) -> int:
@@ -303,16 +312,16 @@ def _chunk_size(batch: int, entries_per_lp: int) -> int:
 
 
 @functools.cache
-def _raw_solver(max_steps: int, tol: float):
+def _raw_solver(max_steps: int, tol: float, warm: bool):
     """The un-differentiated solve for one LP, with a batching rule into the batch-last kernel."""
 
     @jax.custom_batching.custom_vmap
-    def solve(c, G, h, A, b):
-        out = _solve_batch(*(v[..., None] for v in (c, G, h, A, b)), max_steps, tol)
+    def solve(c, G, h, A, b, x0):
+        out = _solve_batch(*(v[..., None] for v in (c, G, h, A, b, x0)), max_steps, tol, warm)
         return jax.tree.map(lambda v: v[..., 0], out)
 
     @solve.def_vmap
-    def solve_vmap(axis_size, in_batched, c, G, h, A, b):
+    def solve_vmap(axis_size, in_batched, c, G, h, A, b, x0):
         # Move (or broadcast) the vmapped axis to the end: the kernel is batch-last. Large
         # batches run in chunks (sequentially, by lax.map) so that each chunk's data stays in
         # cache and each chunk iterates only until its own slowest element has converged.
@@ -320,18 +329,18 @@ def _raw_solver(max_steps: int, tol: float):
             jnp.moveaxis(v, 0, -1)
             if batched
             else jnp.broadcast_to(v[..., None], (*v.shape, axis_size))
-            for v, batched in zip((c, G, h, A, b), in_batched)
+            for v, batched in zip((c, G, h, A, b, x0), in_batched)
         ]
         chunk = _chunk_size(axis_size, G.shape[-2] * G.shape[-1] if G.ndim else 1)
         if chunk >= axis_size:
-            out = _solve_batch(*args, max_steps, tol)
+            out = _solve_batch(*args, max_steps, tol, warm)
         else:
             k = -(-axis_size // chunk)
             pad = k * chunk - axis_size
             # Padding repeats the last element (a valid LP), then is dropped.
             args = [jnp.concatenate([v, jnp.repeat(v[..., -1:], pad, -1)], -1) for v in args]
             args = [jnp.moveaxis(v.reshape(*v.shape[:-1], k, chunk), -2, 0) for v in args]
-            out = jax.lax.map(lambda a: _solve_batch(*a, max_steps, tol), args)
+            out = jax.lax.map(lambda a: _solve_batch(*a, max_steps, tol, warm), args)
             out = jax.tree.map(
                 lambda v: jnp.moveaxis(v, 0, -2).reshape(*v.shape[1:-1], k * chunk)[
                     ..., :axis_size
@@ -344,16 +353,16 @@ def _raw_solver(max_steps: int, tol: float):
     return solve
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(5, 6))
-def _solve(c, G, h, A, b, max_steps, tol):
-    return _raw_solver(max_steps, tol)(c, G, h, A, b)
+@functools.partial(jax.custom_jvp, nondiff_argnums=(6, 7, 8))
+def _solve(c, G, h, A, b, x0, max_steps, tol, warm):
+    return _raw_solver(max_steps, tol, warm)(c, G, h, A, b, x0)
 
 
 @_solve.defjvp
-def _solve_jvp(max_steps, tol, primals, tangents):
-    c, G, h, A, b = primals
-    dc, dG, dh, dA, db = tangents
-    x, z, y, code, stats = _solve(c, G, h, A, b, max_steps, tol)
+def _solve_jvp(max_steps, tol, warm, primals, tangents):
+    c, G, h, A, b, x0 = primals
+    dc, dG, dh, dA, db, _ = tangents  # the starting point does not change the answer
+    x, z, y, code, stats = _solve(c, G, h, A, b, x0, max_steps, tol, warm)
     n, m, p = c.shape[0], G.shape[0], A.shape[0]
     # Linearised KKT conditions (c = Gᵀz + Aᵀy, G x - s = h, A x = b, z∘s = 0):
     #   Gᵀ dz + Aᵀ dy             = dc - dGᵀ z - dAᵀ y
@@ -403,7 +412,7 @@ def _solve_jvp(max_steps, tol, primals, tangents):
 
 # Jitted so that eager (notebook) calls reuse one compilation per shape instead of re-tracing
 # the while loop each time; under an outer jit/vmap/grad it simply inlines.
-_solve_jit = jax.jit(_solve, static_argnums=(5, 6))
+_solve_jit = jax.jit(_solve, static_argnums=(6, 7, 8))
 
 
 def solve_lp(
@@ -413,6 +422,7 @@ def solve_lp(
     A: Float[ArrayLike, "p n"] | None = None,
     b: Float[ArrayLike, " p"] | None = None,
     *,
+    x0: Float[ArrayLike, " n"] | None = None,
     max_steps: int = 100,
     tol: float | None = None,
     throw: bool = False,
@@ -424,6 +434,9 @@ def solve_lp(
 
     - ``c`` (n,), ``G`` (m, n), ``h`` (m,): objective and inequality rows.
     - ``A`` (p, n), ``b`` (p,): optional equality rows.
+    - ``x0`` (n,): optional starting point (default 0). It need not be feasible; a strictly
+      feasible one (``G x0 > h``) typically saves an iteration or two. It does not change the
+      answer, and gets no derivative.
     - ``max_steps``: iteration bound of the ``lax.while_loop`` (static).
     - ``tol``: relative tolerance on primal and dual residuals and on the duality gap
       (default 1e-10 in float64, 2e-5 in float32; infeasibility certificates use ``100 * tol``).
@@ -463,7 +476,10 @@ def solve_lp(
     check_shape("A", A, (None, n))
     check_shape("b", b, (A.shape[0],))
     tol = _default_tol(dt) if tol is None else float(tol)
-    x, z, y, code, stats = _solve_jit(c, G, h, A, b, int(max_steps), tol)
+    warm = x0 is not None
+    x0 = jnp.asarray(x0, dt) if warm else jnp.zeros((n,), dt)
+    check_shape("x0", x0, (n,))
+    x, z, y, code, stats = _solve_jit(c, G, h, A, b, x0, int(max_steps), tol, warm)
     value = jnp.where(
         code == _OK,
         c @ x,
