@@ -162,26 +162,21 @@ def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, throw):
         N = jnp.where(jnp.isfinite(N).all(), N, 0.0)
     N, C_p, balance, AN, b, scale, sv = _polygon(W, F, A, P, null_dim, distance, N)
     m = N.shape[1]
-    tol_ = tol
     # Eq. 14: variables λ_d = (λ, d); min -d  s.t.  [scale·AN | -1] λ_d >= scale·b.
     G = jnp.concatenate([scale[:, None] * AN, -jnp.ones((AN.shape[0], 1), dt)], axis=1)
     c = jnp.zeros((m + 1,), dt).at[m].set(-1.0)
     # A strictly feasible start: λ = 0 and d one unit below every row's margin there.
     x0 = jnp.zeros((m + 1,), dt).at[m].set(jnp.min(-scale * b, initial=0.0) - 1.0)
-    lp = solve_lp(c, G, scale * b, x0=jax.lax.stop_gradient(x0), max_steps=max_steps, tol=tol_)
+    lp = solve_lp(c, G, scale * b, x0=jax.lax.stop_gradient(x0), max_steps=max_steps, tol=tol)
     lam = lp.x[:m]
     code = lp.result._value
-    d = jnp.where(code == RESULTS.unbounded._value, jnp.inf, lp.x[m])
-    d = jnp.where(code == RESULTS.successful._value, lp.x[m], d)
-    d = jnp.where(
-        (code == RESULTS.successful._value) | (code == RESULTS.unbounded._value), d, -jnp.inf
-    )
-    d = jnp.where(code == RESULTS.max_steps_reached._value, lp.x[m], d)
     unbounded = code == RESULTS.unbounded._value
+    has_point = (code == RESULTS.successful._value) | (code == RESULTS.max_steps_reached._value)
+    d = jnp.where(has_point, lp.x[m], jnp.where(unbounded, jnp.inf, -jnp.inf))
     C = jnp.where(unbounded, C_p, C_p + N @ lam)
     margins = jnp.where(unbounded, jnp.inf, scale * (AN @ lam - b))
     # Result codes, most fundamental first.
-    bal_tol = max(100.0 * tol_, float(_default_rtol(W)) * 100.0)
+    bal_tol = max(100.0 * tol, float(_default_rtol(W)) * 100.0)
     code = jnp.where((code == RESULTS.successful._value) & (d < 0), RESULTS.impossible._value, code)
     if m < W.shape[1]:  # is the true null space larger than the static width?
         extra = sv[W.shape[1] - m - 1] <= _default_rtol(W) * jnp.maximum(sv[0], jnp.finfo(dt).tiny)
