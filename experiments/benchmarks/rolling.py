@@ -40,10 +40,10 @@ K = 2
 def cases(n, seed=0, min_sigma=0.3):
     """Random consistent starts and random smooth motions, stacked as pytrees.
 
-    Draws 2n candidates and keeps the first n whose eq.-30 matrix has σ_min(M) ≥ ``min_sigma``
+    Draws 3n candidates and keeps the first n whose eq.-30 matrix has σ_min(M) ≥ ``min_sigma``
     at the start (away from the elbow singularity).
     """
-    n_req, n = n, 2 * n
+    n_req, n = n, 3 * n
     rng = np.random.default_rng(seed)
     fk, tip, obj = kj.finger_3r(LENGTHS), kj.Sphere(R_TIP), kj.Ellipsoid(jnp.array(AXES))
     th = np.stack(
