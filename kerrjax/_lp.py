@@ -96,23 +96,15 @@ def _mtv(M, v):  # (r, c, B), (r, B) -> (c, B)
     return functools.reduce(jnp.add, [M[i] * v[i] for i in range(M.shape[0])])
 
 
-# Per-LP scalars (shape (B,)) come from real reduce ops: XLA does not fuse (and so recompute) a
-# reduce into its consumers, whereas an unrolled sum would be recomputed once per row of every
-# (m, B) consumer.
-def _sum0(x):  # (k, B) -> (B,)
-    return jnp.sum(x, axis=0)
-
-
-def _min0(x):  # (k, B) -> (B,)
-    return jnp.min(x, axis=0)
-
-
+# Per-LP scalars (shape (B,)) come from real reduce ops, not unrolled sums: XLA does not fuse (and
+# so recompute) a reduce into its consumers, whereas an unrolled sum would be recomputed once per
+# row of every (m, B) consumer.
 def _dot(u, v):  # (k, B), (k, B) -> (B,)
-    return _sum0(u * v)
+    return jnp.sum(u * v, axis=0)
 
 
 def _norm(v):
-    return jnp.sqrt(_sum0(v * v))
+    return jnp.sqrt(jnp.sum(v * v, axis=0))
 
 
 def _gram(M, d):
@@ -217,7 +209,7 @@ def _ipm(c, G, h, A, b, x0, max_steps: int, tol: float, warm: bool) -> _State:
             v = jnp.concatenate([s, z, tau[None], kappa[None]])
             dv = jnp.concatenate([ds, dz, dtau[None], dkappa[None]])
             ratio = jnp.where(dv < 0, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
-            return jnp.minimum(1.0, _min0(ratio))
+            return jnp.minimum(1.0, jnp.min(ratio, axis=0))
 
         # Predictor (affine scaling), then corrector (centring + second-order term).
         _, _, dz_a, ds_a, dtau_a, dkappa_a = direction(0.0, -s * z, -tau * kappa)
