@@ -57,6 +57,25 @@ def contact_models(model: str | Sequence[str], num_contacts: int) -> tuple[str, 
     return tuple(out)
 
 
+#: Which columns of a contact frame ``(t_x, t_y, n)`` carry a force component, per model (a soft
+#: finger adds its torsion about n after these).
+FORCE_AXES: dict[str, tuple[int, ...]] = {
+    "frictionless": (2,),
+    "point": (0, 1, 2),
+    "soft": (0, 1, 2),
+}
+
+
+def num_components(models: Sequence[str]) -> int:
+    """Length n of the stacked contact vector C."""
+    return sum(CONTACT_MODELS[m] for m in models)
+
+
+def normal_index(name: str, start: int) -> int:
+    """Index in C of the normal component of a contact whose components begin at ``start``."""
+    return start if name == "frictionless" else start + 2
+
+
 def contact_slices(models: Sequence[str]) -> list[tuple[int, int]]:
     """``(start, stop)`` of each contact's components in the stacked contact vector C."""
     out, start = [], 0

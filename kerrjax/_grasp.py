@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._contacts import CONTACT_MODELS, contact_models, contact_slices
+from ._contacts import FORCE_AXES, contact_models, contact_slices, normal_index, num_components
 from ._types import Array, ArrayLike, Float
 from ._validate import as_float as _as_float
 from ._validate import check_shape as _check_shape
@@ -59,8 +59,7 @@ def grasp_matrix(
     models = contact_models(model, k)
     cols = []
     for i, name in enumerate(models):
-        axes = {"frictionless": (2,), "point": (0, 1, 2), "soft": (0, 1, 2)}[name]
-        for a in axes:
+        for a in FORCE_AXES[name]:
             u = R[i, :, a]
             cols.append(jnp.concatenate([u, jnp.cross(p[i], u)]))
         if name == "soft":
@@ -219,10 +218,10 @@ def friction_constraints(
     mu_t = _per_contact("mu_t", mu_t, k)
     if facets is not None and int(facets) < 3:
         raise ValueError(f"facets: expected an integer >= 3 or None, got {facets}")
-    n = sum(CONTACT_MODELS[m] for m in models)
+    n = num_components(models)
     rows = []
     for i, (name, (start, _)) in enumerate(zip(models, contact_slices(models))):
-        inormal = start if name == "frictionless" else start + 2
+        inormal = normal_index(name, start)
 
         def row(entries, i=i):
             r = jnp.zeros((n,), mu.dtype)
@@ -285,10 +284,10 @@ def normal_force_limits(
     models = _models(model, num_contacts)
     k = len(models)
     c_max = _per_contact("c_max", c_max, k)
-    n = sum(CONTACT_MODELS[m] for m in models)
+    n = num_components(models)
     A = np.zeros((k, n))
     for i, (name, (start, _)) in enumerate(zip(models, contact_slices(models))):
-        A[i, start if name == "frictionless" else start + 2] = -1.0
+        A[i, normal_index(name, start)] = -1.0
     return jnp.asarray(A, c_max.dtype), -c_max
 
 
@@ -362,12 +361,11 @@ def hand_jacobian(
     a = _as_float(joint_axes)
     _check_shape("joint_axes", a, (k, nj, 3))
     models = contact_models(model, k)
-    n = sum(CONTACT_MODELS[m] for m in models)
+    n = num_components(models)
     J = jnp.zeros((n, k * nj), jnp.result_type(p, R, o, a))
     for i, (name, (start, _)) in enumerate(zip(models, contact_slices(models))):
         lever = p[i][None, :] - o[i]  # (nj, 3)
-        axes = {"frictionless": (2,), "point": (0, 1, 2), "soft": (0, 1, 2)}[name]
-        for r, col in enumerate(axes):
+        for r, col in enumerate(FORCE_AXES[name]):
             u = R[i, :, col]
             J = J.at[start + r, i * nj : (i + 1) * nj].set(jnp.sum(a[i] * jnp.cross(lever, u), -1))
         if name == "soft":

@@ -27,7 +27,7 @@ import tomllib
 
 import numpy as np
 
-from ._contacts import CONTACT_MODELS, contact_frame, contact_models
+from ._contacts import CONTACT_MODELS, contact_frame, contact_models, num_components
 
 __all__ = ["GraspFileError", "load_grasp"]
 
@@ -118,7 +118,7 @@ def load_grasp(path) -> dict:
         except ValueError:
             raise GraspFileError(f"{f}.model", f"one of {sorted(CONTACT_MODELS)}", name) from None
     k = len(contacts)
-    n = sum(CONTACT_MODELS[m] for m in models)
+    n = num_components(models)
     out = dict(
         positions=np.stack(positions),
         frames=np.stack(frames),
