@@ -232,19 +232,17 @@ def smoothed_margin(
     N, C_p, _, AN, b, scale, _ = _polygon(W, F, A, P, null_dim, distance)
     G, h = scale[:, None] * AN, scale * b
     m = N.shape[1]
-    start = internal_forces(W, F, A, P, distance=distance, null_dim=N.shape[1], max_steps=100)
+    # Start at the LP's λ*, expressed in this very basis N.
+    start = internal_forces(W, F, A, P, distance=distance, N=jax.lax.stop_gradient(N))
     unbounded = start.result == RESULTS.unbounded
     lam0 = jax.lax.stop_gradient(jnp.where(unbounded, 0.0, start.lam))
 
     def softmin(lam, G, h, T):
         return -T * jax.nn.logsumexp(-(G @ lam - h) / T)
 
-    grad_fn = jax.grad(softmin)
+    grad_fn = jax.grad(softmin)  # its root in λ is the optimality condition
 
-    def optimality(lam, G, h, T):
-        return grad_fn(lam, G, h, T)
-
-    @custom_root(optimality, solve=lambda matvec, rhs: _dense_solve(matvec, rhs, m))
+    @custom_root(grad_fn, solve=lambda matvec, rhs: _dense_solve(matvec, rhs, m))
     def argmax(lam_init, G, h, T):
         def step(_, lam):
             g = grad_fn(lam, G, h, T)
