@@ -323,7 +323,7 @@ def _raw_solver(max_steps: int, tol: float, warm: bool):
             else jnp.broadcast_to(v[..., None], (*v.shape, axis_size))
             for v, batched in zip((c, G, h, A, b, x0), in_batched)
         ]
-        chunk = _chunk_size(axis_size, G.shape[-2] * G.shape[-1] if G.ndim else 1)
+        chunk = _chunk_size(axis_size, G.shape[-2] * G.shape[-1])
         if chunk >= axis_size:
             out = _solve_batch(*args, max_steps, tol, warm)
         else:
@@ -472,11 +472,8 @@ def solve_lp(
     x0 = jnp.asarray(x0, dt) if warm else jnp.zeros((n,), dt)
     check_shape("x0", x0, (n,))
     x, z, y, code, stats = _solve_jit(c, G, h, A, b, x0, int(max_steps), tol, warm)
-    value = jnp.where(
-        code == _OK,
-        c @ x,
-        jnp.where(code == _UNBND, -jnp.inf, jnp.where(code == _MAXS, c @ x, jnp.inf)),
-    )
+    has_point = (code == _OK) | (code == _MAXS)
+    value = jnp.where(has_point, c @ x, jnp.where(code == _UNBND, -jnp.inf, jnp.inf))
     result = result_from_code(code)
     sol = LPSolution(x=x, z=z, y=y, value=value, result=result, stats=stats)
     if throw:
