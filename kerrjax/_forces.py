@@ -91,6 +91,7 @@ def internal_forces(
     N: Float[ArrayLike, "n m"] | None = None,
     max_steps: int = 100,
     tol: float | None = None,
+    method: Literal["ipm", "active_set"] = "active_set",
     throw: bool = False,
 ) -> GraspForces:
     """The internal grasp forces with the largest worst-case margin (eqs. 11–15).
@@ -113,7 +114,10 @@ def internal_forces(
     - ``N``: optionally, your own orthonormal basis of null(W), shape (n, m), to express λ* in
       (e.g. the paper's). d* and C* do not depend on the choice; λ* does. It is used as given
       (not differentiated as a function of W).
-    - ``max_steps``, ``tol``, ``throw``: as in :func:`kerrjax.solve_lp`.
+    - ``max_steps``, ``tol``, ``method``, ``throw``: as in :func:`kerrjax.solve_lp`. The
+      default ``method="active_set"`` starts the primal simplex at the strictly feasible point
+      λ = 0, d = min_i d_i(0) - 1 (eq. 14 always has one), with the interior-point method as
+      its fallback; ``"ipm"`` uses the interior-point method alone. Both give the same answer.
 
     **Returns:** a :class:`GraspForces`. Result codes: ``successful`` (d* >= 0),
     ``impossible`` (d* < 0: reported, it is how far the best grasp violates its worst
@@ -143,11 +147,15 @@ def internal_forces(
         null_dim = W.shape[1] - min(6, W.shape[1])
     null_dim = _null_dim(W, null_dim, _default_rtol(W))
     tol = _default_tol(W.dtype) if tol is None else float(tol)
-    return _internal_forces(W, F, A, P, N, distance, null_dim, int(max_steps), tol, bool(throw))
+    if method not in ("ipm", "active_set"):
+        raise ValueError(f"method: expected 'ipm' or 'active_set', got {method!r}")
+    return _internal_forces(
+        W, F, A, P, N, distance, null_dim, int(max_steps), tol, method, bool(throw)
+    )
 
 
-@functools.partial(jax.jit, static_argnums=(5, 6, 7, 8, 9))
-def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, throw):
+@functools.partial(jax.jit, static_argnums=(5, 6, 7, 8, 9, 10))
+def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, method, throw):
     dt = W.dtype
     finite = jnp.all(
         jnp.stack(
@@ -167,7 +175,9 @@ def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, throw):
     c = jnp.zeros((m + 1,), dt).at[m].set(-1.0)
     # A strictly feasible start: λ = 0 and d one unit below every row's margin there.
     x0 = jnp.zeros((m + 1,), dt).at[m].set(jnp.min(-scale * b, initial=0.0) - 1.0)
-    lp = solve_lp(c, G, scale * b, x0=jax.lax.stop_gradient(x0), max_steps=max_steps, tol=tol)
+    lp = solve_lp(
+        c, G, scale * b, x0=jax.lax.stop_gradient(x0), max_steps=max_steps, tol=tol, method=method
+    )
     lam = lp.x[:m]
     code = lp.result._value
     unbounded = code == RESULTS.unbounded._value

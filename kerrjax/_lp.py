@@ -15,12 +15,17 @@ the loop: see :func:`solve_lp`.
 """
 
 import functools
+from typing import Literal
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._active_set import FAILED as _AS_FAILED
+from ._active_set import OPTIMAL as _AS_OPTIMAL
+from ._active_set import UNBOUNDED as _AS_UNBOUNDED
+from ._active_set import active_set_kernel
 from ._linalg import spd_solver
 from ._results import RESULTS, result_from_code
 from ._types import Array, ArrayLike, Float
@@ -262,9 +267,8 @@ def _ipm(c, G, h, A, b, x0, max_steps: int, tol: float, warm: bool) -> _State:
     return jax.lax.while_loop(lambda st: ~jnp.all(st.done), body, st0)
 
 
-def _solve_batch(c, G, h, A, b, x0, max_steps, tol, warm):
-    """Equilibrate rows, run the IPM, map back to the caller's problem (batch-last)."""
-    m = G.shape[0]
+def _solve_batch(c, G, h, A, b, x0, max_steps, tol, warm, method):
+    """Equilibrate rows, run the solver, map back to the caller's problem (batch-last)."""
     finite = jnp.ones(c.shape[-1:], bool)
     for v in (c, G, h, A, b):
         if v.size:
@@ -273,7 +277,15 @@ def _solve_batch(c, G, h, A, b, x0, max_steps, tol, warm):
     gnorm = jnp.sqrt(jnp.sum(G0 * G0, axis=1))  # (m, B)
     w = jnp.where(gnorm > 0, 1.0 / jnp.where(gnorm > 0, gnorm, 1.0), 1.0)
     x0 = jnp.where(finite & jnp.isfinite(x0).all(0), x0, 0.0)
-    st = _ipm(c0, G0 * w[:, None], h0 * w, A0, b0, x0, max_steps, tol, warm)
+    Gw, hw = G0 * w[:, None], h0 * w
+    if method == "active_set" and A.shape[0] == 0:
+        return _active_set_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol)
+    return _ipm_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol, warm)
+
+
+def _ipm_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol, warm):
+    m = Gw.shape[0]
+    st = _ipm(c0, Gw, hw, A0, b0, x0, max_steps, tol, warm)
     code = jnp.where(finite, st.code, _NONF)
     ok = (code == _OK) | (code == _MAXS)
     unb = code == _UNBND
@@ -293,6 +305,42 @@ def _solve_batch(c, G, h, A, b, x0, max_steps, tol, warm):
     return x, z, y, code, stats
 
 
+def _active_set_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol):
+    """The active-set kernel from a feasible ``x0``; the IPM for any element it does not verify
+    (infeasible start, max steps, failed checks), run only if the chunk has one."""
+    B = c0.shape[-1]
+    dt = c0.dtype
+    slack0 = _mv(Gw, x0) - hw
+    start_ok = finite & (jnp.min(slack0, axis=0, initial=jnp.inf) >= 0)
+    x0s = jnp.where(start_ok, x0, 0.0)
+    # An element without a feasible start is given a trivially feasible dummy (h = -1) so the
+    # kernel's work on it is bounded; its answer comes from the IPM below.
+    hs = jnp.where(start_ok, hw, -1.0)
+    x, z, _, kcode, steps = active_set_kernel(c0, Gw, hs, x0s, 4 * max_steps, tol)
+    use_ipm = ~start_ok | (kcode == _AS_FAILED)
+    code = jnp.where(kcode == _AS_OPTIMAL, _OK, _UNBND)
+    unb = kcode == _AS_UNBOUNDED
+    z = jnp.where(unb, 0.0, w * z)
+    cx = _dot(c0, x)
+    hz = _dot(hw, z / w)
+    slack = _mv(Gw, x) - hw
+    stats = dict(
+        num_steps=steps,
+        gap=jnp.where(unb, 0.0, jnp.abs(cx - hz) / (1.0 + jnp.abs(cx))),
+        primal_residual=jnp.where(
+            unb, 0.0, jnp.maximum(-jnp.min(slack, axis=0, initial=0.0), 0.0) / (1.0 + _norm(hw))
+        ),
+        dual_residual=jnp.where(unb, 0.0, _norm(c0 - _mtv(Gw, z / w)) / (1.0 + _norm(c0))),
+    )
+    out = (x, z, jnp.zeros((0, B), dt), code, stats)
+    ipm = jax.lax.cond(
+        jnp.any(use_ipm),
+        lambda: _ipm_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol, True),
+        lambda: out,
+    )
+    return jax.tree.map(lambda a, b: jnp.where(use_ipm, a, b), ipm, out)
+
+
 #: Target number of LP-data entries (G is m x n per LP) per chunk of a vmapped batch. Measured
 #: on 10,000 LPs of 39 x 7: chunks of 32 LPs cost 53 us/LP, 240 to 960 about 37 us/LP, one
 #: unchunked batch 81 us/LP (cache misses, and every element waits for the slowest).
@@ -304,12 +352,13 @@ def _chunk_size(batch: int, entries_per_lp: int) -> int:
 
 
 @functools.cache
-def _raw_solver(max_steps: int, tol: float, warm: bool):
+def _raw_solver(max_steps: int, tol: float, warm: bool, method: str):
     """The un-differentiated solve for one LP, with a batching rule into the batch-last kernel."""
 
     @jax.custom_batching.custom_vmap
     def solve(c, G, h, A, b, x0):
-        out = _solve_batch(*(v[..., None] for v in (c, G, h, A, b, x0)), max_steps, tol, warm)
+        args = (v[..., None] for v in (c, G, h, A, b, x0))
+        out = _solve_batch(*args, max_steps, tol, warm, method)
         return jax.tree.map(lambda v: v[..., 0], out)
 
     @solve.def_vmap
@@ -325,14 +374,14 @@ def _raw_solver(max_steps: int, tol: float, warm: bool):
         ]
         chunk = _chunk_size(axis_size, G.shape[-2] * G.shape[-1])
         if chunk >= axis_size:
-            out = _solve_batch(*args, max_steps, tol, warm)
+            out = _solve_batch(*args, max_steps, tol, warm, method)
         else:
             k = -(-axis_size // chunk)
             pad = k * chunk - axis_size
             # Padding repeats the last element (a valid LP), then is dropped.
             args = [jnp.concatenate([v, jnp.repeat(v[..., -1:], pad, -1)], -1) for v in args]
             args = [jnp.moveaxis(v.reshape(*v.shape[:-1], k, chunk), -2, 0) for v in args]
-            out = jax.lax.map(lambda a: _solve_batch(*a, max_steps, tol, warm), args)
+            out = jax.lax.map(lambda a: _solve_batch(*a, max_steps, tol, warm, method), args)
             out = jax.tree.map(
                 lambda v: jnp.moveaxis(v, 0, -2).reshape(*v.shape[1:-1], k * chunk)[
                     ..., :axis_size
@@ -345,16 +394,16 @@ def _raw_solver(max_steps: int, tol: float, warm: bool):
     return solve
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(6, 7, 8))
-def _solve(c, G, h, A, b, x0, max_steps, tol, warm):
-    return _raw_solver(max_steps, tol, warm)(c, G, h, A, b, x0)
+@functools.partial(jax.custom_jvp, nondiff_argnums=(6, 7, 8, 9))
+def _solve(c, G, h, A, b, x0, max_steps, tol, warm, method):
+    return _raw_solver(max_steps, tol, warm, method)(c, G, h, A, b, x0)
 
 
 @_solve.defjvp
-def _solve_jvp(max_steps, tol, warm, primals, tangents):
+def _solve_jvp(max_steps, tol, warm, method, primals, tangents):
     c, G, h, A, b, x0 = primals
     dc, dG, dh, dA, db, _ = tangents  # the starting point does not change the answer
-    x, z, y, code, stats = _solve(c, G, h, A, b, x0, max_steps, tol, warm)
+    x, z, y, code, stats = _solve(c, G, h, A, b, x0, max_steps, tol, warm, method)
     n, m, p = c.shape[0], G.shape[0], A.shape[0]
     # Linearised KKT conditions (c = Gᵀz + Aᵀy, G x - s = h, A x = b, z∘s = 0):
     #   Gᵀ dz + Aᵀ dy             = dc - dGᵀ z - dAᵀ y
@@ -404,7 +453,7 @@ def _solve_jvp(max_steps, tol, warm, primals, tangents):
 
 # Jitted so that eager (notebook) calls reuse one compilation per shape instead of re-tracing
 # the while loop each time; under an outer jit/vmap/grad it simply inlines.
-_solve_jit = jax.jit(_solve, static_argnums=(6, 7, 8))
+_solve_jit = jax.jit(_solve, static_argnums=(6, 7, 8, 9))
 
 
 def solve_lp(
@@ -417,6 +466,7 @@ def solve_lp(
     x0: Float[ArrayLike, " n"] | None = None,
     max_steps: int = 100,
     tol: float | None = None,
+    method: Literal["ipm", "active_set"] = "ipm",
     throw: bool = False,
 ) -> LPSolution:
     """Solve ``min cᵀx  s.t.  G x >= h,  A x = b`` (x free) by a homogeneous self-dual
@@ -432,6 +482,13 @@ def solve_lp(
     - ``max_steps``: iteration bound of the ``lax.while_loop`` (static).
     - ``tol``: relative tolerance on primal and dual residuals and on the duality gap
       (default 1e-10 in float64, 2e-5 in float32; infeasibility certificates use ``100 * tol``).
+    - ``method``: ``"ipm"`` (default) or ``"active_set"``: a primal simplex (revised, with
+      free variables and an explicit basis inverse) started from ``x0``, which must then be
+      feasible (``G x0 >= h``). For a few variables it needs far less work per LP than the
+      interior-point method (one ratio test and a rank-one update per vertex). Any element
+      it cannot finish and verify — no feasible ``x0``, equality rows, ``4 max_steps`` pivots
+      — is solved by the interior-point method instead (under ``vmap``, the IPM runs only for
+      chunks that contain such an element). Same results, codes and derivatives.
     - ``throw``: raise (after the solve, via ``eqx.error_if``) if the result is not
       ``successful``. Under ``vmap`` one failing element raises for the whole batch. Default
       ``False``: read ``result`` instead.
@@ -471,7 +528,9 @@ def solve_lp(
     warm = x0 is not None
     x0 = jnp.asarray(x0, dt) if warm else jnp.zeros((n,), dt)
     check_shape("x0", x0, (n,))
-    x, z, y, code, stats = _solve_jit(c, G, h, A, b, x0, int(max_steps), tol, warm)
+    if method not in ("ipm", "active_set"):
+        raise ValueError(f"method: expected 'ipm' or 'active_set', got {method!r}")
+    x, z, y, code, stats = _solve_jit(c, G, h, A, b, x0, int(max_steps), tol, warm, method)
     has_point = (code == _OK) | (code == _MAXS)
     value = jnp.where(has_point, c @ x, jnp.where(code == _UNBND, -jnp.inf, jnp.inf))
     result = result_from_code(code)
