@@ -22,6 +22,8 @@ interior-point method.
 Layout: every array carries a trailing batch axis of size B (see :mod:`kerrjax._lp`).
 """
 
+import functools
+
 import jax
 import jax.numpy as jnp
 
@@ -42,11 +44,16 @@ def _mtv(M, v):  # (r, c, B), (r, B) -> (c, B)
     return jnp.sum(M * v[:, None], axis=0)
 
 
+def _norm(v):
+    return jnp.sqrt(jnp.sum(v * v, axis=0))
+
+
 def active_set_kernel(c, G, h, x0, max_steps: int, tol: float):
     """Solve a batch of ``min cᵀx  s.t.  G x >= h`` from feasible starts ``x0``.
 
     Shapes (batch-last): c (n, B), G (m, n, B) with rows of unit norm, h (m, B), x0 (n, B)
-    with ``G x0 >= h``. Returns ``(x, z, slots, code, steps)``: the vertex (or, for
+    with ``G x0 >= h`` (an element without one is returned FAILED at once). Returns
+    ``(x, z, slots, code, steps, (gap, primal_residual, dual_residual))``: the vertex (or, for
     ``UNBOUNDED``, a unit improving ray), the multipliers z (m, B) (``c = Gᵀz``, ``z >= 0``),
     the row index held by each basis slot (n, B; -1 for a slot left free, which happens when
     the optimum is not a vertex), a code (OPTIMAL, UNBOUNDED or FAILED: not verified, or
@@ -115,6 +122,8 @@ def active_set_kernel(c, G, h, x0, max_steps: int, tol: float):
         )
 
     r0 = _mv(G, x0) - h
+    # Without a feasible start the element is done at once (FAILED: the caller falls back).
+    start_ok = jnp.min(r0, axis=0) >= -10.0 * tol * (1.0 + jnp.max(jnp.abs(h), axis=0))
     carry = (
         x0,
         r0,
@@ -122,28 +131,35 @@ def active_set_kernel(c, G, h, x0, max_steps: int, tol: float):
         jnp.full((n, B), -1, jnp.int32),
         jnp.zeros((m, B), bool),
         jnp.zeros((B,), jnp.int32),
-        jnp.full((B,), -1, jnp.int32),
-        jnp.zeros((B,), bool),
+        jnp.where(start_ok, -1, FAILED).astype(jnp.int32),
+        ~start_ok,
     )
     x, _, Binv, slot, _, step, code, _ = jax.lax.while_loop(
         lambda carry: ~jnp.all(carry[-1]), body, carry
     )
     opt = code == OPTIMAL
+    used = slot >= 0
+    slot0 = jnp.where(used, slot, 0)
     # One step of iterative refinement: make the active rows hold to rounding.
-    onehot = (slot[:, None, :] == rows[None]) & (slot[:, None, :] >= 0)  # (n, m, B)
-    oh = onehot.astype(dt)
     r = _mv(G, x) - h
-    resid = jnp.sum(oh * r[None], axis=1)  # (n, B): slack of each slot's row (0 if free)
+    resid = jnp.where(used, jnp.take_along_axis(r, slot0, axis=0), 0.0)  # slack of slot rows
     x = jnp.where(opt, x - _mv(Binv, resid), x)
     y = _mtv(Binv, c)
-    z = jnp.sum(oh * y[:, None, :], axis=0)  # (m, B)
+    z = functools.reduce(jnp.add, [jnp.where(rows == slot[k], y[k], 0.0) for k in range(n)])
     # Verify: primal feasible, dual signs right, free slots unpriced, c = Gᵀz.
-    free = slot < 0
     slack = _mv(G, x) - h
+    dual = c - _mtv(G, z)
+    pres = jnp.maximum(-jnp.min(slack, axis=0), 0.0) / (1.0 + _norm(h))
+    dres = _norm(dual) / (1.0 + _norm(c))
+    cx, hz = jnp.sum(c * x, axis=0), jnp.sum(h * z, axis=0)
+    gap = jnp.abs(cx - hz) / (1.0 + jnp.abs(cx))
     pfeas = jnp.min(slack, axis=0) >= -10.0 * tol * (1.0 + jnp.max(jnp.abs(h), axis=0))
-    dfeas = jnp.all(jnp.where(free, jnp.abs(y), -y) <= 10.0 * tol_d, axis=0)
-    dres = jnp.max(jnp.abs(c - _mtv(G, z)), axis=0) <= 10.0 * tol_d
-    code = jnp.where(opt & ~(pfeas & dfeas & dres), FAILED, code)
+    dfeas = jnp.all(jnp.where(used, -y, jnp.abs(y)) <= 10.0 * tol_d, axis=0)
+    dfeas &= jnp.max(jnp.abs(dual), axis=0) <= 10.0 * tol_d
+    code = jnp.where(opt & ~(pfeas & dfeas), FAILED, code)
     z = jnp.maximum(z, 0.0)
-    x = jnp.where(code == UNBOUNDED, x / jnp.sqrt(jnp.sum(x * x, axis=0)), x)
-    return x, z, slot, code, step
+    unb = code == UNBOUNDED
+    x = jnp.where(unb, x / jnp.sqrt(jnp.sum(x * x, axis=0)), x)
+    zero = jnp.zeros_like(gap)
+    stats = (jnp.where(unb, zero, gap), jnp.where(unb, zero, pres), jnp.where(unb, zero, dres))
+    return x, z, slot, code, step, stats

@@ -24,7 +24,6 @@ import numpy as np
 
 from ._active_set import FAILED as _AS_FAILED
 from ._active_set import OPTIMAL as _AS_OPTIMAL
-from ._active_set import UNBOUNDED as _AS_UNBOUNDED
 from ._active_set import active_set_kernel
 from ._linalg import spd_solver
 from ._results import RESULTS, result_from_code
@@ -310,28 +309,13 @@ def _active_set_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol):
     (infeasible start, max steps, failed checks), run only if the chunk has one."""
     B = c0.shape[-1]
     dt = c0.dtype
-    slack0 = _mv(Gw, x0) - hw
-    start_ok = finite & (jnp.min(slack0, axis=0, initial=jnp.inf) >= 0)
-    x0s = jnp.where(start_ok, x0, 0.0)
-    # An element without a feasible start is given a trivially feasible dummy (h = -1) so the
-    # kernel's work on it is bounded; its answer comes from the IPM below.
-    hs = jnp.where(start_ok, hw, -1.0)
-    x, z, _, kcode, steps = active_set_kernel(c0, Gw, hs, x0s, 4 * max_steps, tol)
-    use_ipm = ~start_ok | (kcode == _AS_FAILED)
-    code = jnp.where(kcode == _AS_OPTIMAL, _OK, _UNBND)
-    unb = kcode == _AS_UNBOUNDED
-    z = jnp.where(unb, 0.0, w * z)
-    cx = _dot(c0, x)
-    hz = _dot(hw, z / w)
-    slack = _mv(Gw, x) - hw
-    stats = dict(
-        num_steps=steps,
-        gap=jnp.where(unb, 0.0, jnp.abs(cx - hz) / (1.0 + jnp.abs(cx))),
-        primal_residual=jnp.where(
-            unb, 0.0, jnp.maximum(-jnp.min(slack, axis=0, initial=0.0), 0.0) / (1.0 + _norm(hw))
-        ),
-        dual_residual=jnp.where(unb, 0.0, _norm(c0 - _mtv(Gw, z / w)) / (1.0 + _norm(c0))),
+    x, z, _, kcode, steps, (gap, pres, dres) = active_set_kernel(
+        c0, Gw, hw, x0, 4 * max_steps, tol
     )
+    use_ipm = ~finite | (kcode == _AS_FAILED)
+    code = jnp.where(kcode == _AS_OPTIMAL, _OK, _UNBND)
+    z = w * z
+    stats = dict(num_steps=steps, gap=gap, primal_residual=pres, dual_residual=dres)
     out = (x, z, jnp.zeros((0, B), dt), code, stats)
     ipm = jax.lax.cond(
         jnp.any(use_ipm),
@@ -345,10 +329,15 @@ def _active_set_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol):
 #: on 10,000 LPs of 39 x 7: chunks of 32 LPs cost 53 us/LP, 240 to 960 about 37 us/LP, one
 #: unchunked batch 81 us/LP (cache misses, and every element waits for the slowest).
 _CHUNK_ENTRIES = 2**16
+#: The active-set kernel is lighter per iteration and prefers small chunks (measured on the same
+#: LPs: 32 LPs per chunk about 11 us/LP, 256 about 19, 512 about 24; each chunk's data then
+#: stays in L1/L2 and fewer elements wait for the slowest one).
+_CHUNK_ENTRIES_AS = 2**13
 
 
-def _chunk_size(batch: int, entries_per_lp: int) -> int:
-    return max(32, min(batch, _CHUNK_ENTRIES // max(entries_per_lp, 1)))
+def _chunk_size(batch: int, entries_per_lp: int, method: str = "ipm") -> int:
+    target = _CHUNK_ENTRIES_AS if method == "active_set" else _CHUNK_ENTRIES
+    return max(32, min(batch, target // max(entries_per_lp, 1)))
 
 
 @functools.cache
@@ -372,7 +361,7 @@ def _raw_solver(max_steps: int, tol: float, warm: bool, method: str):
             else jnp.broadcast_to(v[..., None], (*v.shape, axis_size))
             for v, batched in zip((c, G, h, A, b, x0), in_batched)
         ]
-        chunk = _chunk_size(axis_size, G.shape[-2] * G.shape[-1])
+        chunk = _chunk_size(axis_size, G.shape[-2] * G.shape[-1], method)
         if chunk >= axis_size:
             out = _solve_batch(*args, max_steps, tol, warm, method)
         else:

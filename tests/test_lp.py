@@ -16,10 +16,11 @@ _solve_batch = jax.jit(jax.vmap(lambda c, G, h: kj.solve_lp(c, G, h)))
 _solve_batch_eq = jax.jit(jax.vmap(lambda c, G, h, A, b: kj.solve_lp(c, G, h, A, b)))
 
 
-def random_lps(seed, count, kind):
-    """Random LPs min cᵀx s.t. G x >= h (+ A x = b) of a given kind."""
+def random_lps(seed, count, kind, with_start=False):
+    """Random LPs min cᵀx s.t. G x >= h (+ A x = b) of a given kind (and a start x0, strictly
+    feasible for the bounded and unbounded kinds)."""
     rng = np.random.default_rng(seed)
-    cs, Gs, hs, As, bs = [], [], [], [], []
+    cs, Gs, hs, As, bs, x0s = [], [], [], [], [], []
     for _ in range(count):
         G = rng.normal(size=(N_ROWS, N_VARS))
         x0 = rng.normal(size=N_VARS)
@@ -41,8 +42,9 @@ def random_lps(seed, count, kind):
             G[1] = -G[0]
             h[0], h[1] = G[0] @ x0 + 1.0, -(G[0] @ x0)
             c = G.T @ rng.uniform(0.0, 1.0, N_ROWS)
-        cs.append(c), Gs.append(G), hs.append(h), As.append(A), bs.append(b)
-    return tuple(jnp.asarray(np.array(v)) for v in (cs, Gs, hs, As, bs))
+        cs.append(c), Gs.append(G), hs.append(h), As.append(A), bs.append(b), x0s.append(x0)
+    out = tuple(jnp.asarray(np.array(v)) for v in (cs, Gs, hs, As, bs, x0s))
+    return out if with_start else out[:5]
 
 
 def highs(c, G, h, A=None, b=None):
@@ -95,6 +97,71 @@ def test_unbounded_and_infeasible_are_detected():
         z = np.asarray(sol.z[i])  # Farkas: z >= 0, Gᵀz = 0, hᵀz > 0
         assert np.all(z >= -1e-9) and h[i] @ z > 0
         np.testing.assert_allclose(np.asarray(G[i]).T @ z, 0, atol=1e-7)
+
+
+_solve_as = jax.jit(
+    jax.vmap(lambda c, G, h, x0: kj.solve_lp(c, G, h, x0=x0, method="active_set"))
+)
+
+
+def test_active_set_matches_highs_and_detects_unboundedness():
+    c, G, h, _, _, x0 = random_lps(10, 60, "bounded", with_start=True)
+    sol = _solve_as(c, G, h, x0)
+    assert np.all(np.asarray(sol.result._value) == R.successful._value)
+    # It really pivoted (a vertex needs at least n of them from an interior start).
+    assert np.all(np.asarray(sol.stats["num_steps"]) >= N_VARS)
+    for i in range(60):
+        r = highs(c[i], G[i], h[i])
+        np.testing.assert_allclose(sol.value[i], r.fun, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(sol.x[i], r.x, rtol=1e-7, atol=1e-8)  # unique vertex
+        z = np.asarray(sol.z[i])
+        assert np.all(z >= 0) and np.sum(z > 0) <= N_VARS  # a basic dual solution
+        np.testing.assert_allclose(np.asarray(G[i]).T @ z, c[i], atol=1e-9)
+    assert np.max(np.asarray(sol.stats["primal_residual"])) < 1e-12
+    c, G, h, _, _, x0 = random_lps(11, 20, "unbounded", with_start=True)
+    sol = _solve_as(c, G, h, x0)
+    assert np.all(np.asarray(sol.result._value) == R.unbounded._value)
+    for i in range(20):
+        ray = np.asarray(sol.x[i])
+        assert c[i] @ ray < 0 and np.all(np.asarray(G[i]) @ ray >= -1e-9)
+        np.testing.assert_allclose(np.linalg.norm(ray), 1.0)
+
+
+def test_active_set_falls_back_to_the_ipm():
+    # Infeasible LPs have no feasible start; an infeasible x0 in a bounded batch; equality rows.
+    cb, Gb, hb, Ab, bb, x0b = random_lps(12, 4, "bounded", with_start=True)
+    ci, Gi, hi, _, _, x0i = random_lps(13, 4, "infeasible", with_start=True)
+    c, G, h = (jnp.concatenate(v) for v in ((cb, ci), (Gb, Gi), (hb, hi)))
+    x0 = jnp.concatenate([x0b.at[0].set(x0b[0] + 100.0), x0i])
+    sol = _solve_as(c, G, h, x0)
+    codes = np.asarray(sol.result._value)
+    assert np.all(codes[:4] == R.successful._value) and np.all(codes[4:] == R.infeasible._value)
+    for i in range(4):
+        np.testing.assert_allclose(sol.value[i], highs(c[i], G[i], h[i]).fun, rtol=1e-9)
+    eq = kj.solve_lp(cb[1], Gb[1], hb[1], Ab[1], bb[1], x0=x0b[1], method="active_set")
+    ref = highs(cb[1], Gb[1], hb[1], Ab[1], bb[1])
+    np.testing.assert_allclose(eq.value, ref.fun, rtol=1e-9)
+    bad = kj.solve_lp(cb[0], Gb[0].at[0, 0].set(jnp.inf), hb[0], x0=x0b[0], method="active_set")
+    assert bad.result == R.nonfinite
+    with pytest.raises(ValueError, match="method"):
+        kj.solve_lp(cb[0], Gb[0], hb[0], method="simplex")
+
+
+def test_active_set_gradients_match_finite_differences():
+    c, G, h, _, _, x0 = (v[0] for v in random_lps(14, 1, "bounded", with_start=True))
+    rng = np.random.default_rng(15)
+    dirs = [jnp.asarray(rng.normal(size=v.shape)) for v in (c, G, h)]
+
+    def f(c, G, h):
+        sol = kj.solve_lp(c, G, h, x0=x0, method="active_set")
+        return sol.value + jnp.sum(sol.x**2)
+
+    grads = jax.grad(f, argnums=(0, 1, 2))(c, G, h)
+    eps = 1e-6
+    plus = f(*(v + eps * d for v, d in zip((c, G, h), dirs)))
+    minus = f(*(v - eps * d for v, d in zip((c, G, h), dirs)))
+    ad = sum(jnp.sum(g * d) for g, d in zip(grads, dirs))
+    np.testing.assert_allclose(ad, (plus - minus) / (2 * eps), rtol=1e-6, atol=1e-8)
 
 
 def test_mixed_batch_freezes_finished_elements_and_stays_finite():
