@@ -352,32 +352,32 @@ def _raw_solver(max_steps: int, tol: float, warm: bool, method: str):
 
     @solve.def_vmap
     def solve_vmap(axis_size, in_batched, c, G, h, A, b, x0):
-        # Move (or broadcast) the vmapped axis to the end: the kernel is batch-last. Large
-        # batches run in chunks (sequentially, by lax.map) so that each chunk's data stays in
-        # cache and each chunk iterates only until its own slowest element has converged.
+        # The kernel is batch-last. Large batches run in chunks (sequentially, by lax.map) so
+        # that each chunk's data stays in cache and each chunk iterates only until its own
+        # slowest element has converged; each chunk is transposed on its own (in cache), not
+        # the whole batch at once.
         args = [
-            jnp.moveaxis(v, 0, -1)
-            if batched
-            else jnp.broadcast_to(v[..., None], (*v.shape, axis_size))
+            v if batched else jnp.broadcast_to(v, (axis_size, *v.shape))
             for v, batched in zip((c, G, h, A, b, x0), in_batched)
         ]
+
+        def run(chunk_args):
+            out = _solve_batch(
+                *(jnp.moveaxis(v, 0, -1) for v in chunk_args), max_steps, tol, warm, method
+            )
+            return jax.tree.map(lambda v: jnp.moveaxis(v, -1, 0), out)
+
         chunk = _chunk_size(axis_size, G.shape[-2] * G.shape[-1], method)
         if chunk >= axis_size:
-            out = _solve_batch(*args, max_steps, tol, warm, method)
+            out = run(args)
         else:
             k = -(-axis_size // chunk)
             pad = k * chunk - axis_size
             # Padding repeats the last element (a valid LP), then is dropped.
-            args = [jnp.concatenate([v, jnp.repeat(v[..., -1:], pad, -1)], -1) for v in args]
-            args = [jnp.moveaxis(v.reshape(*v.shape[:-1], k, chunk), -2, 0) for v in args]
-            out = jax.lax.map(lambda a: _solve_batch(*a, max_steps, tol, warm, method), args)
-            out = jax.tree.map(
-                lambda v: jnp.moveaxis(v, 0, -2).reshape(*v.shape[1:-1], k * chunk)[
-                    ..., :axis_size
-                ],
-                out,
-            )
-        out = jax.tree.map(lambda v: jnp.moveaxis(v, -1, 0), out)
+            args = [jnp.concatenate([v, jnp.repeat(v[-1:], pad, 0)], 0) for v in args]
+            args = [v.reshape(k, chunk, *v.shape[1:]) for v in args]
+            out = jax.lax.map(run, args)
+            out = jax.tree.map(lambda v: v.reshape(k * chunk, *v.shape[2:])[:axis_size], out)
         return out, jax.tree.map(lambda _: True, out)
 
     return solve

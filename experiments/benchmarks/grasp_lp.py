@@ -1,5 +1,8 @@
 """Benchmark: 10,000 random grasps, kerrjax jit(vmap(internal_forces)) against a loop of HiGHS.
 
+kerrjax runs its default method (the active-set kernel, with the interior-point method as
+fallback); the interior-point method alone is timed too.
+
 Each grasp: three soft fingers on a unit sphere (random contact points, inward normals), a random
 3-joint revolute finger per contact (hand Jacobian 12 x 9), random μ, μ_t, torque limits and
 external wrench: 21 friction rows + 18 torque rows = 39 constraint rows, a 6-dimensional null
@@ -85,6 +88,12 @@ def main():
     t_kj = min(times) / args.n
     compile_s = first - min(times)
 
+    ipm = jax.jit(jax.vmap(lambda W, F, A, P: kj.internal_forces(W, F, A, P, method="ipm")))
+    sol_ipm = jax.block_until_ready(ipm(W, F, A, P))
+    t0 = time.perf_counter()
+    sol_ipm = jax.block_until_ready(ipm(W, F, A, P))
+    t_ipm = (time.perf_counter() - t0) / args.n
+
     poly = jax.jit(jax.vmap(kj.constraint_polygon))
     jax.block_until_ready(poly(W, F, A, P))
     t0 = time.perf_counter()
@@ -121,6 +130,7 @@ def main():
     print(f"{'':24s}{'per LP':>12s}{'LPs/s':>12s}")
     print(f"{'kerrjax jit(vmap)':24s}{t_kj * 1e6:10.1f}us{1 / t_kj:12.0f}")
     print(f"{'  of which N, C_p, AN':24s}{t_poly * 1e6:10.1f}us")
+    print(f"{'kerrjax, method=ipm':24s}{t_ipm * 1e6:10.1f}us{1 / t_ipm:12.0f}")
     print(f"{'scipy HiGHS loop':24s}{t_highs * 1e6:10.1f}us{1 / t_highs:12.0f}")
     print(f"{'kerrjax grad of d*':24s}{t_grad * 1e6:10.1f}us{1 / t_grad:12.0f}")
     print(f"speed-up (HiGHS time / kerrjax time): {t_highs / t_kj:.0f}x")
@@ -129,7 +139,8 @@ def main():
           f"unbounded agree: {bool(same_inf.all())}")
     print(f"NaN count (d, lam, C, margins, grads): {nan_count}")
     print(f"result codes: {codes}")
-    print(f"iterations: mean {np.asarray(sol.lp.stats['num_steps']).mean():.1f}, "
+    print(f"max |d*(active_set) - d*(ipm)|: {np.max(np.abs(d - np.asarray(sol_ipm.d))):.2e}")
+    print(f"pivots (active set): mean {np.asarray(sol.lp.stats['num_steps']).mean():.1f}, "
           f"max {np.asarray(sol.lp.stats['num_steps']).max()}")
 
 
