@@ -44,6 +44,10 @@ def _mtv(M, v):  # (r, c, B), (r, B) -> (c, B)
     return jnp.sum(M * v[:, None], axis=0)
 
 
+def _at(v, i):  # v (k, B), i (B,) -> v[i[b], b] (B,): a gather, not a masked reduction
+    return jnp.take_along_axis(v, i[None], axis=0)[0]
+
+
 def _norm(v):
     return jnp.sqrt(jnp.sum(v * v, axis=0))
 
@@ -74,10 +78,11 @@ def active_set_kernel(c, G, h, x0, max_steps: int, tol: float):
         free = slot < 0
         gain = jnp.where(free, jnp.abs(y), -y) / colnorm
         k = jnp.argmax(gain, axis=0).astype(jnp.int32)  # (B,)
-        eligible = jnp.max(gain, axis=0) > tol_d
+        eligible = _at(gain, k) > tol_d
         onek = cols == k  # (n, B)
-        y_k = jnp.sum(jnp.where(onek, y, 0.0), axis=0)
-        free_k = jnp.any(onek & free, axis=0)
+        y_k = _at(y, k)
+        old = _at(slot, k)  # the row slot k holds (-1: free)
+        free_k = old < 0
         sgn = jnp.where(free_k & (y_k > 0), -1.0, 1.0)
         b_k = jnp.take_along_axis(Binv, k[None, None, :], axis=1)[:, 0]  # column k of M⁻¹
         p = sgn * b_k
@@ -90,19 +95,18 @@ def active_set_kernel(c, G, h, x0, max_steps: int, tol: float):
         cand = block & (ratio <= t_h)
         q = jnp.argmax(jnp.where(cand, -gp, -jnp.inf), axis=0).astype(jnp.int32)
         oneq = rows == q  # (m, B)
-        t = jnp.sum(jnp.where(oneq, ratio, 0.0), axis=0)
-        bounded = jnp.any(block, axis=0)
+        t = _at(ratio, q)
+        bounded = t_h < jnp.inf
         move = eligible & bounded & ~done
         # Step to the blocking row, which takes over slot k.
         t = jnp.where(move, t, 0.0)
         x_new = x + t * p
         r_new = jnp.where(oneq, 0.0, r + t * gp)
         g_q = jnp.take_along_axis(G, q[None, None, :], axis=0)[0]  # row q: (n, B)
-        alpha = sgn * jnp.sum(jnp.where(oneq, gp, 0.0), axis=0)  # g_q · b_k
+        alpha = sgn * _at(gp, q)  # g_q · b_k
         w = _mtv(Binv, g_q)  # g_q M⁻¹
         coef = (w - onek.astype(dt)) / jnp.where(move, alpha, 1.0)
         Binv_new = Binv - b_k[:, None] * coef[None, :]
-        old = jnp.sum(jnp.where(onek, slot, 0), axis=0)
         inb_new = (inb & (rows != old)) | oneq
         slot_new = jnp.where(onek, q, slot)
         # Bookkeeping: finished (optimal / unbounded ray) elements are frozen.
