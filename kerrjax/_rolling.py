@@ -24,7 +24,6 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import jax.scipy.linalg as jsl
 import optimistix as optx
 
 from ._fingers import check_fk, finger_jacobians
@@ -75,14 +74,115 @@ class RollResult(eqx.Enumeration):
 # ----------------------------------------------------------------------------------------------
 
 
+# Small dense linear algebra in plain jnp (no LAPACK custom calls).
+#
+# jaxlib's batched LAPACK kernels on CPU split a vmapped batch over XLA's intra-op thread pool
+# and block a pool thread until the pieces are done (`ParallelBatchMap`). When two independent
+# batched calls (e.g. the QR of the solve and the SVD of the diagnostics) run at once on a pool
+# with as many threads as there are calls in flight (2 on a 2-core machine), both wait for work
+# that no free thread can run: the process deadlocks at 0 % CPU (seen with 1,024 trajectories).
+# The matrices here are at most 9 × 7, so unrolled Householder QR, substitution and one-sided
+# Jacobi are short elementwise programs that fuse under vmap, and nothing blocks.
+
+
+def _householder(a, b=None):
+    """Householder QR of ``a`` (m × n, m ≥ n), applied to ``b`` (m, ...) if given.
+
+    Returns ``(vs, betas, r, qtb)``: the reflectors ``H_k = I − β_k v_k v_kᵀ`` (``v_k`` zero above
+    row ``k``), the upper-triangular ``R`` (n × n) with ``Qᵀa = [R; 0]``, and ``Qᵀb``.
+    """
+    m, n = a.shape
+    vs, betas = [], []
+    for k in range(n):
+        x = a[k:, k]
+        nx = safe_norm(x)
+        alpha = -jnp.where(x[0] >= 0, 1.0, -1.0) * nx
+        v = x.at[0].add(-alpha)
+        vv = 2.0 * nx * (nx + jnp.abs(x[0]))  # = v·v
+        beta = jnp.where(vv > 0, 2.0 / jnp.where(vv > 0, vv, 1.0), 0.0)
+        v = jnp.concatenate([jnp.zeros(k, a.dtype), v])
+        a = a - beta * jnp.outer(v, v @ a)
+        if b is not None:
+            b = b - beta * (jnp.outer(v, v @ b) if b.ndim == 2 else v * (v @ b))
+        vs.append(v)
+        betas.append(beta)
+    return vs, betas, jnp.triu(a[:n]), None if b is None else b[:n]
+
+
+def _nonzero(d):
+    # a zero pivot (exactly singular block) gives huge finite rates rather than inf/NaN; the
+    # singularity event stops the solve before that matters
+    return jnp.where(d == 0, jnp.finfo(d.dtype).tiny, d)
+
+
+def _back_substitute(r, c):
+    """Solve ``R x = c`` for upper-triangular ``R`` (n × n), unrolled."""
+    n = r.shape[0]
+    x = [None] * n
+    for i in reversed(range(n)):
+        acc = c[i]
+        for j in range(i + 1, n):
+            acc = acc - r[i, j] * x[j]
+        x[i] = acc / _nonzero(r[i, i])
+    return jnp.stack(x)
+
+
+def _forward_substitute_t(r, c):
+    """Solve ``Rᵀ z = c`` for upper-triangular ``R`` (n × n), unrolled."""
+    n = r.shape[0]
+    z = [None] * n
+    for i in range(n):
+        acc = c[i]
+        for j in range(i):
+            acc = acc - r[j, i] * z[j]
+        z[i] = acc / _nonzero(r[i, i])
+    return jnp.stack(z)
+
+
 def _lstsq(a, b):
-    """Least-squares / minimum-norm solve of ``a x = b`` by a QR factorisation (no normal eqs)."""
+    """Least-squares (m ≥ n) or minimum-norm (m < n) solution of ``a x = b`` by Householder QR.
+
+    ``a`` is a small (m × n) matrix, ``b`` shape ``(m,)``. Never forms the normal equations.
+    """
     m, n = a.shape
     if m >= n:
-        q, r = jnp.linalg.qr(a)
-        return jsl.solve_triangular(r, q.T @ b, lower=False)
-    q, r = jnp.linalg.qr(a.T)
-    return q @ jsl.solve_triangular(r.T, b, lower=True)
+        _, _, r, qtb = _householder(a, b)
+        return _back_substitute(r, qtb)
+    # aᵀ = Q [R; 0]: the minimum-norm solution is x = Q [R⁻ᵀ b; 0]
+    vs, betas, r, _ = _householder(a.T)
+    x = jnp.concatenate([_forward_substitute_t(r, b), jnp.zeros(n - m, a.dtype)])
+    for v, beta in zip(reversed(vs), reversed(betas), strict=True):
+        x = x - beta * v * (v @ x)
+    return x
+
+
+def _sigma_min(a, sweeps=8):
+    """Smallest singular value of a small ``a`` (m × n, m ≥ n) by one-sided (Hestenes) Jacobi.
+
+    Plane rotations ``V`` orthogonalise the columns of ``a V``; the singular values are then the
+    column norms. For any number of sweeps ``min_i ‖a V e_i‖ ≥ σ_min`` (an upper bound that
+    converges quadratically); 8 sweeps reach rounding level for 9 × 7. No gradient (stopped).
+    """
+    a = jax.lax.stop_gradient(a)
+    n = a.shape[1]
+    pairs = [(p, q) for p in range(n - 1) for q in range(p + 1, n)]
+
+    def sweep(_, cols):
+        cols = list(cols)
+        for p, q in pairs:
+            cp, cq = cols[p], cols[q]
+            alpha, beta, gamma = cp @ cp, cq @ cq, cp @ cq
+            ok = gamma != 0
+            zeta = (beta - alpha) / (2.0 * jnp.where(ok, gamma, 1.0))
+            t = jnp.where(zeta >= 0, 1.0, -1.0) / (jnp.abs(zeta) + jnp.sqrt(1.0 + zeta * zeta))
+            t = jnp.where(ok, t, 0.0)
+            c = 1.0 / jnp.sqrt(1.0 + t * t)
+            s = c * t
+            cols[p], cols[q] = c * cp - s * cq, s * cp + c * cq
+        return tuple(cols)
+
+    cols = jax.lax.fori_loop(0, sweeps, sweep, tuple(a[:, i] for i in range(n)))
+    return jnp.sqrt(jnp.min(jnp.stack([c @ c for c in cols])))
 
 
 def _pose_twist(motion, t):
@@ -351,7 +451,7 @@ def eq30(
     rates = _solve(k, b_r, twist[:3], twist[3:], e_c, e_n, stabilise, linear_solve)
     m, r = _assemble(k, b_r, n, length_scale)
     res = safe_norm(m @ rates - r @ twist)
-    smin = jnp.linalg.svd(m, compute_uv=False)[-1]
+    smin = _sigma_min(m)
     return Eq30(
         M=m,
         R=r,
@@ -704,6 +804,7 @@ def roll(
     max_steps: int = 4096,
     events: bool = True,
     dt0: float | None = None,
+    dtmax: float | None = None,
     n_joints: int | None = None,
     throw: bool = False,
     root_finder: optx.AbstractRootFinder | None = None,
@@ -749,6 +850,9 @@ def roll(
             state with diffrax events: the solve stops at the event (at the end of that step, or
             at the exact time with ``root_finder``) with the matching ``result`` code.
         dt0: initial step (default: chosen by the controller).
+        dtmax: largest step (default: unbounded). Events are detected at step ends, so without
+            a ``root_finder`` the solve stops at most one step after the crossing: ``dtmax``
+            bounds that overshoot.
         n_joints: number of joints if ``fk`` has no ``n_joints`` attribute.
         throw: raise (at run time, after the solve) if ``result`` is not successful. Under
             ``vmap`` one failing element raises for the whole batch.
@@ -836,7 +940,7 @@ def roll(
         y0,
         args,
         saveat=diffrax.SaveAt(subs=[diffrax.SubSaveAt(ts=ts), diffrax.SubSaveAt(t1=True)]),
-        stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol),
+        stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol, dtmax=dtmax),
         adjoint=adjoint,
         event=event,
         max_steps=max_steps,
@@ -860,7 +964,7 @@ def roll(
         m, r = _assemble(k, b_r, n, length_scale)
         v = jnp.concatenate([do_b, w_b])
         mg = stacked_margins(k, fk, tip, obj, y)
-        smin = jnp.linalg.svd(jax.lax.stop_gradient(m), compute_uv=False)[-1]
+        smin = _sigma_min(m)
         return safe_norm(e_c), safe_norm(e_n), safe_norm(m @ rates - r @ v), mg, smin
 
     ec, en, r30, mg, smin = jax.vmap(diag)(all_t, all_y)

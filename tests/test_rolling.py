@@ -22,17 +22,18 @@ K = 2
 
 
 @eqx.filter_jit
-def _run(fk, tip, obj, motion, y0, t1, tol, stabilise, pole_tol, start_tol):
+def _run(fk, tip, obj, motion, y0, t1, tol, stabilise, pole_tol, start_tol, dtmax):
     ts = jnp.linspace(0.0, t1, T_SAVE)
     return kj.roll(
         fk, tip, obj, motion, y0, ts, rtol=tol, atol=tol * 1e-2, stabilise=stabilise,
-        pole_tol=pole_tol, start_tol=start_tol, max_steps=8192,
+        pole_tol=pole_tol, start_tol=start_tol, max_steps=8192, dtmax=dtmax,
     )
 
 
-def run(fk, tip, obj, motion, y0, t1, tol, stabilise=0.0, pole_tol=1e-4, start_tol=1e-8):
+def run(fk, tip, obj, motion, y0, t1, tol, stabilise=0.0, pole_tol=1e-4, start_tol=1e-8,
+        dtmax=np.inf):
     # scalars as arrays, so that new values never recompile (filter_jit makes floats static)
-    sc = [jnp.asarray(x, dtype=float) for x in (t1, tol, stabilise, pole_tol, start_tol)]
+    sc = [jnp.asarray(x, dtype=float) for x in (t1, tol, stabilise, pole_tol, start_tol, dtmax)]
     return _run(fk, tip, obj, motion, y0, *sc)
 
 
@@ -167,12 +168,13 @@ def test_elbow_singularity_stops_with_code():
 
 def test_chart_pole_stops_with_code():
     y0, motion = _spin_setup(omega=3.0, pole_case=True)
-    sol = run(FK_AXIS, TIP, OBJ_SPHERE, motion, y0, 1.0, 1e-8, pole_tol=1e-3)
+    sol = run(FK_AXIS, TIP, OBJ_SPHERE, motion, y0, 1.0, 1e-8, pole_tol=1e-3, dtmax=0.05)
     assert sol.result == kj.RollResult.chart_pole
-    # the object's contact latitude is 3 t: cos²(lat) = 1e-3 at t_tol, the pole at π/6; without a
-    # root finder the solve stops at the end of the step on which the (signed) margin crossed
+    # the object's contact latitude is 3 t: cos²(lat) = 1e-3 at t_tol, the pole at π/6. The exact
+    # solution is linear in t, so steps grow to dtmax; without a root finder the solve stops at
+    # the end of the step on which the (signed) margin crossed, at most dtmax after t_tol
     t_tol = np.arccos(np.sqrt(1e-3)) / 3.0
-    assert t_tol <= float(sol.t_final) < np.pi / 6 + 0.1
+    assert t_tol <= float(sol.t_final) <= t_tol + 0.05 + 1e-12
 
 
 def test_joint_limit_and_domain_stop_with_codes():
