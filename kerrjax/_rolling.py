@@ -185,6 +185,37 @@ def _sigma_min(a, sweeps=8):
     return jnp.sqrt(jnp.min(jnp.stack([c @ c for c in cols])))
 
 
+def _sigma_min_estimate(a, iterations=4):
+    """Cheap upper bound on ``σ_min(a)`` (m × n, m ≥ n) that is sharp near a singularity.
+
+    Inverse iteration on the Gram matrix ``aᵀa`` (unrolled Cholesky and triangular solves) gives
+    an approximate smallest right singular vector ``x``; returns ``‖a x‖ ≥ σ_min`` (never below the
+    true value, so the singularity event cannot fire early). Each iteration shrinks the angle to
+    the singular vector by ``(σ_min/σ_2)²``, so four are plenty when ``σ_min`` is small, which is
+    when it matters. Evaluated at every step end by :func:`roll`'s event. No gradient.
+    """
+    a = jax.lax.stop_gradient(a)
+    n = a.shape[1]
+    g = a.T @ a
+    floor = jnp.finfo(a.dtype).eps * jnp.trace(g) + jnp.finfo(a.dtype).tiny
+    chol = [[None] * n for _ in range(n)]  # lower-triangular L with g = L Lᵀ
+    for j in range(n):
+        d = g[j, j] - sum(chol[j][k] ** 2 for k in range(j))
+        chol[j][j] = jnp.sqrt(jnp.maximum(d, floor))
+        for i in range(j + 1, n):
+            chol[i][j] = (g[i, j] - sum(chol[i][k] * chol[j][k] for k in range(j))) / chol[j][j]
+    x = [jnp.ones((), a.dtype)] * n
+    for _ in range(iterations):
+        z = [None] * n
+        for i in range(n):  # L z = x
+            z[i] = (x[i] - sum(chol[i][k] * z[k] for k in range(i))) / chol[i][i]
+        w = [None] * n
+        for i in reversed(range(n)):  # Lᵀ w = z
+            w[i] = (z[i] - sum(chol[k][i] * w[k] for k in range(i + 1, n))) / chol[i][i]
+        x = list(normalise(jnp.stack(w)))
+    return safe_norm(a @ jnp.stack(x))
+
+
 def _pose_twist(motion, t):
     """Object pose ``(O_b, B_r)`` and twist ``(Ȯ_b, ω_b)`` at time ``t`` (velocity by jvp in t)."""
     t = jnp.asarray(t, dtype=float)
@@ -324,46 +355,6 @@ def _solve(k, b_r, do_b, w_b, e_c, e_n, gain, method="qr"):
     else:
         raise ValueError(f"`linear_solve` must be 'qr' or 'direct', got {method!r}")
     return jnp.concatenate([thetadot, udot])
-
-
-def _sym3_min_eig(g):
-    # smallest eigenvalue of a symmetric 3 × 3 matrix (trigonometric closed form)
-    q = jnp.trace(g) / 3.0
-    p1 = g[0, 1] ** 2 + g[0, 2] ** 2 + g[1, 2] ** 2
-    p2 = (g[0, 0] - q) ** 2 + (g[1, 1] - q) ** 2 + (g[2, 2] - q) ** 2 + 2.0 * p1
-    p = jnp.sqrt(jnp.maximum(p2, 1e-300) / 6.0)
-    b = (g - q * jnp.eye(3, dtype=g.dtype)) / p
-    r = jnp.clip(jnp.linalg.det(b) / 2.0, -1.0, 1.0)
-    phi = jnp.arccos(r) / 3.0
-    return jnp.where(p2 > 0, q + 2.0 * p * jnp.cos(phi + 2.0 * jnp.pi / 3.0), q)
-
-
-def _sym2_min_eig(g):
-    tr = g[0, 0] + g[1, 1]
-    disc = jnp.sqrt((g[0, 0] - g[1, 1]) ** 2 + 4.0 * g[0, 1] ** 2)
-    return 0.5 * (tr - disc)
-
-
-def _singular_measure(k, b_r, length_scale):
-    """Cheap (closed-form) singularity measure with the zero set of σ_min(M).
-
-    M is block lower-triangular, so it loses rank exactly when the eq.-22 block ``A = J_p −
-    c_t⊗ J_o`` does (the finger) or the eq.-27/29 block does (the contact: a chart pole or a
-    degenerate relative curvature). Returns ``min(σ_min(A), length_scale · σ_min(K_rel))``, with
-    ``K_rel`` the 2 × 2 relative-curvature operator of the contact plane.
-    """
-    k = jax.lax.stop_gradient(k)
-    a22 = k.j_p - skew(k.c_t) @ k.j_o
-    if a22.shape[1] == 3:
-        s_f = jnp.sqrt(jnp.maximum(_sym3_min_eig(a22 @ a22.T), 0.0))
-    else:
-        s_f = jnp.linalg.svd(a22, compute_uv=False)[-1]
-    tc, bc, tn, bn = _surface_blocks(k, b_r)
-    e = _tangent_basis(k.n_t)
-    a, b, c, d = e.T @ tc, e.T @ bc, e.T @ tn, e.T @ bn
-    krel = (c @ _inv2(a) - d @ _inv2(b))  # maps the contact velocity (length) to normal rates
-    s_c = jnp.sqrt(jnp.maximum(_sym2_min_eig(krel.T @ krel), 0.0))
-    return jnp.minimum(s_f, length_scale * s_c)
 
 
 class Eq30(eqx.Module):
@@ -836,12 +827,12 @@ def roll(
             Zero (default) integrates the paper's equations unchanged. ``k`` of order 1-10 / s.
         length_scale: length that scales the eq.-29 rows of M (see :func:`eq30`) and the eq.-24
             residual in ``start_residual``.
-        singular_tol: stop with ``singular`` when the singularity measure falls below this. The
-            per-step event uses a closed-form measure with the same zero set as ``σ_min(M)``:
-            ``min(σ_min(J_p − c_t⊗J_o), length_scale · σ_min(K_rel))`` (finger block of eq. 22;
-            relative curvature of the contact), since M is block lower-triangular; an SVD of M
-            at every step costs more than the vector field under ``vmap``. The true ``σ_min(M)``
-            is reported at the saved times (``sigma_min``).
+        singular_tol: stop with ``singular`` when the smallest singular value of the
+            (row-scaled) eq.-30 matrix M falls below this. At every step end it is estimated by
+            four steps of inverse iteration on ``MᵀM`` (Cholesky, in plain jnp), returning
+            ``‖M x‖`` for the approximate singular vector ``x``: an upper bound on ``σ_min(M)``,
+            sharp near a singularity, so the event never fires while ``σ_min(M) ≥ singular_tol``.
+            ``sigma_min`` at the saved times is the converged value (one-sided Jacobi).
         pole_tol: stop with ``chart_pole`` when a surface's ``(σ_min/σ_max)²`` of ``J_c`` falls
             below this.
         start_tol: tolerance of the start check (max of ``‖eq. 23‖/length_scale``, ``‖eq. 24‖``).
@@ -899,7 +890,7 @@ def roll(
         theta, ut, ub = _split(y, n)
         return jnp.stack(
             [
-                _singular_measure(k, k.b_r, length_scale) - singular_tol,
+                _sigma_min_estimate(_assemble(k, k.b_r, n, length_scale)[0]) - singular_tol,
                 _pole_margin(k) - pole_tol,
                 _joint_margin(fk, theta),
                 jnp.minimum(_domain_margin(tip, ut), _domain_margin(obj, ub)),

@@ -159,11 +159,23 @@ def test_elbow_singularity_stops_with_code():
     pose = kj.place_object(FK, TIP, OBJ, TH_G, UT_G, UB_G, spin=0.3)
     o_t, t_r = FK(TH_G)
     away = o_t / jnp.linalg.norm(o_t)  # pull the object away from the palm: the finger stretches
-    sol = run(FK, TIP, OBJ, _motion(pose, v=1.5 * away), y0, 2.0, 1e-8)
+    motion = _motion(pose, v=1.5 * away)
+    sol = run(FK, TIP, OBJ, motion, y0, 2.0, 1e-8)
     assert sol.result == kj.RollResult.singular
     assert 0.0 < float(sol.t_final) < 2.0
     assert np.all(np.isfinite(sol.y_final))
     assert np.all(np.isinf(sol.theta[-1]))  # saved times after the event are inf
+    # independent check with numpy's SVD of eq. 30's M: σ_min crossed singular_tol (1e-3) on the
+    # last step, and was above it at the last saved time before the event
+    def sigma(t, y):
+        m = kj.eq30(FK, TIP, OBJ, y, motion(t), jnp.zeros(6)).M
+        return np.linalg.svd(np.asarray(m), compute_uv=False)[-1]
+
+    assert sigma(sol.t_final, sol.y_final) < 1e-3
+    i = int(np.sum(np.isfinite(sol.sigma_min))) - 1
+    ys = np.concatenate([sol.theta, sol.tip_uv, sol.obj_uv], axis=1)
+    assert sigma(sol.ts[i], ys[i]) > 1e-3
+    np.testing.assert_allclose(sol.sigma_min[i], sigma(sol.ts[i], ys[i]), rtol=1e-10)
 
 
 def test_chart_pole_stops_with_code():

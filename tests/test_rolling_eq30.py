@@ -108,3 +108,27 @@ def test_direct_solve_equals_qr_on_consistent_states():
         qr = kj.eq30(FK, TIP, OBJ, y, pose, twist)
         direct = kj.eq30(FK, TIP, OBJ, y, pose, twist, linear_solve="direct")
         np.testing.assert_allclose(direct.rates, qr.rates, atol=1e-12)
+
+
+def test_small_kernels_match_numpy():
+    """The plain-jnp kernels (no LAPACK: see kerrjax/_rolling.py) against numpy: Householder
+    least squares and minimum norm, Jacobi σ_min, and the per-step σ_min bound of the event."""
+    from kerrjax._rolling import _lstsq, _sigma_min, _sigma_min_estimate
+
+    rng = np.random.default_rng(3)
+    for shape in [(3, 3), (6, 4), (9, 7), (3, 5)]:
+        a, b = rng.normal(size=shape), rng.normal(size=shape[0])
+        np.testing.assert_allclose(_lstsq(jnp.asarray(a), jnp.asarray(b)),
+                                   np.linalg.lstsq(a, b, rcond=None)[0], atol=1e-12)
+    u, _ = np.linalg.qr(rng.normal(size=(9, 7)))
+    v, _ = np.linalg.qr(rng.normal(size=(7, 7)))
+    for s_min in (0.5, 1e-2, 1e-6):
+        a = u @ np.diag([3.0, 2.0, 1.5, 1.2, 1.0, 0.8, s_min]) @ v.T
+        true = np.linalg.svd(a, compute_uv=False)[-1]
+        np.testing.assert_allclose(_sigma_min(jnp.asarray(a)), true, rtol=1e-9)
+        est = float(_sigma_min_estimate(jnp.asarray(a)))
+        assert true * (1 - 1e-9) <= est <= true * (1 + 1e-3)  # an upper bound, sharp here
+    y, pose = _state()
+    e = _eq30(y, pose, TWIST, 1.0)
+    np.testing.assert_allclose(e.sigma_min, np.linalg.svd(np.asarray(e.M), compute_uv=False)[-1],
+                               rtol=1e-12)
