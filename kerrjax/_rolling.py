@@ -420,7 +420,7 @@ def eq30(
         stabilise: drift-correction gain ``k`` (1/s), see :func:`roll`; 0 is the paper's system.
         n_joints: number of joints, if ``fk`` has no ``n_joints`` attribute.
         linear_solve: ``"qr"`` (default; QR least squares of the blocks) or ``"direct"`` (the
-            same solution by exact 3 × 3 / 2 × 2 solves on the contact plane; faster under vmap).
+            same solution by exact 3 × 3 / 2 × 2 solves on the contact plane).
 
     Returns:
         An :class:`Eq30`. The solve exploits the block structure: the eq.-22 rows contain only

@@ -80,7 +80,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=1024)
     p.add_argument("--n-scipy", type=int, default=32)
-    p.add_argument("--linear-solve", default="direct", choices=["direct", "qr"])
+    p.add_argument("--linear-solve", default="qr", choices=["direct", "qr"])
     p.add_argument("--drift", action="store_true",
                    help="instead: residual drift over 100 s with and without stabilisation")
     a = p.parse_args(argv)
