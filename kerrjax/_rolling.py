@@ -24,7 +24,6 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import jax.scipy.linalg as jsl
 import optimistix as optx
 
 from ._fingers import check_fk, finger_jacobians
@@ -75,14 +74,146 @@ class RollResult(eqx.Enumeration):
 # ----------------------------------------------------------------------------------------------
 
 
+# Small dense linear algebra in plain jnp (no LAPACK custom calls).
+#
+# jaxlib's batched LAPACK kernels on CPU split a vmapped batch over XLA's intra-op thread pool
+# and block a pool thread until the pieces are done (`ParallelBatchMap`). When two independent
+# batched calls (e.g. the QR of the solve and the SVD of the diagnostics) run at once on a pool
+# with as many threads as there are calls in flight (2 on a 2-core machine), both wait for work
+# that no free thread can run: the process deadlocks at 0 % CPU (seen with 1,024 trajectories).
+# The matrices here are at most 9 × 7, so unrolled Householder QR, substitution and one-sided
+# Jacobi are short elementwise programs that fuse under vmap, and nothing blocks.
+
+
+def _householder(a, b=None):
+    """Householder QR of ``a`` (m × n, m ≥ n), applied to ``b`` (m, ...) if given.
+
+    Returns ``(vs, betas, r, qtb)``: the reflectors ``H_k = I − β_k v_k v_kᵀ`` (``v_k`` zero above
+    row ``k``), the upper-triangular ``R`` (n × n) with ``Qᵀa = [R; 0]``, and ``Qᵀb``.
+    """
+    m, n = a.shape
+    vs, betas = [], []
+    for k in range(n):
+        x = a[k:, k]
+        nx = safe_norm(x)
+        alpha = -jnp.where(x[0] >= 0, 1.0, -1.0) * nx
+        v = x.at[0].add(-alpha)
+        vv = 2.0 * nx * (nx + jnp.abs(x[0]))  # = v·v
+        beta = jnp.where(vv > 0, 2.0 / jnp.where(vv > 0, vv, 1.0), 0.0)
+        v = jnp.concatenate([jnp.zeros(k, a.dtype), v])
+        a = a - beta * jnp.outer(v, v @ a)
+        if b is not None:
+            b = b - beta * (jnp.outer(v, v @ b) if b.ndim == 2 else v * (v @ b))
+        vs.append(v)
+        betas.append(beta)
+    return vs, betas, jnp.triu(a[:n]), None if b is None else b[:n]
+
+
+def _nonzero(d):
+    # a zero pivot (exactly singular block) gives huge finite rates rather than inf/NaN; the
+    # singularity event stops the solve before that matters
+    return jnp.where(d == 0, jnp.finfo(d.dtype).tiny, d)
+
+
+def _back_substitute(r, c):
+    """Solve ``R x = c`` for upper-triangular ``R`` (n × n), unrolled."""
+    n = r.shape[0]
+    x = [None] * n
+    for i in reversed(range(n)):
+        acc = c[i]
+        for j in range(i + 1, n):
+            acc = acc - r[i, j] * x[j]
+        x[i] = acc / _nonzero(r[i, i])
+    return jnp.stack(x)
+
+
+def _forward_substitute_t(r, c):
+    """Solve ``Rᵀ z = c`` for upper-triangular ``R`` (n × n), unrolled."""
+    n = r.shape[0]
+    z = [None] * n
+    for i in range(n):
+        acc = c[i]
+        for j in range(i):
+            acc = acc - r[j, i] * z[j]
+        z[i] = acc / _nonzero(r[i, i])
+    return jnp.stack(z)
+
+
 def _lstsq(a, b):
-    """Least-squares / minimum-norm solve of ``a x = b`` by a QR factorisation (no normal eqs)."""
+    """Least-squares (m ≥ n) or minimum-norm (m < n) solution of ``a x = b`` by Householder QR.
+
+    ``a`` is a small (m × n) matrix, ``b`` shape ``(m,)``. Never forms the normal equations.
+    """
     m, n = a.shape
     if m >= n:
-        q, r = jnp.linalg.qr(a)
-        return jsl.solve_triangular(r, q.T @ b, lower=False)
-    q, r = jnp.linalg.qr(a.T)
-    return q @ jsl.solve_triangular(r.T, b, lower=True)
+        _, _, r, qtb = _householder(a, b)
+        return _back_substitute(r, qtb)
+    # aᵀ = Q [R; 0]: the minimum-norm solution is x = Q [R⁻ᵀ b; 0]
+    vs, betas, r, _ = _householder(a.T)
+    x = jnp.concatenate([_forward_substitute_t(r, b), jnp.zeros(n - m, a.dtype)])
+    for v, beta in zip(reversed(vs), reversed(betas), strict=True):
+        x = x - beta * v * (v @ x)
+    return x
+
+
+def _sigma_min(a, sweeps=8):
+    """Smallest singular value of a small ``a`` (m × n, m ≥ n) by one-sided (Hestenes) Jacobi.
+
+    Plane rotations ``V`` orthogonalise the columns of ``a V``; the singular values are then the
+    column norms. For any number of sweeps ``min_i ‖a V e_i‖ ≥ σ_min`` (an upper bound that
+    converges quadratically); 8 sweeps reach rounding level for 9 × 7. No gradient (stopped).
+    """
+    a = jax.lax.stop_gradient(a)
+    n = a.shape[1]
+    pairs = [(p, q) for p in range(n - 1) for q in range(p + 1, n)]
+
+    def sweep(_, cols):
+        cols = list(cols)
+        for p, q in pairs:
+            cp, cq = cols[p], cols[q]
+            alpha, beta, gamma = cp @ cp, cq @ cq, cp @ cq
+            ok = gamma != 0
+            zeta = (beta - alpha) / (2.0 * jnp.where(ok, gamma, 1.0))
+            t = jnp.where(zeta >= 0, 1.0, -1.0) / (jnp.abs(zeta) + jnp.sqrt(1.0 + zeta * zeta))
+            t = jnp.where(ok, t, 0.0)
+            c = 1.0 / jnp.sqrt(1.0 + t * t)
+            s = c * t
+            cols[p], cols[q] = c * cp - s * cq, s * cp + c * cq
+        return tuple(cols)
+
+    cols = jax.lax.fori_loop(0, sweeps, sweep, tuple(a[:, i] for i in range(n)))
+    return jnp.sqrt(jnp.min(jnp.stack([c @ c for c in cols])))
+
+
+def _sigma_min_estimate(a, iterations=4):
+    """Cheap upper bound on ``σ_min(a)`` (m × n, m ≥ n) that is sharp near a singularity.
+
+    Inverse iteration on the Gram matrix ``aᵀa`` (unrolled Cholesky and triangular solves) gives
+    an approximate smallest right singular vector ``x``; returns ``‖a x‖ ≥ σ_min`` (never below the
+    true value, so the singularity event cannot fire early). Each iteration shrinks the angle to
+    the singular vector by ``(σ_min/σ_2)²``, so four are plenty when ``σ_min`` is small, which is
+    when it matters. Evaluated at every step end by :func:`roll`'s event. No gradient.
+    """
+    a = jax.lax.stop_gradient(a)
+    n = a.shape[1]
+    g = a.T @ a
+    floor = jnp.finfo(a.dtype).eps * jnp.trace(g) + jnp.finfo(a.dtype).tiny
+    chol = [[None] * n for _ in range(n)]  # lower-triangular L with g = L Lᵀ
+    for j in range(n):
+        d = g[j, j] - sum(chol[j][k] ** 2 for k in range(j))
+        chol[j][j] = jnp.sqrt(jnp.maximum(d, floor))
+        for i in range(j + 1, n):
+            chol[i][j] = (g[i, j] - sum(chol[i][k] * chol[j][k] for k in range(j))) / chol[j][j]
+    x = [jnp.ones((), a.dtype)] * n
+    for _ in range(iterations):
+        z = [None] * n
+        for i in range(n):  # L z = x
+            z[i] = (x[i] - sum(chol[i][k] * z[k] for k in range(i))) / chol[i][i]
+        w = [None] * n
+        for i in reversed(range(n)):  # Lᵀ w = z
+            w[i] = (z[i] - sum(chol[k][i] * w[k] for k in range(i + 1, n))) / chol[i][i]
+        x = list(normalise(jnp.stack(w)))
+    return safe_norm(a @ jnp.stack(x))
 
 
 def _pose_twist(motion, t):
@@ -226,46 +357,6 @@ def _solve(k, b_r, do_b, w_b, e_c, e_n, gain, method="qr"):
     return jnp.concatenate([thetadot, udot])
 
 
-def _sym3_min_eig(g):
-    # smallest eigenvalue of a symmetric 3 × 3 matrix (trigonometric closed form)
-    q = jnp.trace(g) / 3.0
-    p1 = g[0, 1] ** 2 + g[0, 2] ** 2 + g[1, 2] ** 2
-    p2 = (g[0, 0] - q) ** 2 + (g[1, 1] - q) ** 2 + (g[2, 2] - q) ** 2 + 2.0 * p1
-    p = jnp.sqrt(jnp.maximum(p2, 1e-300) / 6.0)
-    b = (g - q * jnp.eye(3, dtype=g.dtype)) / p
-    r = jnp.clip(jnp.linalg.det(b) / 2.0, -1.0, 1.0)
-    phi = jnp.arccos(r) / 3.0
-    return jnp.where(p2 > 0, q + 2.0 * p * jnp.cos(phi + 2.0 * jnp.pi / 3.0), q)
-
-
-def _sym2_min_eig(g):
-    tr = g[0, 0] + g[1, 1]
-    disc = jnp.sqrt((g[0, 0] - g[1, 1]) ** 2 + 4.0 * g[0, 1] ** 2)
-    return 0.5 * (tr - disc)
-
-
-def _singular_measure(k, b_r, length_scale):
-    """Cheap (closed-form) singularity measure with the zero set of σ_min(M).
-
-    M is block lower-triangular, so it loses rank exactly when the eq.-22 block ``A = J_p −
-    c_t⊗ J_o`` does (the finger) or the eq.-27/29 block does (the contact: a chart pole or a
-    degenerate relative curvature). Returns ``min(σ_min(A), length_scale · σ_min(K_rel))``, with
-    ``K_rel`` the 2 × 2 relative-curvature operator of the contact plane.
-    """
-    k = jax.lax.stop_gradient(k)
-    a22 = k.j_p - skew(k.c_t) @ k.j_o
-    if a22.shape[1] == 3:
-        s_f = jnp.sqrt(jnp.maximum(_sym3_min_eig(a22 @ a22.T), 0.0))
-    else:
-        s_f = jnp.linalg.svd(a22, compute_uv=False)[-1]
-    tc, bc, tn, bn = _surface_blocks(k, b_r)
-    e = _tangent_basis(k.n_t)
-    a, b, c, d = e.T @ tc, e.T @ bc, e.T @ tn, e.T @ bn
-    krel = (c @ _inv2(a) - d @ _inv2(b))  # maps the contact velocity (length) to normal rates
-    s_c = jnp.sqrt(jnp.maximum(_sym2_min_eig(krel.T @ krel), 0.0))
-    return jnp.minimum(s_f, length_scale * s_c)
-
-
 class Eq30(eqx.Module):
     """Eq. 30 at one state: the assembled system, its solution and diagnostics.
 
@@ -329,7 +420,7 @@ def eq30(
         stabilise: drift-correction gain ``k`` (1/s), see :func:`roll`; 0 is the paper's system.
         n_joints: number of joints, if ``fk`` has no ``n_joints`` attribute.
         linear_solve: ``"qr"`` (default; QR least squares of the blocks) or ``"direct"`` (the
-            same solution by exact 3 × 3 / 2 × 2 solves on the contact plane; faster under vmap).
+            same solution by exact 3 × 3 / 2 × 2 solves on the contact plane).
 
     Returns:
         An :class:`Eq30`. The solve exploits the block structure: the eq.-22 rows contain only
@@ -351,7 +442,7 @@ def eq30(
     rates = _solve(k, b_r, twist[:3], twist[3:], e_c, e_n, stabilise, linear_solve)
     m, r = _assemble(k, b_r, n, length_scale)
     res = safe_norm(m @ rates - r @ twist)
-    smin = jnp.linalg.svd(m, compute_uv=False)[-1]
+    smin = _sigma_min(m)
     return Eq30(
         M=m,
         R=r,
@@ -704,6 +795,7 @@ def roll(
     max_steps: int = 4096,
     events: bool = True,
     dt0: float | None = None,
+    dtmax: float | None = None,
     n_joints: int | None = None,
     throw: bool = False,
     root_finder: optx.AbstractRootFinder | None = None,
@@ -735,12 +827,12 @@ def roll(
             Zero (default) integrates the paper's equations unchanged. ``k`` of order 1-10 / s.
         length_scale: length that scales the eq.-29 rows of M (see :func:`eq30`) and the eq.-24
             residual in ``start_residual``.
-        singular_tol: stop with ``singular`` when the singularity measure falls below this. The
-            per-step event uses a closed-form measure with the same zero set as ``σ_min(M)``:
-            ``min(σ_min(J_p − c_t⊗J_o), length_scale · σ_min(K_rel))`` (finger block of eq. 22;
-            relative curvature of the contact), since M is block lower-triangular; an SVD of M
-            at every step costs more than the vector field under ``vmap``. The true ``σ_min(M)``
-            is reported at the saved times (``sigma_min``).
+        singular_tol: stop with ``singular`` when the smallest singular value of the
+            (row-scaled) eq.-30 matrix M falls below this. At every step end it is estimated by
+            four steps of inverse iteration on ``MᵀM`` (Cholesky, in plain jnp), returning
+            ``‖M x‖`` for the approximate singular vector ``x``: an upper bound on ``σ_min(M)``,
+            sharp near a singularity, so the event never fires while ``σ_min(M) ≥ singular_tol``.
+            ``sigma_min`` at the saved times is the converged value (one-sided Jacobi).
         pole_tol: stop with ``chart_pole`` when a surface's ``(σ_min/σ_max)²`` of ``J_c`` falls
             below this.
         start_tol: tolerance of the start check (max of ``‖eq. 23‖/length_scale``, ``‖eq. 24‖``).
@@ -749,6 +841,9 @@ def roll(
             state with diffrax events: the solve stops at the event (at the end of that step, or
             at the exact time with ``root_finder``) with the matching ``result`` code.
         dt0: initial step (default: chosen by the controller).
+        dtmax: largest step (default: unbounded). Events are detected at step ends, so without
+            a ``root_finder`` the solve stops at most one step after the crossing: ``dtmax``
+            bounds that overshoot.
         n_joints: number of joints if ``fk`` has no ``n_joints`` attribute.
         throw: raise (at run time, after the solve) if ``result`` is not successful. Under
             ``vmap`` one failing element raises for the whole batch.
@@ -795,7 +890,7 @@ def roll(
         theta, ut, ub = _split(y, n)
         return jnp.stack(
             [
-                _singular_measure(k, k.b_r, length_scale) - singular_tol,
+                _sigma_min_estimate(_assemble(k, k.b_r, n, length_scale)[0]) - singular_tol,
                 _pole_margin(k) - pole_tol,
                 _joint_margin(fk, theta),
                 jnp.minimum(_domain_margin(tip, ut), _domain_margin(obj, ub)),
@@ -836,7 +931,7 @@ def roll(
         y0,
         args,
         saveat=diffrax.SaveAt(subs=[diffrax.SubSaveAt(ts=ts), diffrax.SubSaveAt(t1=True)]),
-        stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol),
+        stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol, dtmax=dtmax),
         adjoint=adjoint,
         event=event,
         max_steps=max_steps,
@@ -860,7 +955,7 @@ def roll(
         m, r = _assemble(k, b_r, n, length_scale)
         v = jnp.concatenate([do_b, w_b])
         mg = stacked_margins(k, fk, tip, obj, y)
-        smin = jnp.linalg.svd(jax.lax.stop_gradient(m), compute_uv=False)[-1]
+        smin = _sigma_min(m)
         return safe_norm(e_c), safe_norm(e_n), safe_norm(m @ rates - r @ v), mg, smin
 
     ec, en, r30, mg, smin = jax.vmap(diag)(all_t, all_y)
