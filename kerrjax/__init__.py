@@ -88,6 +88,8 @@ from ._workspace._planar import planar_workspace_area_smooth as planar_workspace
 from ._workspace._planar import planar_workspace_margin as planar_workspace_margin
 from ._workspace._planar import planar_workspace_member as planar_workspace_member
 from ._workspace._planar import planar_workspace_sample as planar_workspace_sample
+from ._workspace._s7 import s7_mechanism as s7_mechanism
+from ._workspace._s7 import s7_surface as s7_surface
 from ._workspace._spatial import SpatialWorkspace as SpatialWorkspace
 from ._workspace._spatial import pair_surface_meridian as pair_surface_meridian
 from ._workspace._spatial import spatial_boundary_labels as spatial_boundary_labels
@@ -95,5 +97,8 @@ from ._workspace._spatial import spatial_shell_bounds as spatial_shell_bounds
 from ._workspace._spatial import spatial_workspace as spatial_workspace
 from ._workspace._spatial import spatial_workspace_margin as spatial_workspace_margin
 from ._workspace._spatial import spatial_workspace_member as spatial_workspace_member
+from ._workspace._spatial import (
+    spatial_workspace_volume_smooth as spatial_workspace_volume_smooth,
+)
 
 __version__ = "0.1.0"

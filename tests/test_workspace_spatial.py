@@ -1,6 +1,6 @@
 """Spatial three-finger workspaces (paper section 3, figs. 11-13) and the orientation workspace.
 
-References: brute force over many random rotations polished by Nelder-Mead (scipy, independent
+References: brute force over many random rotations polished by SLSQP (scipy, independent
 of kerrjax's ascent), closed-form shells S1-S3, the revolved coupler curves S4-S6, symmetry, and
 Monte Carlo volume."""
 
@@ -13,6 +13,7 @@ from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
 import kerrjax as kj
+from kerrjax._workspace._spatial import _fvals, _fvals_hess
 
 ANG = np.arange(3) * 2 * np.pi / 3
 O = np.stack([1.5 * np.cos(ANG), 1.5 * np.sin(ANG), 0 * ANG], 1)
@@ -30,38 +31,48 @@ def points(seed, n=N_PTS, scale=(0.9, 0.9, 1.4)):
     return np.random.default_rng(seed).uniform(-1, 1, (n, 3)) * np.array(scale)
 
 
-def reference_margin(p, centers=O, radii=R, contacts=C, n_random=20000, n_polish=4):
-    """Brute force over random rotations, the best few polished by Nelder-Mead on the rotation
-    vector (scipy only)."""
+# An asymmetric hand (no maximiser is duplicated by a symmetry, so the margin is differentiable
+# at almost every grid point).
+O2 = np.array([[1.5, 0.1, -0.1], [-0.7, 1.3, 0.2], [-0.8, -1.2, 0.1]])
+R2 = np.array([1.0, 1.1, 0.9])
+C2 = np.array([[0.9, 0.1, 0.1], [-0.5, 0.8, -0.1], [-0.4, -0.8, 0.2]])
+
+
+def reference_margin(p, centers=O, radii=R, contacts=C, n_random=20000, n_polish=6):
+    """Brute force over random rotations, the best few polished by SLSQP on the epigraph form
+    max t s.t. f_i(exp(w) R_k) >= t (scipy only, independent of kerrjax's ascent)."""
     u = contacts - contacts.mean(0)
-    rots = Rotation.random(n_random, random_state=1)
-    Ru = np.einsum("kab,ib->kia", rots.as_matrix(), u)
+    rots = Rotation.random(n_random, random_state=1).as_matrix()
+    Ru = np.einsum("kab,ib->kia", rots, u)
     f = (radii - np.linalg.norm(p - centers + Ru, axis=-1)).min(1)
     best = -np.inf
     for k in np.argsort(f)[-n_polish:]:
         base = rots[int(k)]
 
-        def neg(w, base=base):
-            Rm = (Rotation.from_rotvec(w) * base).as_matrix()
-            return -(radii - np.linalg.norm(p - centers + u @ Rm.T, axis=-1)).min()
+        def fv(x, base=base):
+            Rm = Rotation.from_rotvec(x[:3]).as_matrix() @ base
+            return radii - np.linalg.norm(p - centers + u @ Rm.T, axis=-1)
 
-        res = minimize(neg, np.zeros(3), method="Nelder-Mead",
-                       options=dict(xatol=1e-10, fatol=1e-13, maxiter=4000))
-        best = max(best, -res.fun, f[k])
+        res = minimize(lambda x: -x[3], np.r_[np.zeros(3), f[k]], jac=lambda x: -np.eye(4)[3],
+                       constraints=[{"type": "ineq", "fun": lambda x, fv=fv: fv(x) - x[3]}],
+                       method="SLSQP", options=dict(ftol=1e-15, maxiter=500))
+        best = max(best, fv(res.x).min(), f[k])
     return best
 
 
-def test_margin_matches_polished_brute_force():
-    pts = points(0, 12, scale=(0.7, 0.7, 1.2))
+@pytest.mark.parametrize("hand", ["symmetric", "asymmetric"])
+def test_margin_matches_polished_brute_force(hand):
+    c, r, k = (O, R, C) if hand == "symmetric" else (O2, R2, C2)
+    pts = points(0, 16, scale=(0.7, 0.7, 1.2))
     pts = np.concatenate([pts, np.zeros((N_PTS - len(pts), 3))])
-    m = np.asarray(kj.spatial_workspace_margin(pts, O, R, C))[:12]
-    ref = np.array([reference_margin(p) for p in pts[:12]])
+    m = np.asarray(kj.spatial_workspace_margin(pts, c, r, k))[:16]
+    ref = np.array([reference_margin(p, c, r, k) for p in pts[:16]])
     assert (m >= 0).any() and (m < 0).any()
-    # They agree closely (hand size ~2.5); with the default 25 iterations kerrjax can stop up
-    # to ~2e-5 short of the optimum, and is sometimes better than the polished brute force.
-    assert np.all(m >= ref - 5e-5)
-    np.testing.assert_allclose(m, ref, atol=2e-4)
-    assert np.median(np.abs(m - ref)) < 1e-6
+    # Never above the optimum (the value is attained), and equal to it to ~1e-8 (measured: 1e-15
+    # on 400 random points and on ~4700 grid points near the boundaries of both hands; the
+    # ascent alone, n_newton=0, was up to 8e-5 short).
+    assert np.all(m <= ref + 1e-12)
+    np.testing.assert_allclose(m, ref, atol=1e-8)
 
 
 def test_margin_value_is_certified_by_its_rotation():
@@ -264,3 +275,178 @@ def test_spatial_dexterous_workspace():
     f, rr, _ = kj.spatial_orientation_range(p[None], O, R, C)
     np.testing.assert_allclose([float(f[0]), float(rr[0])],
                                [D.fraction[tuple(i)], D.min_range[tuple(i)]], atol=1e-12)
+
+
+def test_newton_hessians_match_autodiff():
+    from kerrjax._workspace._so3 import exp, rotation_grid
+
+    u = C2 - C2.mean(0)
+    R0 = rotation_grid(7)[3]
+    p = np.array([0.1, 0.2, 0.3])
+    f, g, H = _fvals_hess(R0, p, O2, R2, u)
+
+    def phi(w):
+        return _fvals(exp(w) @ R0, p, O2, R2, u)[0]
+
+    w0 = np.zeros(3)
+    np.testing.assert_allclose(g, jax.jit(jax.jacobian(phi))(w0), atol=1e-14)
+    np.testing.assert_allclose(H, jax.jit(jax.hessian(phi))(w0), atol=1e-13)
+
+
+@functools.cache
+def _smooth_fns():
+    """Jitted smoothed volume of the asymmetric hand on its 16-cell grid, and its gradient (one
+    grid shape for every smoothed-volume test: each shape compiles the optimiser)."""
+    W = kj.spatial_workspace(O2, R2, C2, resolution=16, chunk=4096)
+
+    def vol(c, r, k, q, tau):
+        return kj.spatial_workspace_volume_smooth(c, r, k, q, x=W.x, y=W.y, z=W.z,
+                                                  temperature=tau)
+
+    return W, jax.jit(vol), jax.jit(jax.grad(vol, argnums=(0, 1, 2, 3)))
+
+
+def test_smoothed_volume_converges_to_the_voxel_volume():
+    W, vol, _ = _smooth_fns()
+    h = W.x[1] - W.x[0]
+    q = C2.mean(0)
+    vals = np.array([float(vol(O2, R2, C2, q, h / k)) for k in (4, 64, 4096)])
+    # tau -> 0 on a fixed grid: the voxel volume h^3 #{M >= 0}, monotonically (tau must get
+    # below the distance of the nearest grid points to the boundary). Against the grid, the
+    # benchmark measures tau = h / 4 at 7.1 %, 3.1 %, 0.7 % from the 128^3 mesh volume at 16,
+    # 32 and 48 cells (symmetric hand).
+    voxels = W.member.sum() * h**3
+    gaps = np.abs(vals - voxels)
+    assert gaps[0] > gaps[1] > gaps[2] and gaps[2] < 1e-6 * voxels
+    assert abs(vals[0] - W.volume) < 0.15 * W.volume
+
+
+def test_smoothed_volume_gradient_matches_finite_differences():
+    W, vol, grad = _smooth_fns()
+    h = W.x[1] - W.x[0]
+    q = C2.mean(0) + np.array([0.05, -0.03, 0.02])
+    args = [O2, R2, C2, q]
+    grads = grad(*args, h / 4)
+    assert np.all(np.asarray(grads[1]) > 0)  # bigger fingertip balls, bigger workspace
+    rng = np.random.default_rng(0)
+    eps = 1e-5
+    for i, a in enumerate(args):
+        d = rng.normal(size=np.shape(a))
+        plus, minus = list(args), list(args)
+        plus[i], minus[i] = a + eps * d, a - eps * d
+        fd = (float(vol(*plus, h / 4)) - float(vol(*minus, h / 4))) / (2 * eps)
+        # Measured agreement ~1e-9 relative (float64, central differences).
+        np.testing.assert_allclose(np.sum(np.asarray(grads[i]) * d), fd, rtol=1e-6)
+
+
+def test_spatial_functions_under_jit_vmap_grad():
+    pts = points(7)
+    m = np.asarray(kj.spatial_workspace_margin(pts, O, R, C))
+    # jit and vmap over hands (the radii) in one compilation, against eager calls.
+    radii = np.array([[1.0, 1.0, 1.0], [0.9, 1.1, 1.0]])
+
+    def both(rr):
+        return (kj.spatial_workspace_margin(pts, O, rr, C),
+                kj.spatial_workspace_member(pts, O, rr, C), kj.spatial_shell_bounds(pts, O, rr, C))
+
+    mv, memv, sv = jax.jit(jax.vmap(both))(radii)
+    np.testing.assert_allclose(mv[0], m, atol=1e-14)
+    np.testing.assert_array_equal(memv[0], m >= 0)
+    np.testing.assert_allclose(mv[1], kj.spatial_workspace_margin(pts, O, radii[1], C),
+                               atol=1e-14)
+    np.testing.assert_allclose(sv[1], kj.spatial_shell_bounds(pts, O, radii[1], C))
+    # Shell bound: grad against finite differences.
+    p0 = np.array([0.2, -0.1, 0.4])
+    gs = jax.grad(lambda p: kj.spatial_shell_bounds(p, O, R, C))(p0)
+    np.testing.assert_allclose(gs, _fd(lambda p: float(kj.spatial_shell_bounds(p, O, R, C)),
+                                       p0), atol=1e-8)
+    # Smoothed volume: vmap over hands equals a loop (tiny grid).
+    ax = np.linspace(-0.8, 0.8, 4)
+
+    def v(rr):
+        return kj.spatial_workspace_volume_smooth(O, rr, C, x=ax, y=ax, z=ax, chunk=64)
+
+    np.testing.assert_allclose(jax.vmap(v)(radii), [float(v(rr)) for rr in radii], atol=1e-14)
+    # Orientation range: jit and grad of its margin output, against eager (same points as
+    # test_orientation_workspace, so the eager call reuses that compilation).
+    few = points(6, n=16, scale=(0.5, 0.5, 1.0))
+
+    def orient(rr):
+        frac, rng, mm = kj.spatial_orientation_range(few, O, rr, C)
+        return mm.sum(), (frac, rng, mm)
+
+    (_, jitted), gm = jax.jit(jax.value_and_grad(orient, has_aux=True))(R)
+    for a, b in zip(kj.spatial_orientation_range(few, O, R, C), jitted, strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-14)
+    assert np.all(np.isfinite(gm)) and np.all(np.asarray(gm) >= 0)
+
+
+def test_degenerate_spatial_workspaces():
+    # Zero radii everywhere: empty, no NaN; coincident contacts: a finite, nonempty workspace.
+    Z = kj.spatial_workspace(O, np.zeros(3), C, resolution=12, chunk=4096)
+    assert Z.volume == 0.0 and Z.result == kj.WORKSPACE_RESULTS.empty
+    assert np.all(np.isfinite(Z.margin))
+    # Coincident contacts 1 and 2 (their balls are 2.6 apart, radius 1: cannot both hold the
+    # same point): empty. Contacts 1 and 2 coincident with balls 1 and 2 overlapping: nonempty.
+    K = kj.spatial_workspace(O, R, np.array([C[0], C[0], C[1]]), resolution=12, chunk=4096)
+    assert K.volume == 0.0 and K.result == kj.WORKSPACE_RESULTS.empty
+    assert np.all(np.isfinite(K.margin))
+    O_close = np.array([O[0], O[0] + [0.0, 0.5, 0.0], O[2]])
+    K2 = kj.spatial_workspace(O_close, R, np.array([C[0], C[0], C[2]]), resolution=12,
+                              chunk=4096)
+    assert K2.volume > 0 and K2.result == kj.WORKSPACE_RESULTS.successful
+    assert np.all(np.isfinite(K2.margin)) and np.all(np.isfinite(K2.verts))
+    # Boundary labels of no points, and an empty dexterous workspace.
+    labels, Rs, f = kj.spatial_boundary_labels(np.zeros((0, 3)), O, R, C)
+    assert labels.shape == (0,) and Rs.shape == (0, 3, 3) and f.shape == (0, 3)
+    D = kj.spatial_dexterous_workspace(O * 20, R, C, resolution=8, chunk=16)
+    assert D.volume == 0.0 and D.result == kj.WORKSPACE_RESULTS.empty
+    # Smoothed volume of degenerate and empty hands: finite values and gradients (tiny grid).
+    ax = np.linspace(-0.8, 0.8, 4)
+    vg = jax.jit(jax.value_and_grad(
+        lambda c, r, k: kj.spatial_workspace_volume_smooth(c, r, k, x=ax, y=ax, z=ax, chunk=64),
+        argnums=(0, 1, 2)))
+    cases = [(O, np.zeros(3), C), (O, R, np.array([C[0], C[0], C[1]])), (O, R, np.zeros((3, 3))),
+             (O * 20, R, C)]
+    for c, r, k in cases:
+        val, grads = vg(c, r, k)
+        assert np.isfinite(float(val)) and all(np.all(np.isfinite(g)) for g in grads)
+    assert float(val) < 1e-12  # the unreachable hand: empty
+    with pytest.raises(ValueError, match="x"):
+        kj.spatial_workspace_volume_smooth(O, R, C, x=ax[:1], y=ax, z=ax)
+
+
+def test_s7_from_the_fig13_mechanism():
+    """S7 from the mechanism of Fig. 13 (three spherical-jointed links O_i C_i of length r_i
+    carrying the object), independent of the margin optimiser: the loop is closed, the mechanism
+    is singular, every S7 point is in W, and the points with margin 0 (S7 touching the
+    boundary) lie on the extracted mesh where it is labelled S7, with all link multipliers of
+    one sign and the mechanism's normal along the margin's gradient."""
+    S = kj.s7_surface(O, R, C, n_rotations=2048)
+    pts = S["points"]
+    assert len(pts) > 100
+    u = C - C.mean(0)
+    s = pts[:, None] + np.einsum("nab,ib->nia", S["R"], u) - O
+    np.testing.assert_allclose(np.linalg.norm(s, axis=-1), np.broadcast_to(R, (len(pts), 3)),
+                               atol=1e-12)
+    assert np.abs(S["D"]).max() < 1e-10
+    pad = np.concatenate([pts, np.zeros((-len(pts) % N_PTS, 3))])
+    m = np.concatenate([np.asarray(kj.spatial_workspace_margin(pad[i : i + N_PTS], O, R, C))
+                        for i in range(0, len(pad), N_PTS)])[: len(pts)]
+    assert m.min() > -1e-12  # S7 is inside W
+    on = np.abs(m) < 1e-9  # ... and touches its boundary here
+    assert on.sum() >= 10 and (~on).sum() > on.sum()
+    assert np.all(S["mu"][on] > -1e-9)
+    g = np.array(jax.vmap(jax.grad(lambda p: kj.spatial_workspace_margin(p, O, R, C)))(pts[on]))
+    g /= np.linalg.norm(g, axis=1, keepdims=True)
+    np.testing.assert_allclose(np.sum(g * S["normal"][on], 1), 1.0, atol=1e-8)
+    # Against the marching-cubes mesh: within a cell of a vertex, and mostly where the
+    # active-set labels say S7 (measured: 0.62 h at most, 28 of 31 nearest vertices label 7).
+    from scipy.spatial import cKDTree
+
+    W = workspace()
+    h = W.x[1] - W.x[0]
+    labels, _, _ = kj.spatial_boundary_labels(W.verts, O, R, C, tol=1e-4)
+    d, idx = cKDTree(W.verts).query(pts[on])
+    assert d.max() < h
+    assert np.mean(labels[idx] == 7) > 0.7

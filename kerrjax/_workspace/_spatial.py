@@ -6,12 +6,22 @@ maximising the smallest distance margin
 
     M(p) = max_{R in SO(3)} min_i  f_i(R),   f_i(R) = r_i - |p + R u_i - O_i|,
 
-so that p is in W iff M(p) >= 0. The maximisation: a fixed near-uniform set of rotations
-(super-Fibonacci spiral) seeds it, the best few seeds are refined by an ascent for max-min
-functions (each step follows the minimum-norm element of the convex hull of the gradients of the
-nearly active f_i, the steepest-ascent direction of a max-min, with step doubling/halving and
-monotone acceptance). Every accepted rotation is feasible for the value it reports, so M is never
-overestimated: a point reported inside is inside.
+so that p is in W iff M(p) >= 0. The maximisation has three stages:
+
+1. seeds: a fixed near-uniform set of rotations (super-Fibonacci spiral); the best
+   ``n_starts`` of them are refined;
+2. ascent: a proximal bundle (SQP) method for the max-min. Each step maximises the linearised
+   ``min_i (f_i + g_i.w) - mu |w|^2 / 2`` (a 3-variable simplex QP in the dual) and is accepted
+   only if the true minimum improves; mu adapts like a trust region. It finds the basin and the
+   active fingers, but converges only linearly at the kinks (two or three fingers active);
+3. Newton: on the KKT system of the active fingers A (chosen by the minimum-norm multipliers at
+   the ascent's end): ``f_i(R) = t`` (i in A), ``sum_i lam_i grad f_i = 0``, ``sum lam_i = 1``,
+   with the exact Hessians of the ``f_i`` pulled back by ``exp(w) R``, and a primal-dual
+   active-set rule. It converges quadratically; where a finger is only weakly active (its
+   multiplier ~1e-4) it needs up to ~8 steps, hence the default of 10.
+
+Every rotation visited is feasible for the value it gives, and the answer is the best value
+actually attained, so M is never overestimated: a point reported inside is inside.
 
 Derivatives use Danskin's theorem: dM = sum_i lambda_i df_i(R*) with the KKT multipliers lambda
 of the active constraints at the maximiser (the minimum-norm convex combination of their
@@ -27,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._types import Array, ArrayLike, Float
-from ._common import RESULTS, check_points, safe_norm
+from ._common import RESULTS, check_points, check_shape, safe_norm
 from ._extract import grid_axes
 from ._planar import prepare_hand
 from ._so3 import exp, rotation_grid
@@ -38,6 +48,7 @@ __all__ = [
     "spatial_workspace_margin",
     "spatial_workspace_member",
     "spatial_shell_bounds",
+    "spatial_workspace_volume_smooth",
 ]
 
 
@@ -52,6 +63,30 @@ def _fvals(R, p, centers, radii, u):
     g = -jnp.cross(v, w) / jnp.where(pos, n, 1.0)[:, None]
     g = jnp.where(pos[:, None], g, 0.0)
     return f, g
+
+
+def _fvals_hess(R, p, centers, radii, u):
+    """f_i, their gradients g_i (3, 3) and Hessians H_i (3, 3, 3) of ``w -> f_i(exp(w) R)`` at
+    w = 0. With s = p - O_i + exp(w) v (v = R u_i), exp(w) v = v + w x v + w x (w x v) / 2 + ...,
+    so the second-order part of |s| is ``s^.(w x (w x v)) / 2 + (|w x v|^2 - (s^.(w x v))^2) /
+    (2 |s|)`` (s^ = s / |s|); H = minus its Hessian. Zero where s = 0 (no NaN)."""
+    v = u @ R.T
+    w = p - centers
+    s = w + v
+    n = safe_norm(s)
+    f = radii - n
+    pos = n > 0
+    ns = jnp.where(pos, n, 1.0)
+    sh = s / ns[:, None]
+    g = jnp.where(pos[:, None], -jnp.cross(v, w) / ns[:, None], 0.0)
+    vxs = jnp.cross(v, sh)
+    eye = jnp.eye(3, dtype=R.dtype)
+    outer = sh[:, :, None] * v[:, None, :]
+    hn = (0.5 * (outer + jnp.swapaxes(outer, 1, 2))
+          - jnp.sum(sh * v, -1)[:, None, None] * eye
+          + (jnp.sum(v * v, -1)[:, None, None] * eye - v[:, :, None] * v[:, None, :]
+             - vxs[:, :, None] * vxs[:, None, :]) / ns[:, None, None])
+    return f, g, jnp.where(pos[:, None, None], -hn, 0.0)
 
 
 def _min_norm_hull(G, active):
@@ -93,7 +128,8 @@ def _min_norm_hull(G, active):
 class _Opts(eqx.Module):
     n_seeds: int = eqx.field(static=True, default=128)
     n_starts: int = eqx.field(static=True, default=2)
-    n_iter: int = eqx.field(static=True, default=25)
+    n_iter: int = eqx.field(static=True, default=20)
+    n_newton: int = eqx.field(static=True, default=10)
 
 
 def _simplex_qp(c, Q):
@@ -161,6 +197,62 @@ def _refine(R0, p, centers, radii, u, step0, n_iter):
     return R, jnp.min(f)
 
 
+def _newton(R0, p, centers, radii, u, n_newton):
+    """Newton's method on the KKT system of the active fingers, started at the ascent's end R0.
+
+    Unknowns: a rotation step w (3), the common value t and the multipliers lam (3); the
+    fingers outside the active set A keep lam_i = 0. The linearised system (rechartered at
+    each iterate R, rotations ``exp(w) R``) is
+
+        (sum_i lam_i H_i - eps I) w + sum_{i in A} g_i dlam_i = -sum_i lam_i g_i
+        sum_{i in A} dlam_i = 1 - sum_i lam_i
+        g_i . w - dt = t - f_i  (i in A),   dlam_i = -lam_i  (i not in A),
+
+    a 7 x 7 solve (eps = 1e-10 x hand size regularises the one-finger case, whose maximisers
+    form a circle). A starts as the support of the minimum-norm multipliers at R0; after each
+    step a finger whose multiplier turned negative leaves it and a finger below the active
+    ones joins it (a primal-dual active-set rule: the ascent's end can miss a third finger that
+    is still ~1e-2 above the others). Returns the best rotation visited (R0 included) and its
+    value.
+    """
+    scale = jnp.max(radii) + jnp.max(safe_norm(u)) + 1e-30
+    f, g, _ = _fvals_hess(R0, p, centers, radii, u)
+    fmin = jnp.min(f)
+    lam = _min_norm_hull(g, f - fmin <= 1e-3 * scale)
+    dt = R0.dtype
+    eye3 = jnp.eye(3, dtype=dt)
+    rows_out = jnp.concatenate([jnp.zeros((3, 4), dt), eye3], 1)
+
+    def body(_, st):
+        R, lam, act, t, best_R, best_v = st
+        f, g, H = _fvals_hess(R, p, centers, radii, u)
+        top = jnp.concatenate([jnp.einsum("i,iab->ab", lam, H) - 1e-10 * scale * eye3,
+                               jnp.zeros((3, 1), dt), jnp.where(act[None, :], g.T, 0.0)], 1)
+        mid = jnp.concatenate([jnp.zeros(4, dt), jnp.where(act, 1.0, 0.0)])[None]
+        rows_in = jnp.concatenate([g, -jnp.ones((3, 1), dt), jnp.zeros((3, 3), dt)], 1)
+        M = jnp.concatenate([top, mid, jnp.where(act[:, None], rows_in, rows_out)], 0)
+        rhs = jnp.concatenate([-(g.T @ lam), (1.0 - jnp.sum(lam))[None],
+                               jnp.where(act, t - f, -lam)])
+        x = jnp.linalg.solve(M, rhs)
+        x = jnp.where(jnp.all(jnp.isfinite(x)), x, 0.0)
+        Rn = exp(x[:3]) @ R
+        fn = radii - safe_norm(p - centers + u @ Rn.T)
+        vn = jnp.min(fn)
+        lam_n = lam + x[4:]
+        # Active-set update: drop negative multipliers, add fingers below the active ones.
+        keep = act & (lam_n > 0)
+        keep = jnp.where(jnp.any(keep), keep, fn <= vn)
+        f_act = jnp.min(jnp.where(keep, fn, jnp.inf))
+        act_n = keep | (fn < f_act)
+        lam_n = jnp.where(keep, lam_n, 0.0)
+        better = vn > best_v
+        return (Rn, lam_n, act_n, t + x[3], jnp.where(better, Rn, best_R),
+                jnp.where(better, vn, best_v))
+
+    st = jax.lax.fori_loop(0, n_newton, body, (R0, lam, lam > 0, fmin, R0, fmin))
+    return st[4], st[5]
+
+
 def _solve_one(p, centers, radii, u, seeds_u, opts):
     """(M, R*) for one point: seeds_u (K, 3, 3) are the seed rotations applied to the u_i."""
     w = p - centers
@@ -175,8 +267,11 @@ def _optimise(p, centers, radii, u, seeds, opts):
     seeds_u = jnp.einsum("kab,ib->kia", seeds, u)
     idx = _solve_one(p, centers, radii, u, seeds_u, opts)
     step0 = (8 * jnp.pi**2 / seeds.shape[0]) ** (1 / 3) / 2
-    Rs, fs = jax.vmap(lambda R0: _refine(R0, p, centers, radii, u, step0, opts.n_iter))(
-        seeds[idx])
+    def one(R0):
+        R, _ = _refine(R0, p, centers, radii, u, step0, opts.n_iter)
+        return _newton(R, p, centers, radii, u, opts.n_newton)
+
+    Rs, fs = jax.vmap(one)(seeds[idx])
     best = jnp.argmax(fs)
     return fs[best], Rs[best]
 
@@ -229,7 +324,8 @@ def spatial_workspace_margin(
     *,
     n_seeds: int = 128,
     n_starts: int = 2,
-    n_iter: int = 25,
+    n_iter: int = 20,
+    n_newton: int = 10,
 ) -> Float[Array, "..."]:
     """Workspace margin ``max_R min_i (r_i - |p + R u_i - O_i|)`` [length] at palm points p.
 
@@ -243,17 +339,20 @@ def spatial_workspace_margin(
         contacts: (3, 3) contact points c_i in the object frame [length].
         q: (3,) the tracked object point [length]; default the centre of the contacts.
         n_seeds: rotations of the seeding grid (static); n_starts: seeds refined (static);
-            n_iter: ascent iterations per seed (static).
+            n_iter: ascent iterations per seed (static); n_newton: Newton steps on the active
+            fingers' KKT system after the ascent (static; 0 turns the polish off).
 
     Returns:
-        (...) margins. A lower bound of the true maximum (the ascent only accepts improvements
-        of a feasible value); the check against brute force over 10^5 rotations is in the tests.
+        (...) margins. Never above the true maximum (the value is attained by a rotation). With
+        the defaults it agrees with an independent SLSQP-polished brute force to ~1e-15 on
+        random points (hand size ~2.5; tests/test_workspace_spatial.py); without the Newton
+        stage the ascent alone can stop ~1e-4 short where two fingers are active.
         Differentiable in the points and in every hand parameter (Danskin's theorem; see the
         module docstring). Never NaN: zero radii and coincident contacts are fine.
     """
     points = check_points("points", points, 3)
     centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
-    opts = _Opts(n_seeds, n_starts, n_iter)
+    opts = _Opts(n_seeds, n_starts, n_iter, n_newton)
     flat = points.reshape(-1, 3).astype(radii.dtype)
     out = _vmargin(opts)(flat, centers, radii, u)
     return out.reshape(points.shape[:-1])
@@ -281,6 +380,78 @@ def spatial_shell_bounds(points, centers, radii, contacts, q=None):
     p = jnp.asarray(points)[..., None, :]
     d = safe_norm(u)
     return jnp.min(radii - jnp.abs(safe_norm(p - centers) - d), -1)
+
+
+def spatial_workspace_volume_smooth(
+    centers: Float[ArrayLike, "3 3"],
+    radii: Float[ArrayLike, "3"],
+    contacts: Float[ArrayLike, "3 3"],
+    q: Float[ArrayLike, "3"] | None = None,
+    *,
+    x: Float[ArrayLike, " nx"],
+    y: Float[ArrayLike, " ny"],
+    z: Float[ArrayLike, " nz"],
+    temperature: float | None = None,
+    chunk: int = 4096,
+    n_seeds: int = 128,
+    n_starts: int = 2,
+    n_iter: int = 20,
+    n_newton: int = 10,
+) -> Float[Array, ""]:
+    """Smoothed workspace volume ``sum_p sigmoid(M(p) / tau) hx hy hz`` [length^3] over the grid
+    ``x`` by ``y`` by ``z`` (M the margin of :func:`spatial_workspace_margin`).
+
+    A differentiable surrogate of the volume of W for hand design (paper section 3; the paper
+    has no design objective). Jittable, vmappable and differentiable in every hand parameter
+    (centres O_i, radii r_i, contacts c_i, q): the gradient of each grid margin is Danskin's
+    (KKT multipliers of the active fingers at the optimal rotation), so no derivative goes
+    through the optimiser's loop. As tau and the spacing go to 0 it tends to the volume of W
+    (at a fixed grid, tau -> 0 gives the voxel count h^3 #{M >= 0}; with tau proportional to h
+    the bias falls like h^2; measured in the tests and the benchmark).
+
+    Arguments:
+        centers, radii, contacts, q: the hand, as for :func:`spatial_workspace_margin`.
+        x, y, z: uniform grid axes [length] covering W with a few cells to spare (e.g. the
+            axes of :func:`spatial_workspace`); their lengths fix the shapes (static).
+        temperature: tau [length]; default a quarter of the largest grid spacing h (then the
+            sigmoid's slope at the boundary, 1 / (4 tau) = 1 / h, is that of the fraction of
+            a cell inside W). Spatial workspaces are thin (the hand of the tests is ~0.4 thick
+            at most, in margin units), so tau = h is strongly biased on coarse grids (+100 % at
+            16 cells, measured), tau = h / 4 is within ~7 % there and ~0.7 % at 48 cells.
+        chunk: grid points per batch (``lax.map``), which bounds the memory.
+        n_seeds, n_starts, n_iter, n_newton: the margin's optimiser (static).
+
+    Returns:
+        Scalar volume [length^3]. Degenerate hands give finite values and gradients (an empty
+        workspace gives ~0, a zero radius only far-negative margins).
+    """
+    centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
+    dt = radii.dtype
+    axes = [check_shape(n, a, (None,)).astype(dt) for n, a in (("x", x), ("y", y), ("z", z))]
+    for name, a in zip("xyz", axes, strict=True):
+        if a.shape[0] < 2:
+            raise ValueError(f"`{name}` must have at least 2 points, got {a.shape[0]}")
+    hs = [a[1] - a[0] for a in axes]
+    hmax = jnp.maximum(jnp.maximum(hs[0], hs[1]), hs[2])
+    tau = hmax / 4 if temperature is None else jnp.asarray(temperature, dt)
+    opts = _Opts(n_seeds, n_starts, n_iter, n_newton)
+    return _smooth_volume(opts, int(chunk))(centers, radii, u, *axes, tau)
+
+
+@functools.cache
+def _smooth_volume(opts, chunk):
+    """Jitted core of the smoothed volume (cached, so eager calls reuse the compilation)."""
+
+    def run(centers, radii, u, x, y, z, tau):
+        grid = jnp.stack(jnp.meshgrid(x, y, z, indexing="ij"), -1).reshape(-1, 3)
+
+        def one(p):
+            return jax.nn.sigmoid(_margin_core(p, centers, radii, u, opts.n_seeds, opts) / tau)
+
+        vals = jax.lax.map(one, grid, batch_size=min(chunk, grid.shape[0]))
+        return jnp.sum(vals) * (x[1] - x[0]) * (y[1] - y[0]) * (z[1] - z[0])
+
+    return jax.jit(run)
 
 
 def _optimise_batch_impl(pts, centers, radii, u, opts):
@@ -350,8 +521,10 @@ def _margin_on_grid(lo, hi, resolution, padding, chunk, centers, radii, u, opts)
         margin[ix * slab : (ix + 1) * slab] = ub
         need_idx.append(ix * slab + np.flatnonzero(ub >= -2 * np.sqrt(3) * h))
     need = np.concatenate(need_idx)
-    # Batches of a power-of-two size (few compilations), at most ``chunk`` points.
-    size = int(min(chunk, 1 << max(int(np.ceil(np.log2(max(len(need), 1)))), 8)))
+    # Batches of 2^10, 2^13 or 2^16 points, at most ``chunk`` (few compilations: each batch
+    # size compiles the optimiser once, ~4 s).
+    size = next((s for s in (1 << 10, 1 << 13, 1 << 16) if s >= len(need)), 1 << 16)
+    size = int(min(chunk, size))
     for s in range(0, len(need), size):
         idx = need[s : s + size]
         n_real = len(idx)
@@ -374,7 +547,8 @@ def spatial_workspace(
     chunk: int = 32768,
     n_seeds: int = 128,
     n_starts: int = 2,
-    n_iter: int = 25,
+    n_iter: int = 20,
+    n_newton: int = 10,
 ) -> SpatialWorkspace:
     """Total workspace of a spatial three-finger hand with spherical fingertip workspaces.
 
@@ -389,16 +563,23 @@ def spatial_workspace(
     Arguments:
         centers, radii, contacts, q: the hand (see :func:`spatial_workspace_margin`).
         resolution: cells along the longest side of the box. padding: extra cells each side.
-        chunk: points per optimisation batch. n_seeds, n_starts, n_iter: see the margin.
+        chunk: points per optimisation batch. n_seeds, n_starts, n_iter, n_newton: see the
+            margin.
 
     Returns:
         :class:`SpatialWorkspace`; an empty workspace gives volume 0, an empty mesh and
-        ``RESULTS.empty``. Not jittable (the mesh is data dependent).
+        ``RESULTS.empty``.
+
+    Not jittable: the grid box, the set of points that need the optimiser and the mesh (number
+    of vertices and faces) all depend on the data, and marching cubes runs in numpy. The
+    jittable, vmappable, differentiable cores are :func:`spatial_workspace_margin` (on any
+    fixed batch of points) and, for a differentiable volume, :func:`spatial_workspace_volume_smooth`
+    on a fixed grid (e.g. this function's ``x, y, z``).
     """
     from skimage import measure
 
     centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
-    opts = _Opts(n_seeds, n_starts, n_iter)
+    opts = _Opts(n_seeds, n_starts, n_iter, n_newton)
     box = spatial_bounding_box(centers, radii, u)
     empty = SpatialWorkspace(0.0, np.zeros((0, 3)), np.zeros((0, 3), int), np.zeros(0),
                              np.zeros(0), np.zeros(0), np.zeros((0, 0, 0)),
@@ -442,16 +623,20 @@ def mesh_volume(verts: np.ndarray, faces: np.ndarray) -> float:
 
 
 def spatial_boundary_labels(verts, centers, radii, contacts, q=None, tol=1e-6, n_seeds=128,
-                            n_starts=2, n_iter=25):
+                            n_starts=2, n_iter=20, n_newton=10):
     """Which of the paper's surfaces S1-S7 each boundary point lies on, from the active
     constraints at the optimal rotation: one active finger i -> S_i (i = 1, 2, 3); two active
     fingers j, k -> S_4 (2, 3), S_5 (1, 3), S_6 (1, 2); all three -> S_7.
 
     ``tol`` is relative to the hand size. Returns (labels (n,) int in 1..7, R* (n, 3, 3),
-    f (n, 3) the finger margins at R*).
+    f (n, 3) the finger margins at R*) as numpy arrays. Not jittable (numpy output for mesh
+    vertices); the S7 surface derived from the Fig. 13 mechanism is :func:`s7_surface`.
     """
     centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
-    opts = _Opts(n_seeds, n_starts, n_iter)
+    verts = np.asarray(verts, float).reshape(-1, 3)
+    if len(verts) == 0:
+        return np.zeros(0, int), np.zeros((0, 3, 3)), np.zeros((0, 3))
+    opts = _Opts(n_seeds, n_starts, n_iter, n_newton)
     _, R, f = _optimise_batch(jnp.asarray(verts), centers, radii, u, opts)
     f = np.asarray(f)
     scale = float(np.max(np.asarray(radii)) + np.max(np.linalg.norm(np.asarray(u), axis=1)))
@@ -474,7 +659,8 @@ def pair_surface_meridian(centers, radii, contacts, q=None, pair=(1, 2), n: int 
 
     Returns ``(curves, label)``: a list of (m, 2) polylines of (axial coordinate along O_i -> O_j
     measured from O_i, distance from the axis) [length], NaN where the linkage cannot be
-    assembled, and the paper's index k.
+    assembled (NaN rows separate pieces; nothing else is NaN), and the paper's index k. Not
+    jittable (numpy output); the jittable core is :func:`coupler_curve`.
     """
     from ._fourbar import coupler_curve
 
