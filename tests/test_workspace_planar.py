@@ -324,17 +324,45 @@ def test_orientation_range_and_dexterous_workspace():
 
 
 def test_smoothed_area_gradient():
-    c, r, k, q = hand("double_rocker")
-    W = kj.planar_workspace(c, r, k, resolution=60)
+    c, r, k, _ = hand("double_rocker")
+    q = k.mean(0) + np.array([0.1, 0.15])  # off the contact line
+    W = kj.planar_workspace(c, r, k, q, resolution=60)
     x, y = jnp.asarray(W.x), jnp.asarray(W.y)
-    f = jax.jit(lambda c, r, k: kj.planar_workspace_area_smooth(c, r, k, x=x, y=y))
-    A = f(c, r, k)
+    f = jax.jit(lambda c, r, k, q: kj.planar_workspace_area_smooth(c, r, k, q, x=x, y=y))
+    A = f(c, r, k, q)
     assert abs(A - W.area) < 0.05 * W.area
-    gc, gr, gk = jax.grad(f, argnums=(0, 1, 2))(c, r, k)
-    np.testing.assert_allclose(gr, _fd(lambda r: float(f(c, r, k)), r), rtol=1e-5, atol=1e-7)
-    np.testing.assert_allclose(gk, _fd(lambda k: float(f(c, r, k)), k), rtol=1e-5, atol=1e-7)
+    grads = jax.grad(f, argnums=(0, 1, 2, 3))(c, r, k, q)
+    args = [c, r, k, q]
+    for i, g in enumerate(grads):
+        def fi(a, i=i):
+            b = list(args)
+            b[i] = a
+            return float(f(*b))
+
+        np.testing.assert_allclose(g, _fd(fi, args[i]), rtol=1e-5, atol=1e-7)
     # A bigger fingertip workspace gives a bigger workspace.
-    assert np.all(np.asarray(gr) > 0)
+    assert np.all(np.asarray(grads[1]) > 0)
+    # vmap over hands (radii) equals a loop.
+    radii = np.array([[2.0, 2.2], [1.9, 2.3]])
+    av = jax.vmap(lambda rr: f(c, rr, k, q))(radii)
+    np.testing.assert_allclose(av, [float(f(c, rr, k, q)) for rr in radii], atol=1e-13)
+
+
+def test_smoothed_area_converges_to_the_area():
+    c, r, k, _ = hand("double_rocker")
+    ref = ref_area("double_rocker")
+
+    def smooth(res, tau_cells):
+        W = kj.planar_workspace(c, r, k, resolution=res)
+        h = W.x[1] - W.x[0]
+        return float(kj.planar_workspace_area_smooth(c, r, k, x=W.x, y=W.y,
+                                                     temperature=h * tau_cells))
+
+    # tau = h (the default) as the grid refines, and tau -> 0 on a fine grid.
+    errs = [abs(smooth(n, 1.0) - ref) / ref for n in (50, 100, 200)]
+    assert errs[0] > errs[1] > errs[2] and errs[2] < 2e-3
+    fine = abs(smooth(200, 0.25) - ref) / ref
+    assert fine < errs[2] and fine < 3e-4
 
 
 def test_non_circular_fingertips():
@@ -376,12 +404,34 @@ def test_demo_writes_the_figures(tmp_path):
 
 def test_remaining_public_functions_under_transforms():
     c, r, k, _ = hand("triple_rocker")
+    # Membership: jit and vmap equal eager.
+    pts = random_points("triple_rocker", 32)
+    mem = kj.planar_workspace_member(pts, c, r, k)
+    np.testing.assert_array_equal(jax.jit(kj.planar_workspace_member)(pts, c, r, k), mem)
+    np.testing.assert_array_equal(
+        jax.vmap(lambda p: kj.planar_workspace_member(p, c, r, k))(pts), mem)
+    rng_e = kj.planar_orientation_range(pts, c, r, k)
+    np.testing.assert_allclose(jax.jit(kj.planar_orientation_range)(pts, c, r, k), rng_e,
+                               atol=1e-14)
     # Sampler: jit with static n gives the same draws as eager.
     key = jax.random.PRNGKey(3)
     eager = kj.planar_workspace_sample(key, 256, c, r, k)
     jitted = jax.jit(kj.planar_workspace_sample, static_argnums=1)(key, 256, c, r, k)
     for a, b in zip(eager, jitted, strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-12)
+    # ... vmap over keys equals a loop, and the sampled points are differentiable in the hand
+    # (here: translating the whole hand translates every sample).
+    keys = jax.random.split(key, 2)
+    vs = jax.vmap(lambda kk: kj.planar_workspace_sample(kk, 64, c, r, k)[0])(keys)
+    np.testing.assert_allclose(vs[1], kj.planar_workspace_sample(keys[1], 64, c, r, k)[0],
+                               atol=1e-12)
+
+    def shifted(t):
+        pts, _, ok = kj.planar_workspace_sample(key, 64, c + t, r, k)
+        return jnp.sum(jnp.where(ok, pts[:, 0], 0.0)), ok
+
+    gx, ok = jax.grad(shifted, has_aux=True)(jnp.array([0.0, 0.0]))
+    np.testing.assert_allclose(gx, [float(jnp.sum(ok)), 0.0], atol=1e-9)
     # Orientation range: vmap over hands (radii) equals a loop.
     pts = np.array([[1.5, 0.1], [1.4, -0.3]])
     radii = np.array([[1.2, 1.4], [1.3, 1.5]])
@@ -391,6 +441,12 @@ def test_remaining_public_functions_under_transforms():
     # Coupler curve and sextic under jit; sextic gradient against finite differences.
     cc = jax.jit(kj.coupler_curve, static_argnums=(4, 5))(c, r, k, None, 64, 0)
     np.testing.assert_allclose(cc[0], kj.coupler_curve(c, r, k, n=64)[0], atol=1e-12)
+    radii = np.array([[1.2, 1.4], [1.3, 1.5]])
+    cv = jax.vmap(lambda rr: kj.coupler_curve(c, rr, k, n=64)[0])(radii)
+    np.testing.assert_allclose(cv[1], kj.coupler_curve(c, radii[1], k, n=64)[0], atol=1e-12)
+    gcc = jax.grad(lambda rr: jnp.sum(jnp.where(kj.coupler_curve(c, rr, k, n=64)[1][..., None],
+                                                kj.coupler_curve(c, rr, k, n=64)[0], 0.0)))(r)
+    assert np.all(np.isfinite(gcc))
     x0 = np.array([1.3, 0.9])
     sextic = jax.jit(lambda x: kj.coupler_sextic(x, c, r, k))
     gs = jax.grad(sextic)(x0)
@@ -403,6 +459,9 @@ def test_remaining_public_functions_under_transforms():
 
     gm = jax.jit(gm_eager)
     np.testing.assert_allclose(gm(x0, k), gm_eager(x0, k), atol=1e-14)
+    xs = np.array([[1.3, 0.9], [1.5, 0.2]])
+    np.testing.assert_allclose(jax.vmap(lambda x: gm_eager(x, k))(xs),
+                               [float(gm(x, k)) for x in xs], atol=1e-14)
     gg = jax.jit(jax.grad(gm_eager, argnums=(0, 1)))(x0, k)
     np.testing.assert_allclose(gg[0], _fd(lambda x: float(gm(x, k)), x0), atol=1e-6)
     np.testing.assert_allclose(gg[1], _fd(lambda kk: float(gm(x0, kk)), k), atol=1e-6)

@@ -366,7 +366,12 @@ def planar_workspace_sample(
     pos = den > 0
     kappa = jnp.where(pos, num / jnp.where(pos, den, 1.0), jnp.where(num <= 0, -2.0, 2.0))
     valid = kappa <= 1
-    half = jnp.arccos(jnp.clip(kappa, -1.0, 1.0))
+    # arccos with a finite gradient at and beyond +-1 (double where): invalid rows must not
+    # send NaN into the gradient through the masked points.
+    kc = jnp.clip(kappa, -1.0, 1.0)
+    inner = jnp.abs(kc) < 1
+    half = jnp.where(inner, jnp.arccos(jnp.where(inner, kc, 0.0)),
+                     jnp.where(kc > 0, 0.0, jnp.pi))
     base = jnp.arctan2(w[:, 1], w[:, 0])
     t_ang = base + half * (2 * jax.random.uniform(k3, (n,), dtype) - 1)
     # Object rotation maps the body direction of link to t.
