@@ -218,7 +218,9 @@ def analytic_boundary(
     on their boundaries, so it is on the boundary of W iff the exact margin there is zero; a
     sample is kept when ``|margin| <= tol`` (default max(1e-9, 100 eps) times the hand's
     size). Pieces are returned as (m, 2) numpy polylines with ``n`` samples per curve. Not
-    jittable (data-dependent output).
+    jittable (the number and length of the pieces are data dependent); the jittable cores are
+    :func:`coupler_curve` (fixed n samples with a validity mask) and
+    :func:`planar_workspace_margin`.
     """
     centers, radii, u = prepare_hand(centers, radii, contacts, q)
     d = np.linalg.norm(np.asarray(u), axis=1)

@@ -160,7 +160,11 @@ def general_planar_workspace(
 ) -> PlanarWorkspace:
     """Workspace of a planar hand with arbitrary fingertip workspaces, on a grid over ``box``
     = (lo (2,), hi (2,)) [length] that must contain W; same extraction as
-    ``planar_workspace`` (``grashof`` and ``analytic`` are None)."""
+    ``planar_workspace`` (``grashof`` and ``analytic`` are None).
+
+    Not jittable: the boundary polylines have a data-dependent number and length (marching
+    squares runs in numpy). The jittable, differentiable core is
+    :func:`general_planar_margin` (jit, vmap and grad are tested)."""
     fn = jax.jit(lambda g: general_planar_margin(g, finger_margins, contacts, q,
                                                  n_angles=n_angles))
     def field_fn(grid):

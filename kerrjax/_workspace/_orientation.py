@@ -68,6 +68,9 @@ def planar_dexterous_workspace(
     their disks with q at each grid point (the arc-overlap length, exact). The dexterous
     workspace is its superlevel set at ``min_range`` [rad] (``min_range = 0`` gives the total
     workspace), extracted with marching squares as for ``planar_workspace``.
+
+    Not jittable: the boundary polylines are data dependent. The jittable core is
+    :func:`planar_orientation_range` (exact, differentiable where the range is positive).
     """
     centers, radii, u = prepare_hand(centers, radii, contacts, q)
     box = bounding_box(centers, radii, u)
@@ -199,7 +202,10 @@ def spatial_dexterous_workspace(
     ``required`` [rad], with the feasible SO(3) fraction and range maps (see
     :func:`spatial_orientation_range`). Volumes are voxel counts times the cell volume (the
     range is piecewise constant, so no iso-surface is fitted). Points are processed in chunks of
-    ``chunk``."""
+    ``chunk``.
+
+    Not jittable: it first extracts W with :func:`spatial_workspace` (data-dependent grid box
+    and point set). The jittable core is :func:`spatial_orientation_range`."""
     from ._spatial import spatial_workspace
 
     W = spatial_workspace(centers, radii, contacts, q, resolution=resolution)
