@@ -7,7 +7,10 @@ spatial workspace volume. One run prints kerrjax and its peers side by side with
     (bisection on the closed-form margin, 16000 rows), beside Monte Carlo sampling of 10^6
     configurations + a shapely concave hull (numpy only, independent of kerrjax); and membership
     tests per second, kerrjax (jit) against a numpy implementation of the same arc test.
-(b) spatial: volume at 64^3 against 128^3 (cells along the longest side), with wall time.
+(b) spatial: volume at 64^3 against 128^3 (cells along the longest side), with wall time; the
+    smoothed volume against the temperature and the grid.
+(c) --big N: one spatial workspace on a grid of at least N points (default 10^7) through the
+    chunked path, with wall time and peak memory (ru_maxrss). Run alone: it takes minutes.
 Timings are wall clock after a warm-up run (compilation excluded, reported separately).
 """
 
@@ -150,9 +153,61 @@ def spatial(quick):
           f"(target 1 %); total {t0_ + t1_:.1f} s (target <= 60 s)")
 
 
+def smoothed(quick):
+    print("(b') smoothed spatial volume sum sigmoid(M / tau) h^3 (same hand) against the "
+          "128^3 mesh")
+    ang = np.arange(3) * 2 * np.pi / 3
+    O = np.stack([1.5 * np.cos(ang), 1.5 * np.sin(ang), 0 * ang], 1)
+    r = np.ones(3)
+    c = np.stack([np.cos(ang), np.sin(ang), 0 * ang], 1)
+    ref = kj.spatial_workspace(O, r, c, resolution=64 if quick else 128, chunk=65536).volume
+    print(f"    reference (mesh) volume {ref:.6f}")
+    cols = ("tau = h", "h/2", "h/4", "h/8", "voxels")
+    print(f"    {'grid':>6s} " + " ".join(f"{c:>10s}" for c in cols) + "  (relative error)")
+    for res in (16, 32) if quick else (16, 32, 48):
+        W = kj.spatial_workspace(O, r, c, resolution=res, chunk=65536)
+        x, y, z = (jax.numpy.asarray(a) for a in (W.x, W.y, W.z))
+        h = float(W.x[1] - W.x[0])
+        f = jax.jit(lambda tau, x=x, y=y, z=z: kj.spatial_workspace_volume_smooth(
+            O, r, c, x=x, y=y, z=z, temperature=tau))
+        vals = [float(f(h / k)) for k in (1, 2, 4, 8)] + [float(W.member.sum() * h**3)]
+        print(f"    {res:>4d}^3 " + " ".join(f"{v / ref - 1:10.2e}" for v in vals))
+
+
+def big(n_points):
+    import resource
+
+    ang = np.arange(3) * 2 * np.pi / 3
+    O = np.stack([1.5 * np.cos(ang), 1.5 * np.sin(ang), 0 * ang], 1)
+    r = np.ones(3)
+    c = np.stack([np.cos(ang), np.sin(ang), 0 * ang], 1)
+    # The grid box is about 0.65 x 0.55 x 1 of the longest side: pick the resolution from it.
+    W0 = kj.spatial_workspace(O, r, c, resolution=32, chunk=65536)
+    shape = np.array(W0.margin.shape) - 4
+    res = 32
+    while np.prod(shape / 32 * res + 5) < n_points:
+        res += 4
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    t0 = time.perf_counter()
+    W = kj.spatial_workspace(O, r, c, resolution=res, chunk=65536)
+    t = time.perf_counter() - t0
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"(c) spatial workspace at resolution {res}: grid {W.margin.shape} = {W.margin.size:,} "
+          f"points, {W.n_exact:,} optimised over SO(3) (the rest are > 2 sqrt(3) h outside by "
+          f"the shell bound), volume {W.volume:.6f}, {len(W.faces):,} triangles")
+    print(f"    wall {t:.1f} s ({W.n_exact / t:,.0f} optimised points/s incl. shell bound and "
+          f"marching cubes); peak RSS {rss:.0f} MiB (before the call {rss0:.0f} MiB)")
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--big", type=float, default=None, metavar="N",
+                    help="only run (c): one spatial workspace with at least N grid points")
     args = ap.parse_args()
-    planar(args.quick)
-    spatial(args.quick)
+    if args.big is not None:
+        big(int(args.big))
+    else:
+        planar(args.quick)
+        spatial(args.quick)
+        smoothed(args.quick)
