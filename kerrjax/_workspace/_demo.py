@@ -149,14 +149,26 @@ def spatial_picture(outdir: pathlib.Path, resolution: int = 32) -> dict:
     fig = plt.figure(figsize=(11, 5))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     tris = W.verts[W.faces]
-    ax.add_collection3d(Poly3DCollection(tris, facecolors=colors, edgecolor="none", alpha=0.95))
+    ax.add_collection3d(Poly3DCollection(tris, facecolors=colors, edgecolor="none", alpha=0.35))
+    # S7 from the Fig. 13 mechanism (independent of the optimiser): black where it touches the
+    # boundary of W (margin 0), grey where it runs inside W.
+    from ._s7 import s7_surface
+    from ._spatial import spatial_workspace_margin
+
+    s7 = s7_surface(O3, r3, c3, n_rotations=2048)["points"]
+    m7 = np.asarray(spatial_workspace_margin(s7, O3, r3, c3))
+    touch = np.abs(m7) < 1e-9
+    ax.scatter(*s7[~touch].T, s=1, c="0.6", depthshade=False)
+    ax.scatter(*s7[touch].T, s=6, c="k", depthshade=False)
     lo, hi = W.verts.min(0), W.verts.max(0)
     mid, half = 0.5 * (lo + hi), 0.5 * np.max(hi - lo)
     ax.set_xlim(mid[0] - half, mid[0] + half)
     ax.set_ylim(mid[1] - half, mid[1] + half)
     ax.set_zlim(mid[2] - half, mid[2] + half)
     ax.set_title(f"spatial 3-finger workspace, volume {W.volume:.4f}\n"
-                 "colour = surface S1..S7 (active contacts at the optimal rotation)", fontsize=8)
+                 "colour: S1..S7 from the active contacts at the optimal rotation\n"
+                 "dots: S7 from the Fig. 13 mechanism (black: on the boundary, grey: inside)",
+                 fontsize=8)
     counts = np.bincount(labels, minlength=8)[1:]
     ax2 = fig.add_subplot(1, 2, 2)
     ax2.bar([f"S{i}" for i in range(1, 8)], counts, color=[cmap(i) for i in range(7)])
@@ -167,6 +179,7 @@ def spatial_picture(outdir: pathlib.Path, resolution: int = 32) -> dict:
     fig.savefig(outdir / "workspace_spatial.png", dpi=110)
     plt.close(fig)
     return dict(volume=W.volume, seconds=dt, resolution=resolution,
+                s7_points=len(s7), s7_touching=int(touch.sum()),
                 faces_per_surface={f"S{i + 1}": int(n) for i, n in enumerate(counts)})
 
 
