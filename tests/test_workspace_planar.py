@@ -421,16 +421,16 @@ def test_remaining_public_functions_under_transforms():
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-12)
     # ... vmap over keys equals a loop, and the sampled points are differentiable in the hand
     # (here: translating the whole hand translates every sample).
-    keys = jax.random.split(key, 2)
-    vs = jax.vmap(lambda kk: kj.planar_workspace_sample(kk, 64, c, r, k)[0])(keys)
-    np.testing.assert_allclose(vs[1], kj.planar_workspace_sample(keys[1], 64, c, r, k)[0],
-                               atol=1e-12)
+    # (jitted: the eager sampler runs op by op, ~2.5 s per call).
+    keys = jnp.stack([key, jax.random.PRNGKey(4)])
+    vs = jax.jit(jax.vmap(lambda kk: kj.planar_workspace_sample(kk, 256, c, r, k)[0]))(keys)
+    np.testing.assert_allclose(vs[0], eager[0], atol=1e-12)
 
     def shifted(t):
-        pts, _, ok = kj.planar_workspace_sample(key, 64, c + t, r, k)
+        pts, _, ok = kj.planar_workspace_sample(key, 256, c + t, r, k)
         return jnp.sum(jnp.where(ok, pts[:, 0], 0.0)), ok
 
-    gx, ok = jax.grad(shifted, has_aux=True)(jnp.array([0.0, 0.0]))
+    gx, ok = jax.jit(jax.grad(shifted, has_aux=True))(jnp.array([0.0, 0.0]))
     np.testing.assert_allclose(gx, [float(jnp.sum(ok)), 0.0], atol=1e-9)
     # Orientation range: vmap over hands (radii) equals a loop.
     pts = np.array([[1.5, 0.1], [1.4, -0.3]])
@@ -444,9 +444,12 @@ def test_remaining_public_functions_under_transforms():
     radii = np.array([[1.2, 1.4], [1.3, 1.5]])
     cv = jax.vmap(lambda rr: kj.coupler_curve(c, rr, k, n=64)[0])(radii)
     np.testing.assert_allclose(cv[1], kj.coupler_curve(c, radii[1], k, n=64)[0], atol=1e-12)
-    gcc = jax.grad(lambda rr: jnp.sum(jnp.where(kj.coupler_curve(c, rr, k, n=64)[1][..., None],
-                                                kj.coupler_curve(c, rr, k, n=64)[0], 0.0)))(r)
-    assert np.all(np.isfinite(gcc))
+
+    def curve_sum(rr):
+        pts, ok, _ = kj.coupler_curve(c, rr, k, n=64)
+        return jnp.sum(jnp.where(ok[..., None], pts, 0.0))
+
+    assert np.all(np.isfinite(jax.grad(curve_sum)(r)))
     x0 = np.array([1.3, 0.9])
     sextic = jax.jit(lambda x: kj.coupler_sextic(x, c, r, k))
     gs = jax.grad(sextic)(x0)

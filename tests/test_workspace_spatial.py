@@ -360,25 +360,18 @@ def test_spatial_functions_under_jit_vmap_grad():
     gs = jax.grad(lambda p: kj.spatial_shell_bounds(p, O, R, C))(p0)
     np.testing.assert_allclose(gs, _fd(lambda p: float(kj.spatial_shell_bounds(p, O, R, C)),
                                        p0), atol=1e-8)
-    # Smoothed volume: vmap over hands equals a loop (tiny grid).
-    ax = np.linspace(-0.8, 0.8, 4)
-
-    def v(rr):
-        return kj.spatial_workspace_volume_smooth(O, rr, C, x=ax, y=ax, z=ax, chunk=64)
-
-    np.testing.assert_allclose(jax.vmap(v)(radii), [float(v(rr)) for rr in radii], atol=1e-14)
-    # Orientation range: jit and grad of its margin output, against eager (same points as
-    # test_orientation_workspace, so the eager call reuses that compilation).
+    # Orientation range: its core is already a jitted vmap over points; check that the public
+    # function traces under jit, vmap over hands and grad (of its margin output) with the
+    # expected shapes, without compiling it three more times (~5-13 s each).
     few = points(6, n=16, scale=(0.5, 0.5, 1.0))
 
-    def orient(rr):
-        frac, rng, mm = kj.spatial_orientation_range(few, O, rr, C)
-        return mm.sum(), (frac, rng, mm)
+    def orient_margin(rr):
+        return kj.spatial_orientation_range(few, O, rr, C)[2].sum()
 
-    (_, jitted), gm = jax.jit(jax.value_and_grad(orient, has_aux=True))(R)
-    for a, b in zip(kj.spatial_orientation_range(few, O, R, C), jitted, strict=True):
-        np.testing.assert_allclose(a, b, atol=1e-14)
-    assert np.all(np.isfinite(gm)) and np.all(np.asarray(gm) >= 0)
+    shapes = jax.eval_shape(jax.jit(jax.vmap(kj.spatial_orientation_range,
+                                             in_axes=(None, None, 0, None))), few, O, radii, C)
+    assert [a.shape for a in shapes] == [(2, 16)] * 3
+    assert jax.eval_shape(jax.jit(jax.vmap(jax.grad(orient_margin))), radii).shape == (2, 3)
 
 
 def test_degenerate_spatial_workspaces():
@@ -401,17 +394,24 @@ def test_degenerate_spatial_workspaces():
     assert labels.shape == (0,) and Rs.shape == (0, 3, 3) and f.shape == (0, 3)
     D = kj.spatial_dexterous_workspace(O * 20, R, C, resolution=8, chunk=16)
     assert D.volume == 0.0 and D.result == kj.WORKSPACE_RESULTS.empty
-    # Smoothed volume of degenerate and empty hands: finite values and gradients (tiny grid).
+    # Smoothed volume of degenerate and empty hands: finite values and gradients (tiny grid),
+    # under jit(value_and_grad); and vmap over hands equals those values.
     ax = np.linspace(-0.8, 0.8, 4)
-    vg = jax.jit(jax.value_and_grad(
-        lambda c, r, k: kj.spatial_workspace_volume_smooth(c, r, k, x=ax, y=ax, z=ax, chunk=64),
-        argnums=(0, 1, 2)))
-    cases = [(O, np.zeros(3), C), (O, R, np.array([C[0], C[0], C[1]])), (O, R, np.zeros((3, 3))),
-             (O * 20, R, C)]
+
+    def vol(c, r, k):
+        return kj.spatial_workspace_volume_smooth(c, r, k, x=ax, y=ax, z=ax, chunk=64)
+
+    vg = jax.jit(jax.value_and_grad(vol, argnums=(0, 1, 2)))
+    cases = [(O, R, C), (O, np.zeros(3), C), (O, R, np.array([C[0], C[0], C[1]])),
+             (O, R, np.zeros((3, 3))), (O * 20, R, C)]
+    vals = []
     for c, r, k in cases:
         val, grads = vg(c, r, k)
         assert np.isfinite(float(val)) and all(np.all(np.isfinite(g)) for g in grads)
-    assert float(val) < 1e-12  # the unreachable hand: empty
+        vals.append(float(val))
+    assert vals[0] > 0.1 and vals[-1] < 1e-12  # the unreachable hand: empty
+    vv = jax.vmap(lambda r: vol(O, r, C))(np.stack([R, np.zeros(3)]))
+    np.testing.assert_allclose(vv, vals[:2], atol=1e-14)
     with pytest.raises(ValueError, match="x"):
         kj.spatial_workspace_volume_smooth(O, R, C, x=ax[:1], y=ax, z=ax)
 

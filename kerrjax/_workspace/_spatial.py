@@ -283,26 +283,18 @@ def _active_lambda(R, p, centers, radii, u):
     return _min_norm_hull(g, active), f
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(4, 5))
 def _margin_core(p, centers, radii, u, seeds_key, opts):
+    """M(p) with Danskin derivatives: the optimiser runs on stop-gradient inputs (so no
+    derivative is traced through its loops, and ``grad`` compiles it once, not twice), and
+    the derivative comes from ``sum_i lam_i f_i(R*)`` at the fixed maximiser R* and KKT
+    multipliers lam, whose value is replaced by the optimiser's (equal at the optimum)."""
+    sg = jax.lax.stop_gradient
     seeds = _seed_cache(seeds_key, radii.dtype)
-    m, _ = _optimise(p, centers, radii, u, seeds, opts)
-    return m
-
-
-@_margin_core.defjvp
-def _margin_core_jvp(seeds_key, opts, primals, tangents):
-    p, centers, radii, u = primals
-    seeds = _seed_cache(seeds_key, radii.dtype)
-    m, R = _optimise(p, centers, radii, u, seeds, opts)
-    R = jax.lax.stop_gradient(R)
-    lam, _ = _active_lambda(R, p, centers, radii, u)
-
-    def fv(p, centers, radii, u):
-        return _fvals(R, p, centers, radii, u)[0]
-
-    _, df = jax.jvp(fv, primals, tangents)
-    return m, jnp.dot(jax.lax.stop_gradient(lam), df)
+    args = (sg(p), sg(centers), sg(radii), sg(u))
+    m, R = _optimise(*args, seeds, opts)
+    lam, _ = _active_lambda(R, *args)
+    lin = jnp.dot(lam, _fvals(R, p, centers, radii, u)[0])
+    return m + (lin - sg(lin))
 
 
 @functools.cache
