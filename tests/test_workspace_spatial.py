@@ -109,12 +109,13 @@ def test_symmetric_hand_gives_symmetric_workspace():
     m = np.asarray(kj.spatial_workspace_margin(pts, O, R, C))
     m_rot = np.asarray(kj.spatial_workspace_margin(pts @ rz.T, O, R, C))
     m_flip = np.asarray(kj.spatial_workspace_margin(pts * np.array([1, 1, -1]), O, R, C))
-    np.testing.assert_allclose(m_rot, m, atol=2e-4)
-    np.testing.assert_allclose(m_flip, m, atol=2e-4)
+    # Exact up to rounding now that the optimum is polished (was 2e-4 with the ascent alone).
+    np.testing.assert_allclose(m_rot, m, atol=1e-12)
+    np.testing.assert_allclose(m_flip, m, atol=1e-12)
     # The hand rotated as a whole: the workspace rotates with it (same margin at rotated points).
     rx = Rotation.from_euler("x", 37, degrees=True).as_matrix()
     m_hand = np.asarray(kj.spatial_workspace_margin(pts @ rx.T, O @ rx.T, R, C @ rx.T))
-    np.testing.assert_allclose(m_hand, m, atol=2e-4)
+    np.testing.assert_allclose(m_hand, m, atol=1e-12)
 
 
 def test_volume_converges_and_matches_monte_carlo():
