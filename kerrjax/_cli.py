@@ -105,12 +105,13 @@ def _section(module: str, outdir: pathlib.Path) -> int:
     return 0
 
 
-def main(argv=None) -> int:
+def _parse(argv=None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="kerrjax", description=__doc__.split("\n\n")[1])
+    parser.add_argument("--out", default="kerrjax-out", help="folder for figures (created)")
+    # ``--out`` is accepted after the subcommand too; there its default is suppressed so that
+    # it cannot override a ``--out`` given before the subcommand.
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--out", default="kerrjax-out", help="folder for figures (created)")
-    parser = argparse.ArgumentParser(
-        prog="kerrjax", description=__doc__.split("\n\n")[1], parents=[common]
-    )
+    common.add_argument("--out", default=argparse.SUPPRESS, help="folder for figures (created)")
     sub = parser.add_subparsers(dest="cmd")
     sub.add_parser("paper", parents=[common], help="rerun the paper's three analyses (default)")
     g = sub.add_parser(
@@ -119,7 +120,11 @@ def main(argv=None) -> int:
     g.add_argument("file")
     sub.add_parser("roll", parents=[common], help="rolling-contact demo (section 2)")
     sub.add_parser("workspace", parents=[common], help="workspace figures (section 3)")
-    args = parser.parse_args(argv)
+    return parser.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = _parse(argv)
     _enable_x64()
     outdir = pathlib.Path(args.out)
     cmd = args.cmd or "paper"

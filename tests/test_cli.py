@@ -121,3 +121,12 @@ def test_readme_section_1_example_runs():
     exec(compile(block, "README.md", "exec"), namespace)
     np.testing.assert_allclose(namespace["sol"].d, 0.3, rtol=1e-9)
     assert namespace["grad_P"].shape == (22,)
+
+
+def test_out_folder_is_honoured_before_and_after_the_subcommand():
+    from kerrjax._cli import _parse
+
+    assert _parse(["--out", "X", "workspace"]).out == "X"
+    assert _parse(["workspace", "--out", "Y"]).out == "Y"
+    assert _parse(["roll"]).out == "kerrjax-out"
+    assert _parse([]).out == "kerrjax-out"
