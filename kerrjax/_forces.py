@@ -242,10 +242,16 @@ def smoothed_margin(
     N, C_p, _, AN, b, scale, _ = _polygon(W, F, A, P, null_dim, distance)
     G, h = scale[:, None] * AN, scale * b
     m = N.shape[1]
-    # Start at the LP's λ*, expressed in this very basis N.
-    start = internal_forces(W, F, A, P, distance=distance, N=jax.lax.stop_gradient(N))
+    # Start at the LP's λ* (eq. 14 in this very basis N), solved from the same polygon: a
+    # second SVD of W (as internal_forces would do) is not only wasted work, two independent
+    # batched LAPACK calls can deadlock jaxlib's CPU thread pool on small machines.
+    G_lp = jax.lax.stop_gradient(jnp.concatenate([G, -jnp.ones((G.shape[0], 1), G.dtype)], 1))
+    h_lp = jax.lax.stop_gradient(h)
+    c_lp = jnp.zeros((m + 1,), G.dtype).at[m].set(-1.0)
+    x0 = jnp.zeros((m + 1,), G.dtype).at[m].set(jnp.min(-h_lp, initial=0.0) - 1.0)
+    start = solve_lp(c_lp, G_lp, h_lp, x0=x0, method="active_set")
     unbounded = start.result == RESULTS.unbounded
-    lam0 = jax.lax.stop_gradient(jnp.where(unbounded, 0.0, start.lam))
+    lam0 = jnp.where(unbounded, 0.0, start.x[:m])
 
     def softmin(lam, G, h, T):
         return -T * jax.nn.logsumexp(-(G @ lam - h) / T)

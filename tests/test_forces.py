@@ -263,6 +263,13 @@ def test_smoothed_margin_converges_and_differentiates():
     dP = jnp.asarray(np.random.default_rng(0).normal(size=ex.P.shape))
     fd = (f(ex.P + 1e-6 * dP) - f(ex.P - 1e-6 * dP)) / 2e-6
     np.testing.assert_allclose(jnp.sum(g * dP), fd, rtol=1e-6)
+    # vmap over temperature and constraint offsets gives what single calls give.
+    Ts = jnp.array([0.1, 0.05])
+    Ps = jnp.stack([ex.P, ex.P + 0.1 * dP])
+    dv, _ = jax.vmap(lambda P, T: kj.smoothed_margin(ex.W, ex.F, ex.A, P, T))(Ps, Ts)
+    for P, T, d in zip(Ps, Ts, dv):
+        single = kj.smoothed_margin(ex.W, ex.F, ex.A, P, T)[0]
+        np.testing.assert_allclose(d, single, rtol=1e-10, atol=1e-12)
     # Unbounded polygons give +inf, not NaN.
     Af, Pf = kj.friction_constraints(ex.model, ex.mu, ex.mu_t)
     assert kj.smoothed_margin(ex.W, ex.F, Af, Pf, 0.1)[0] == np.inf
