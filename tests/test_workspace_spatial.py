@@ -374,6 +374,14 @@ def test_spatial_functions_under_jit_vmap_grad():
                                              in_axes=(None, None, 0, None))), few, O, radii, C)
     assert [a.shape for a in shapes] == [(2, 16)] * 3
     assert jax.eval_shape(jax.jit(jax.vmap(jax.grad(orient_margin))), radii).shape == (2, 3)
+    # And one compiled jit(vmap) over hands, against one call per hand.
+    fv = jax.jit(jax.vmap(kj.spatial_orientation_range, in_axes=(None, None, 0, None)))(
+        few, O, radii, C
+    )
+    for i in range(2):
+        single = kj.spatial_orientation_range(few, O, radii[i], C)
+        for a, b in zip(fv, single):
+            np.testing.assert_allclose(a[i], b, atol=1e-12)
 
 
 def test_degenerate_spatial_workspaces():
