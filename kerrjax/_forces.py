@@ -62,12 +62,13 @@ def _check_inputs(W, F, A, P):
 
 
 def _polygon(W, F, A, P, null_dim, distance, N=None):
-    """Eq. 11 (λ-space rows) plus the row scaling of the chosen distance, from one SVD of W.
+    """Eq. 11 (λ-space rows) plus the row scaling of the chosen distance, from one factorisation
+    of W.
 
-    Returns ``(N, C_p, balance, AN, b, scale, sv)``."""
+    Returns ``(N, C_p, balance, AN, b, scale, rank)``."""
     rtol = _default_rtol(W)
-    N_svd, Wp, sv = _decompose(W, _null_dim(W, null_dim, rtol), rtol)
-    N = N_svd if N is None else N
+    N_own, Wp, rank = _decompose(W, _null_dim(W, null_dim, rtol), rtol)
+    N = N_own if N is None else N
     C_p, balance = _particular(Wp, W, F)
     AN = A @ N
     b = P - A @ C_p
@@ -77,7 +78,7 @@ def _polygon(W, F, A, P, null_dim, distance, N=None):
         scale = jnp.where(nrm > tiny, 1.0 / jnp.where(nrm > tiny, nrm, 1.0), 1.0)
     else:
         scale = jnp.ones_like(b)
-    return N, C_p, balance, AN, b, scale, sv
+    return N, C_p, balance, AN, b, scale, rank
 
 
 def internal_forces(
@@ -168,7 +169,7 @@ def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, method, 
     W = jnp.where(finite, W, jnp.eye(6, W.shape[1], dtype=dt))
     if N is not None:
         N = jnp.where(jnp.isfinite(N).all(), N, 0.0)
-    N, C_p, balance, AN, b, scale, sv = _polygon(W, F, A, P, null_dim, distance, N)
+    N, C_p, balance, AN, b, scale, rank = _polygon(W, F, A, P, null_dim, distance, N)
     m = N.shape[1]
     # Eq. 14: variables λ_d = (λ, d); min -d  s.t.  [scale·AN | -1] λ_d >= scale·b.
     G = jnp.concatenate([scale[:, None] * AN, -jnp.ones((AN.shape[0], 1), dt)], axis=1)
@@ -189,7 +190,7 @@ def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, method, 
     bal_tol = max(100.0 * tol, float(_default_rtol(W)) * 100.0)
     code = jnp.where((code == RESULTS.successful._value) & (d < 0), RESULTS.impossible._value, code)
     if m < W.shape[1]:  # is the true null space larger than the static width?
-        extra = sv[W.shape[1] - m - 1] <= _default_rtol(W) * jnp.maximum(sv[0], jnp.finfo(dt).tiny)
+        extra = rank < W.shape[1] - m
         code = jnp.where(extra, RESULTS.rank_deficient._value, code)
     code = jnp.where(balance > bal_tol, RESULTS.unbalanced._value, code)
     code = jnp.where(finite, code, RESULTS.nonfinite._value)
@@ -243,8 +244,8 @@ def smoothed_margin(
     G, h = scale[:, None] * AN, scale * b
     m = N.shape[1]
     # Start at the LP's λ* (eq. 14 in this very basis N), solved from the same polygon: a
-    # second SVD of W (as internal_forces would do) is not only wasted work, two independent
-    # batched LAPACK calls can deadlock jaxlib's CPU thread pool on small machines.
+    # second factorisation of W (as internal_forces would do) is not only wasted work, two
+    # independent batched LAPACK calls can deadlock jaxlib's CPU thread pool on small machines.
     G_lp = jax.lax.stop_gradient(jnp.concatenate([G, -jnp.ones((G.shape[0], 1), G.dtype)], 1))
     h_lp = jax.lax.stop_gradient(h)
     c_lp = jnp.zeros((m + 1,), G.dtype).at[m].set(-1.0)

@@ -71,11 +71,8 @@ def _default_rtol(W) -> float:
     return float(max(W.shape) * jnp.finfo(W.dtype).eps * 10.0)
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(1, 2))
-def _decompose(W, dim: int, rtol: float):
-    """One SVD of W giving ``(N, W⁺, σ)``: a ``dim``-column null-space basis (columns whose
-    singular value is above the rank tolerance are zeroed), the pseudo-inverse and the
-    singular values (padded with zeros to length n)."""
+def _svd_decompose(W, dim: int, rtol: float):
+    """``(N, W⁺, rank)`` from one SVD of W, with the rank tolerance ``rtol · σ_max``."""
     r, n = W.shape
     U, sv, Vt = jnp.linalg.svd(W, full_matrices=True)
     sv = jnp.concatenate([sv, jnp.zeros((max(n - sv.shape[0], 0),), W.dtype)])[:n]
@@ -85,21 +82,141 @@ def _decompose(W, dim: int, rtol: float):
     pinv = (Vt[: min(r, n)].T * inv) @ U[:, : min(r, n)].T
     cols = Vt[n - dim :].T  # the `dim` right singular vectors of the smallest singular values
     N = jnp.where(keep[n - dim :][None, :], 0.0, cols)
-    return N, pinv, sv
+    return N, pinv, jnp.sum(keep).astype(W.dtype)
+
+
+def _qr_batch(W, rtol: float):
+    """Householder QR of Wᵀ for a batch-last stack W of shape (r, n, B), r <= n.
+
+    With ``Wᵀ = Q R`` (Q: n × n orthogonal, R: r × r upper triangular), ``W = Rᵀ Q₁ᵀ``: the last
+    n - r columns of Q are an orthonormal basis of null(W) and ``W⁺ = Q₁ R⁻ᵀ`` when R is
+    invertible. Every step is an elementwise operation over the batch (cheap and fused on the
+    CPU, where a batched LAPACK SVD of a 6 × 12 matrix costs several microseconds a call).
+
+    Returns ``(N, W⁺, certified)``: ``certified`` is True where W provably has full row rank at
+    the rank tolerance (``1/‖R⁻¹‖_F``, a lower bound of σ_min, exceeds ``rtol`` times ``‖R‖_F``,
+    an upper bound of σ_max); elsewhere the caller uses the SVD.
+    """
+    r, n, B = W.shape
+    A = jnp.swapaxes(W, 0, 1)  # (n, r, B)
+    rows = jnp.arange(n)[:, None]
+    reflectors = []
+    for k in range(r):
+        x = jnp.where(rows >= k, A[:, k, :], 0.0)  # (n, B)
+        alpha = -jnp.where(A[k, k] >= 0, 1.0, -1.0) * jnp.sqrt(jnp.sum(x * x, 0))
+        v = x.at[k].add(-alpha)
+        vv = jnp.sum(v * v, 0)
+        beta = jnp.where(vv > 0, 2.0 / jnp.where(vv > 0, vv, 1.0), 0.0)
+        A = A - v[:, None, :] * (beta * jnp.sum(v[:, None, :] * A, 0))[None]
+        reflectors.append((v, beta))
+    R = A[:r]  # (r, r, B), upper triangular
+    Q = jnp.broadcast_to(jnp.eye(n, dtype=W.dtype)[:, :, None], (n, n, B))
+    for v, beta in reversed(reflectors):  # Q = H_0 H_1 ... H_{r-1}
+        Q = Q - v[:, None, :] * (beta * jnp.sum(v[:, None, :] * Q, 0))[None]
+    # R⁻¹ by back substitution on the columns of the identity (unrolled: r is small).
+    diag = [R[i, i] for i in range(r)]
+    inv_diag = [1.0 / jnp.where(d != 0, d, 1.0) for d in diag]
+    Ri = [[None] * r for _ in range(r)]  # Ri[i][j] = (R⁻¹)_ij, upper triangular
+    zero = jnp.zeros((B,), W.dtype)
+    for j in range(r):
+        for i in reversed(range(r)):
+            if i > j:
+                Ri[i][j] = zero
+                continue
+            acc = (1.0 if i == j else 0.0) - sum(
+                (R[i, k] * Ri[k][j] for k in range(i + 1, j + 1)), zero
+            )
+            Ri[i][j] = acc * inv_diag[i]
+    Rinv = jnp.stack([jnp.stack(row) for row in Ri])  # (r, r, B)
+    pinv = jnp.sum(Q[:, :r, None, :] * Rinv[None, :, :, :].swapaxes(1, 2), axis=1)  # Q₁ R⁻ᵀ
+    lo = 1.0 / jnp.sqrt(jnp.sum(Rinv * Rinv, (0, 1)))
+    hi = jnp.sqrt(jnp.sum(R * R, (0, 1)))
+    nonsingular = jnp.all(jnp.stack([d != 0 for d in diag]), 0)
+    certified = nonsingular & jnp.isfinite(lo) & jnp.isfinite(hi) & (lo > rtol * hi)
+    return Q[:, r:], pinv, certified
+
+
+#: W matrices per chunk of a vmapped QR: small enough that a chunk's working set (Q is n × n per
+#: element) stays in L1/L2. Measured on 10,000 6 × 12 grasp matrices: 50–100 per chunk about
+#: 3 us each with the transposes; 1,000 per chunk 2.3× slower, one unchunked batch 9× slower.
+_QR_CHUNK = 64
+
+
+@functools.cache
+def _qr_decomposer(dim: int, rtol: float):
+    """``W -> (N, W⁺, rank)`` by the QR of Wᵀ where W certifiably has full row rank, else by the
+    SVD; with a batching rule that runs the QR in batch-last chunks and the SVD only for the
+    (rare) uncertified elements of a chunk."""
+
+    def qr(Wb):  # (r, n, B) -> batch-last (N, W⁺, certified)
+        return _qr_batch(Wb, rtol)
+
+    @jax.custom_batching.custom_vmap
+    def decompose(W):
+        N, pinv, ok = (v[..., 0] for v in qr(W[..., None]))
+        rank = jnp.asarray(W.shape[0], W.dtype)
+        return jax.lax.cond(ok, lambda: (N, pinv, rank), lambda: _svd_decompose(W, dim, rtol))
+
+    @decompose.def_vmap
+    def decompose_vmap(axis_size, in_batched, W):
+        (batched,) = in_batched
+        if not batched:
+            out = decompose(W)
+            return out, jax.tree.map(lambda _: False, out)
+
+        def run(Wc):
+            N, pinv, ok = qr(jnp.moveaxis(Wc, 0, -1))
+            N, pinv = jnp.moveaxis(N, -1, 0), jnp.moveaxis(pinv, -1, 0)
+            rank = jnp.full(ok.shape, W.shape[1], W.dtype)
+            fast = (N, pinv, rank)
+
+            def fallback():
+                slow = jax.vmap(lambda w: _svd_decompose(w, dim, rtol))(Wc)
+                return jax.tree.map(
+                    lambda a, b: jnp.where(ok.reshape(-1, *[1] * (a.ndim - 1)), a, b), fast, slow
+                )
+
+            return jax.lax.cond(jnp.all(ok), lambda: fast, fallback)
+
+        chunk = min(axis_size, _QR_CHUNK)
+        k = -(-axis_size // chunk)
+        pad = k * chunk - axis_size
+        Wp = jnp.concatenate([W, jnp.repeat(W[-1:], pad, 0)], 0) if pad else W
+        out = jax.lax.map(run, Wp.reshape(k, chunk, *W.shape[1:]))
+        out = jax.tree.map(lambda v: v.reshape(k * chunk, *v.shape[2:])[:axis_size], out)
+        return out, (True, True, True)
+
+    return decompose
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(1, 2))
+def _decompose(W, dim: int, rtol: float):
+    """``(N, W⁺, rank)``: a ``dim``-column orthonormal null-space basis (columns past the true
+    null dimension are zero), the pseudo-inverse and the numerical rank at tolerance
+    ``rtol · σ_max``.
+
+    Where W (r × n, r <= n) has full row rank and ``dim = n - r`` (the common case: a grasp that
+    can resist every wrench), N and W⁺ come from a Householder QR of Wᵀ, certified full rank by
+    a lower bound of σ_min; otherwise from one SVD. Both are exact bases of the same null space;
+    d* and C* do not depend on which (λ* is expressed in it)."""
+    r, n = W.shape
+    if r <= n and dim == n - r and r > 0:
+        return _qr_decomposer(dim, rtol)(W)
+    return _svd_decompose(W, dim, rtol)
 
 
 @_decompose.defjvp
 def _decompose_jvp(dim, rtol, primals, tangents):
-    # Not the SVD's own derivative (undefined for the repeated zero singular values): any smooth
-    # orthonormal basis of null(W) gives the same d* and C*, and dN = -W⁺ dW N keeps W N = 0 and
-    # NᵀN = I to first order. The pseudo-inverse has the classical derivative (Golub & Pereyra);
-    # the singular values are used for rank tests only and get no tangent.
+    # Not the factorisation's own derivative (undefined for the repeated zero singular values):
+    # any smooth orthonormal basis of null(W) gives the same d* and C*, and dN = -W⁺ dW N keeps
+    # W N = 0 and NᵀN = I to first order. The pseudo-inverse has the classical derivative
+    # (Golub & Pereyra); the rank is piecewise constant and gets no tangent.
     (W,), (dW,) = primals, tangents
-    N, Wp, sv = _decompose(W, dim, rtol)
+    N, Wp, rank = _decompose(W, dim, rtol)
     dN = -Wp @ (dW @ N)
     eye_r, eye_n = jnp.eye(W.shape[0], dtype=W.dtype), jnp.eye(W.shape[1], dtype=W.dtype)
     dWp = -Wp @ dW @ Wp + Wp @ Wp.T @ dW.T @ (eye_r - W @ Wp) + (eye_n - Wp @ W) @ dW.T @ Wp.T @ Wp
-    return (N, Wp, sv), (dN, dWp, jnp.zeros_like(sv))
+    return (N, Wp, rank), (dN, dWp, jnp.zeros_like(rank))
 
 
 def _null_dim(W, dim: int | None, rtol: float) -> int:
@@ -120,7 +237,14 @@ def _null_dim(W, dim: int | None, rtol: float) -> int:
 def null_space(
     W: Float[ArrayLike, "6 n"], *, dim: int | None = None, rtol: float | None = None
 ) -> Float[Array, "n dim"]:
-    """An orthonormal basis N of null(W) from an SVD with a rank tolerance (eq. 4).
+    """An orthonormal basis N of null(W), with a rank tolerance (eq. 4).
+
+    The numerical rank is decided at the tolerance below as by an SVD. Where W provably has full
+    row rank at that tolerance (a lower bound of σ_min from the triangular factor exceeds
+    ``rtol`` times an upper bound of σ_max) and ``dim = n - 6``, the basis comes from a
+    Householder QR of Wᵀ, several times cheaper under ``vmap`` on the CPU; otherwise (rank
+    deficient or nearly so, or a ``dim`` other than ``n - 6``) from the SVD. ``vmap`` gives the
+    same basis as a loop.
 
     **Arguments:**
 
@@ -160,7 +284,8 @@ def particular_solution(
     _check_shape("W", W, (6, None))
     _check_shape("F", F, (6,))
     rtol = _default_rtol(W) if rtol is None else float(rtol)
-    return _particular(_decompose(W, 0, rtol)[1], W, F)
+    # W⁺ does not depend on the null-space width; n - min(6, n) takes the QR path when it can.
+    return _particular(_decompose(W, W.shape[1] - min(6, W.shape[1]), rtol)[1], W, F)
 
 
 def _particular(Wp, W, F):

@@ -86,6 +86,42 @@ def test_null_space_properties_and_rank_deficiency():
     np.testing.assert_allclose(W @ N, 0, atol=1e-12)
 
 
+def test_null_space_qr_and_svd_paths_under_vmap():
+    # Full-rank W take the Householder-QR path, rank-deficient (and nearly so) ones the SVD; a
+    # vmapped batch of 70 (two chunks of the QR's batching rule) mixes both in one chunk and
+    # must give, element for element, what a loop of single calls gives, and a correct basis.
+    rng = np.random.default_rng(11)
+    Ws = []
+    for i in range(70):
+        p = rng.normal(size=(3, 3))
+        R = np.stack([random_frame(rng) for _ in range(3)])
+        W = np.array(kj.grasp_matrix(p, R, "soft"))
+        if i in (5, 40):  # exactly rank 5: two equal rows
+            W[5] = W[4]
+        if i == 41:  # rank 5 up to rounding: below the rank tolerance
+            W[5] = W[4] * (1.0 + 1e-16) + 1e-17
+        Ws.append(W)
+    Ws = jnp.asarray(np.stack(Ws))
+    Wp_ref = np.linalg.pinv(np.asarray(Ws), rcond=1e-12)
+    N_b = jax.jit(jax.vmap(lambda W: kj.null_space(W, dim=6)))(Ws)
+    C_b = jax.jit(jax.vmap(lambda W: kj.particular_solution(W, jnp.ones(6))[0]))(Ws)
+    one = jax.jit(lambda W: kj.null_space(W, dim=6))
+    for i in range(70):
+        N = np.asarray(N_b[i])
+        np.testing.assert_allclose(N, one(Ws[i]), atol=1e-12)
+        np.testing.assert_allclose(np.asarray(Ws[i]) @ N, 0, atol=1e-12)
+        cols = np.linalg.norm(N, axis=0) > 0.5
+        assert cols.all()  # dim 6 <= the true null dimension (6 or 7): no zero columns
+        np.testing.assert_allclose(N.T @ N, np.eye(6), atol=1e-12)
+        if i not in (5, 40, 41):
+            np.testing.assert_allclose(C_b[i], -Wp_ref[i] @ np.ones(6), atol=1e-10)
+    # The rank-deficient ones are reported by internal_forces, the others are not.
+    A, P = kj.friction_constraints("soft", 0.5, 0.2, num_contacts=3)
+    res = jax.jit(jax.vmap(lambda W: kj.internal_forces(W, jnp.zeros(6), A, P).result._value))(Ws)
+    deficient = np.flatnonzero(np.asarray(res) == kj.RESULTS.rank_deficient._value)
+    np.testing.assert_array_equal(deficient, [5, 40, 41])
+
+
 def test_null_space_derivative_keeps_null_and_orthonormal():
     rng = np.random.default_rng(4)
     p = rng.normal(size=(3, 3))
