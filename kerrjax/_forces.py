@@ -238,8 +238,19 @@ def smoothed_margin(
 
     **Returns:** ``(d_T, λ_T)``.
     """
+    if distance not in ("paper", "euclidean"):
+        raise ValueError(f"distance: expected 'paper' or 'euclidean', got {distance!r}")
     W, F, A, P = _check_inputs(W, F, A, P)
     T = jnp.asarray(temperature, W.dtype)
+    _check_shape("temperature", T, ())
+    null_dim = _null_dim(W, null_dim, _default_rtol(W))
+    return _smoothed_margin(W, F, A, P, T, distance, null_dim, int(max_steps))
+
+
+# Jitted so that eager (notebook) calls reuse one compilation per shape; under an outer
+# jit/vmap/grad it inlines.
+@functools.partial(jax.jit, static_argnums=(5, 6, 7))
+def _smoothed_margin(W, F, A, P, T, distance, null_dim, max_steps):
     N, C_p, _, AN, b, scale, _ = _polygon(W, F, A, P, null_dim, distance)
     G, h = scale[:, None] * AN, scale * b
     m = N.shape[1]

@@ -113,25 +113,22 @@ def _qr_batch(W, rtol: float):
     Q = jnp.broadcast_to(jnp.eye(n, dtype=W.dtype)[:, :, None], (n, n, B))
     for v, beta in reversed(reflectors):  # Q = H_0 H_1 ... H_{r-1}
         Q = Q - v[:, None, :] * (beta * jnp.sum(v[:, None, :] * Q, 0))[None]
-    # R⁻¹ by back substitution on the columns of the identity (unrolled: r is small).
-    diag = [R[i, i] for i in range(r)]
-    inv_diag = [1.0 / jnp.where(d != 0, d, 1.0) for d in diag]
-    Ri = [[None] * r for _ in range(r)]  # Ri[i][j] = (R⁻¹)_ij, upper triangular
-    zero = jnp.zeros((B,), W.dtype)
-    for j in range(r):
-        for i in reversed(range(r)):
-            if i > j:
-                Ri[i][j] = zero
-                continue
-            acc = (1.0 if i == j else 0.0) - sum(
-                (R[i, k] * Ri[k][j] for k in range(i + 1, j + 1)), zero
-            )
-            Ri[i][j] = acc * inv_diag[i]
-    Rinv = jnp.stack([jnp.stack(row) for row in Ri])  # (r, r, B)
+    # R⁻¹ by back substitution, one row of X = R⁻¹ at a time (X[i] = (e_i - R[i, i+1:] X[i+1:])
+    # / R[i, i]), each an operation over the whole (r, B) row: few, small ops to compile.
+    diag = jnp.stack([R[i, i] for i in range(r)])  # (r, B)
+    inv_diag = 1.0 / jnp.where(diag != 0, diag, 1.0)
+    eye = jnp.eye(r, dtype=W.dtype)
+    X = [None] * r
+    for i in reversed(range(r)):
+        acc = jnp.broadcast_to(eye[i][:, None], (r, B))
+        if i + 1 < r:
+            acc = acc - jnp.sum(R[i, i + 1 :, None, :] * jnp.stack(X[i + 1 :]), axis=0)
+        X[i] = acc * inv_diag[i]
+    Rinv = jnp.stack(X)  # (r, r, B)
     pinv = jnp.sum(Q[:, :r, None, :] * Rinv[None, :, :, :].swapaxes(1, 2), axis=1)  # Q₁ R⁻ᵀ
     lo = 1.0 / jnp.sqrt(jnp.sum(Rinv * Rinv, (0, 1)))
     hi = jnp.sqrt(jnp.sum(R * R, (0, 1)))
-    nonsingular = jnp.all(jnp.stack([d != 0 for d in diag]), 0)
+    nonsingular = jnp.all(diag != 0, axis=0)
     certified = nonsingular & jnp.isfinite(lo) & jnp.isfinite(hi) & (lo > rtol * hi)
     return Q[:, r:], pinv, certified
 

@@ -203,13 +203,20 @@ def _margin(p, mu, tau, F):
 
 
 def test_gradients_against_finite_differences():
+    # Three compilations in all (they dominate the time): the solve, vmap(grad), and the jvp.
     args = (P0, jnp.asarray(0.5), jnp.asarray(3.0), F0)
-    sol = _margin(*args)
+    full = jax.jit(_margin)
+    sol = full(*args)
     assert sol.result == R.successful
     # Non-degenerate: exactly m + 1 = 7 rows bind.
     assert int(np.sum(np.asarray(sol.lp.z) > 1e-8)) == 7
-    f = jax.jit(lambda *a: _margin(*a).d)
-    grads = jax.jit(jax.grad(lambda *a: _margin(*a).d, argnums=(0, 1, 2, 3)))(*args)
+    # vmap of grad over three torque limits; the middle one is `args`.
+    taus = jnp.array([2.5, 3.0, 3.5])
+    gv = jax.jit(
+        jax.vmap(jax.grad(lambda *a: _margin(*a).d, argnums=(0, 1, 2, 3)), (None, None, 0, None))
+    )(P0, args[1], taus, F0)
+    assert all(np.all(np.isfinite(np.asarray(g))) for g in gv)
+    grads = [g[1] for g in gv]
     rng = np.random.default_rng(0)
     eps = 1e-6
     for k in range(4):
@@ -219,19 +226,17 @@ def test_gradients_against_finite_differences():
             minus = list(args)
             plus[k] = args[k] + eps * d
             minus[k] = args[k] - eps * d
-            fd = (f(*plus) - f(*minus)) / (2 * eps)
+            fd = (full(*plus).d - full(*minus).d) / (2 * eps)
             np.testing.assert_allclose(jnp.sum(grads[k] * d), fd, rtol=1e-5, atol=1e-8)
+    # The other torque limits: their own finite differences.
+    for j in (0, 2):
+        fd = (full(P0, args[1], taus[j] + eps, F0).d - full(P0, args[1], taus[j] - eps, F0).d)
+        np.testing.assert_allclose(gv[2][j], fd / (2 * eps), rtol=1e-5, atol=1e-8)
     # jvp of the contact vector C* (it moves with the geometry).
     dp = jnp.asarray(rng.normal(size=P0.shape))
-    C_of = jax.jit(lambda p: _margin(p, *args[1:]).C)
-    _, dC = jax.jvp(C_of, (P0,), (dp,))
-    fdC = (C_of(P0 + eps * dp) - C_of(P0 - eps * dp)) / (2 * eps)
-    np.testing.assert_allclose(dC, fdC, rtol=1e-4, atol=1e-6)
-    # vmap of grad.
-    taus = jnp.array([2.5, 3.0, 3.5])
-    gv = jax.vmap(jax.grad(lambda tau: _margin(P0, 0.5, tau, F0).d))(taus)
-    assert gv.shape == (3,) and np.all(np.isfinite(gv))
-    np.testing.assert_allclose(gv[1], grads[2], rtol=1e-8)
+    _, dsol = jax.jvp(lambda p: full(p, *args[1:]), (P0,), (dp,))
+    fdC = (full(P0 + eps * dp, *args[1:]).C - full(P0 - eps * dp, *args[1:]).C) / (2 * eps)
+    np.testing.assert_allclose(dsol.C, fdC, rtol=1e-4, atol=1e-6)
     assert abs(float(grads[2])) > 1e-3  # the torque limit binds
 
 
