@@ -109,9 +109,24 @@ def main():
 
     Wn, Fn, An, Pn = (np.asarray(x) for x in (W, F, A, P))
     nh = args.n if args.highs is None else min(args.highs, args.n)
-    t0 = time.perf_counter()
-    d_ref = np.array([highs_margin(Wn[i], Fn[i], An[i], Pn[i]) for i in range(nh)])
-    t_highs = (time.perf_counter() - t0) / nh
+    # Interleaved rounds: each times one kerrjax batch and then a slice of the HiGHS loop, so
+    # that the ratio of a round compares the two at the same machine speed (on a shared VM the
+    # speed drifts by tens of percent between minutes; a ratio of two separate timings drifts
+    # with it). The ratio reported is the median over rounds.
+    d_ref, t_h, t_k = [], 0.0, []
+    ratios = []
+    for part in np.array_split(np.arange(nh), args.repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(solve(W, F, A, P))
+        t_k.append((time.perf_counter() - t0) / args.n)
+        t0 = time.perf_counter()
+        d_ref += [highs_margin(Wn[i], Fn[i], An[i], Pn[i]) for i in part]
+        dt = time.perf_counter() - t0
+        t_h += dt
+        ratios.append(dt / len(part) / t_k[-1])
+    d_ref = np.array(d_ref)
+    t_highs = t_h / nh
+    t_kj = min(t_kj, min(t_k))
 
     d = np.asarray(sol.d)
     res = np.asarray(sol.result._value)
@@ -133,7 +148,9 @@ def main():
     print(f"{'kerrjax, method=ipm':24s}{t_ipm * 1e6:10.1f}us{1 / t_ipm:12.0f}")
     print(f"{'scipy HiGHS loop':24s}{t_highs * 1e6:10.1f}us{1 / t_highs:12.0f}")
     print(f"{'kerrjax grad of d*':24s}{t_grad * 1e6:10.1f}us{1 / t_grad:12.0f}")
-    print(f"speed-up (HiGHS time / kerrjax time): {t_highs / t_kj:.0f}x")
+    print(f"speed-up (HiGHS time / kerrjax time): {t_highs / t_kj:.0f}x overall; per interleaved "
+          f"round: median {np.median(ratios):.0f}x (rounds: "
+          f"{', '.join(f'{r:.0f}' for r in ratios)})")
     print(f"compile time: {compile_s:.2f} s (first call {first:.2f} s)")
     print(f"max |d* - d*_HiGHS|: {dd.max():.2e} (over {both_finite.sum()} finite); "
           f"unbounded agree: {bool(same_inf.all())}")
