@@ -382,6 +382,79 @@ class Eq30(eqx.Module):
     normal_error: Float[Array, "3"]
 
 
+def _project(fk, tip, obj, o_b, b_r, y, n, length_scale, iterations):
+    """Move ``y`` back onto the contact manifold of eqs. 23-24 at the pose ``(o_b, b_r)``.
+
+    Gauss-Newton with minimum-norm steps in all ``n + 4`` unknowns on five independent
+    residuals: eq. 23 (3) and the two components of eq. 24 in the tip's tangent plane (its
+    normal component is second order). A step that is not finite or not small (a singular
+    Jacobian) is not taken."""
+    o_b, b_r = jnp.asarray(o_b), jnp.asarray(b_r)
+
+    def g(y, basis):
+        k = _kinematics(fk, tip, obj, y, o_b, b_r, n)
+        e_c, e_n = _errors(k, o_b)
+        return jnp.concatenate([e_c, length_scale * (basis.T @ e_n)])
+
+    for _ in range(iterations):
+        k = _kinematics(fk, tip, obj, y, o_b, b_r, n)
+        basis = jax.lax.stop_gradient(_tangent_basis(k.n_t))
+        dy = _lstsq(jax.jacfwd(g)(y, basis), g(y, basis))
+        ok = jnp.all(jnp.isfinite(dy)) & (safe_norm(dy) <= 1e-3 * (1.0 + safe_norm(y)))
+        y = jnp.where(ok, y - dy, y)
+    return y
+
+
+class _ProjectedSolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver):
+    """A diffrax solver whose every step ends with :func:`_project` (``roll(project=...)``).
+
+    The wrapped step is always told ``made_jump=True``, so that first-same-as-last solvers
+    (Dopri8) re-evaluate the vector field at the projected state instead of reusing the
+    derivative at the unprojected one. Error estimates and dense output are the wrapped
+    solver's (for the step before projection)."""
+
+    solver: diffrax.AbstractSolver
+    n: int = eqx.field(static=True)
+    length_scale: float = eqx.field(static=True)
+    iterations: int = eqx.field(static=True)
+
+    @property
+    def term_structure(self):
+        return self.solver.term_structure
+
+    @property
+    def interpolation_cls(self):  # pyright: ignore
+        return self.solver.interpolation_cls
+
+    @property
+    def term_compatible_contr_kwargs(self):
+        return self.solver.term_compatible_contr_kwargs
+
+    def order(self, terms):
+        return self.solver.order(terms)
+
+    def strong_order(self, terms):
+        return self.solver.strong_order(terms)
+
+    def error_order(self, terms):
+        return self.solver.error_order(terms)
+
+    def init(self, terms, t0, t1, y0, args):
+        return self.solver.init(terms, t0, t1, y0, args)
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        y1, y_error, dense_info, solver_state, result = self.solver.step(
+            terms, t0, t1, y0, args, solver_state, True
+        )
+        fk, tip, obj, motion = args
+        o_b, b_r = motion(t1)
+        y1 = _project(fk, tip, obj, o_b, b_r, y1, self.n, self.length_scale, self.iterations)
+        return y1, y_error, dense_info, solver_state, result
+
+    def func(self, terms, t0, y0, args):
+        return self.solver.func(terms, t0, y0, args)
+
+
 def _n_joints(fk, n_joints):
     if n_joints is not None:
         return int(n_joints)
@@ -788,6 +861,7 @@ def roll(
     solver: diffrax.AbstractSolver | None = None,
     adjoint: diffrax.AbstractAdjoint | None = None,
     stabilise: float = 0.0,
+    project: int = 0,
     length_scale: float = 1.0,
     singular_tol: float = 1e-3,
     pole_tol: float = 1e-4,
@@ -825,6 +899,13 @@ def roll(
             ``k > 0`` adds ``−k·(eq. 23 residual)`` to the eq.-22 right-hand side and ``−k·(eq. 24
             residual)`` to eq. 29, so residuals decay like ``exp(−k t)`` instead of accumulating.
             Zero (default) integrates the paper's equations unchanged. ``k`` of order 1-10 / s.
+        project: number of Gauss-Newton iterations that, after every step, move the state back
+            onto the contact manifold of eqs. 23-24 at the step's end time (minimum-norm
+            correction in all ``n_joints + 4`` unknowns; a step that is not small is refused).
+            ``0`` (default) is off; ``1`` holds the residual at rounding level at step ends. The
+            states saved at ``ts`` (dense-output interpolations between step ends) are projected
+            too, with ``project + 1`` iterations. Costs one Jacobian of the constraints and one
+            extra vector-field evaluation per step. Combines with ``stabilise``.
         length_scale: length that scales the eq.-29 rows of M (see :func:`eq30`) and the eq.-24
             residual in ``start_residual``.
         singular_tol: stop with ``singular`` when the smallest singular value of the
@@ -873,6 +954,10 @@ def roll(
     _check_surface(tip, "tip")
     _check_surface(obj, "obj")
     solver = diffrax.Dopri8() if solver is None else solver
+    if int(project) < 0:
+        raise ValueError(f"`project` must be a number of iterations >= 0, got {project}")
+    if project:
+        solver = _ProjectedSolver(solver, n, float(length_scale), int(project))
     adjoint = diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
     args = (fk, tip, obj, motion)
 
@@ -940,6 +1025,18 @@ def roll(
     ys = sol.ys[0]
     t_final = sol.ts[1][-1]
     y_final = sol.ys[1][-1]
+    if project:
+        # Saved times between step ends are dense-output values of unprojected steps, off the
+        # manifold by an interpolation error rather than one step's drift: project them with
+        # one more iteration (rows past an early stop are inf and are left alone).
+        def proj(t, y):
+            o_b, b_r = motion(t)
+            ok = jnp.all(jnp.isfinite(y))
+            yp = _project(fk, tip, obj, o_b, b_r, jnp.where(ok, y, 0.0), n, length_scale,
+                          project + 1)
+            return jnp.where(ok, yp, y)
+
+        ys = jax.vmap(proj)(ts, ys)
 
     # diagnostics, in one batched evaluation: row 0 is the start (ts[0], y0), rows 1..T the
     # saved times, row T+1 the final state.

@@ -138,7 +138,7 @@ def test_forward_then_reversed_motion_returns_to_start(forward):
     np.testing.assert_allclose(back.y_final, y0, atol=1e-8)
 
 
-def test_stabilisation_bounds_drift_over_100_s():
+def test_stabilisation_and_projection_bound_drift_over_100_s():
     # loose tolerance so the drift is visible; the README tabulates tighter ones
     y0, motion = _general(seed=5, scale=0.3)
     plain = run(FK, TIP, OBJ, motion, y0, 100.0, 1e-4)
@@ -149,6 +149,26 @@ def test_stabilisation_bounds_drift_over_100_s():
     kept = float(jnp.mean((stab.contact_residual + stab.normal_residual)[-5:]))
     print(f"t in [60, 100] s at rtol 1e-4: residual without {drift:.1e}, with k = 5/s {kept:.1e}")
     assert kept < drift / 3
+    # Projection onto the contact manifold after every step (and at the saved times).
+    proj = _run_projected(FK, TIP, OBJ, motion, y0, _f(100.0), _f(1e-4))
+    assert proj.result == kj.RollResult.successful
+    res = lambda s: np.maximum(np.asarray(s.contact_residual), np.asarray(s.normal_residual))  # noqa: E731
+    print(f"max residual over 100 s: plain {res(plain).max():.1e}, projected {res(proj).max():.1e}")
+    assert res(plain).max() > 1e-7  # the drift is there without projection
+    assert res(proj).max() < 1e-11  # and gone with it, at every saved time
+    # Projection moves the state onto the manifold, not along the motion: the trajectory is at
+    # least as accurate as the unprojected one (against a tight reference, same compilation).
+    ref = run(FK, TIP, OBJ, motion, y0, 100.0, 1e-9)
+    err = lambda s: np.abs(np.asarray(s.theta) - np.asarray(ref.theta)).max()  # noqa: E731
+    print(f"max |theta - reference|: plain {err(plain):.1e}, projected {err(proj):.1e}")
+    assert err(proj) <= 2.0 * err(plain) + 1e-8
+
+
+@eqx.filter_jit
+def _run_projected(fk, tip, obj, motion, y0, t1, tol):
+    ts = jnp.linspace(0.0, t1, T_SAVE)
+    return kj.roll(fk, tip, obj, motion, y0, ts, rtol=tol, atol=tol * 1e-2, project=1,
+                   max_steps=8192)
 
 
 # --- result codes --------------------------------------------------------------------------

@@ -142,7 +142,7 @@ def main(argv=None):
 
 
 def drift():
-    """Eq. 23/24 residual over a 100 s run, without and with the drift correction (k = 5 /s)."""
+    """Eq. 23/24 residual over a 100 s run: plain, drift correction (k = 5 /s), projection."""
     fk, tip, obj, y0, motions = cases(8, seed=1)
     m = jax.tree.map(lambda x: x[0], motions)  # halve the amplitudes, same start pose
     m = kj.SmoothMotion.through(m(0.0), lin_amp=0.5 * m.lin_amp, lin_freq=m.lin_freq,
@@ -150,17 +150,18 @@ def drift():
                                 ang_freq=m.ang_freq, ang_phase=m.ang_phase)
     ts = jnp.linspace(0.0, 100.0, 101)
     print("residual max(|eq. 23|, |eq. 24|) over 100 s (3R finger, sphere on ellipsoid)")
-    print(f"{'rtol':>6} {'k [1/s]':>8} {'result':>10} {'steps':>6} {'at 1 s':>9} {'at 10 s':>9} "
+    print(f"{'rtol':>6} {'method':>12} {'result':>10} {'steps':>6} {'at 1 s':>9} {'at 10 s':>9} "
           f"{'at 100 s':>9} {'max':>9}")
+    modes = (("plain", 0.0, 0), ("k = 5/s", 5.0, 0), ("project=1", 0.0, 1))
     for rtol in (1e-4, 1e-6, 1e-8, 1e-10):
-        for k in (0.0, 5.0):
-            sol = jax.jit(lambda y, rtol=rtol, k=k: kj.roll(
-                fk, tip, obj, m, y, ts, rtol=rtol, atol=rtol * 1e-2, stabilise=k,
+        for label, k, proj in modes:
+            sol = jax.jit(lambda y, rtol=rtol, k=k, proj=proj: kj.roll(
+                fk, tip, obj, m, y, ts, rtol=rtol, atol=rtol * 1e-2, stabilise=k, project=proj,
                 max_steps=100_000))(y0[0])
             r = np.maximum(np.asarray(sol.contact_residual), np.asarray(sol.normal_residual))
             name = kj.RollResult[sol.result] and "stopped" or "ok"
-            print(f"{rtol:6.0e} {k:8.1f} {name:>10} {int(sol.stats['num_steps']):6d} "
-                  f"{r[1]:9.1e} {r[10]:9.1e} {r[100]:9.1e} {r.max():9.1e}")
+            print(f"{rtol:6.0e} {label:>12} {name:>10} {int(sol.stats['num_steps']):6d} "
+                  f"{r[1]:9.1e} {r[10]:9.1e} {r[100]:9.1e} {r.max():9.1e}", flush=True)
 
 
 if __name__ == "__main__":
