@@ -50,6 +50,11 @@ class GraspForces(eqx.Module):
         return (self.result == RESULTS.successful) | (self.result == RESULTS.unbounded)
 
 
+def _check_distance(distance):
+    if distance not in ("paper", "euclidean"):
+        raise ValueError(f"distance: expected 'paper' or 'euclidean', got {distance!r}")
+
+
 def _check_inputs(W, F, A, P):
     W, F, A, P = map(_as_float, (W, F, A, P))
     dt = jnp.result_type(W, F, A, P)
@@ -137,8 +142,7 @@ def internal_forces(
     when the active constraints are linearly independent). Use :func:`smoothed_margin` for
     design by gradient ascent.
     """
-    if distance not in ("paper", "euclidean"):
-        raise ValueError(f"distance: expected 'paper' or 'euclidean', got {distance!r}")
+    _check_distance(distance)
     W, F, A, P = _check_inputs(W, F, A, P)
     if N is not None:
         N = jnp.asarray(N, W.dtype)
@@ -238,8 +242,7 @@ def smoothed_margin(
 
     **Returns:** ``(d_T, λ_T)``.
     """
-    if distance not in ("paper", "euclidean"):
-        raise ValueError(f"distance: expected 'paper' or 'euclidean', got {distance!r}")
+    _check_distance(distance)
     W, F, A, P = _check_inputs(W, F, A, P)
     T = jnp.asarray(temperature, W.dtype)
     _check_shape("temperature", T, ())

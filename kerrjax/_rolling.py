@@ -391,15 +391,17 @@ def _project(fk, tip, obj, o_b, b_r, y, n, length_scale, iterations):
     Jacobian) is not taken."""
     o_b, b_r = jnp.asarray(o_b), jnp.asarray(b_r)
 
-    def g(y, basis):
-        k = _kinematics(fk, tip, obj, y, o_b, b_r, n)
+    def residual(k, basis):
         e_c, e_n = _errors(k, o_b)
         return jnp.concatenate([e_c, length_scale * (basis.T @ e_n)])
 
+    def g(y, basis):
+        return residual(_kinematics(fk, tip, obj, y, o_b, b_r, n), basis)
+
     for _ in range(iterations):
-        k = _kinematics(fk, tip, obj, y, o_b, b_r, n)
+        k = _kinematics(fk, tip, obj, y, o_b, b_r, n)  # once: the basis and the residual
         basis = jax.lax.stop_gradient(_tangent_basis(k.n_t))
-        dy = _lstsq(jax.jacfwd(g)(y, basis), g(y, basis))
+        dy = _lstsq(jax.jacfwd(g)(y, basis), residual(k, basis))
         ok = jnp.all(jnp.isfinite(dy)) & (safe_norm(dy) <= 1e-3 * (1.0 + safe_norm(y)))
         y = jnp.where(ok, y - dy, y)
     return y
