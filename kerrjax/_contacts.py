@@ -92,8 +92,15 @@ def contact_frame(normal: Float[ArrayLike, "3"]) -> Float[Array, "3 3"]:
 
     **Returns:** a (3, 3) rotation whose third column is ``normal / |normal|``. The first column is
     the unit projection of whichever of e_x, e_z is least aligned with n (a fixed, documented
-    choice; any tangent frame gives the same friction cone and the same d*), and
-    ``t_y = n × t_x``. NaN-free, also in its gradient; a zero normal gives the identity frame.
+    choice), and ``t_y = n × t_x``. NaN-free, also in its gradient; a zero normal gives the
+    identity frame.
+
+    The choice matters: the paper's 4-plane pyramid (eq. 7) and the k-facet pyramids are
+    inscribed in the cone along the tangent axes, so rotating (t_x, t_y) about n changes the
+    friction rows and so d* (in the paper example by up to 40 % between 0 and π/4; the exact
+    cone does not change). The frame switches from e_x to e_z where ``|n_x|`` crosses 0.9, so
+    d* and its gradient jump there: for gradient-based design over normals near that switch,
+    build the frames yourself with tangents that vary smoothly along your path.
     """
     n = jnp.asarray(normal)
     if n.shape != (3,):

@@ -23,7 +23,7 @@ class GraspForces(eqx.Module):
     """The answer of :func:`internal_forces`.
 
     - ``lam`` (m,): λ*, the optimal internal-force magnitudes (eq. 4). For ``unbounded`` a unit
-      direction in which every margin grows without limit.
+      direction (‖λ‖ = 1) in which every margin grows without limit.
     - ``d``: d*, the max–min margin (eqs. 12–15). ``+inf`` if ``unbounded``; negative (with
       ``result = impossible``) if no internal force satisfies every constraint.
     - ``C`` (n,): the contact components ``C_p + N λ*`` (eqs. 2, 4); ``C_p`` if unbounded.
@@ -129,7 +129,10 @@ def internal_forces(
     ``impossible`` (d* < 0: reported, it is how far the best grasp violates its worst
     constraint), ``unbounded`` (d = +inf: the polygon is open in a direction that raises every
     margin, e.g. friction rows only), ``unbalanced`` (F not in the range of W), ``rank_deficient``,
-    ``nonfinite`` (NaN/inf input; outputs are then zero and d = -inf), ``max_steps_reached``.
+    ``invalid_null_space`` (a given ``N`` is not an orthonormal basis inside null(W)),
+    ``nonfinite`` (NaN/inf input, ``N`` included), ``max_steps_reached`` (d is then the minimum
+    margin that λ attains). For ``unbalanced``, ``invalid_null_space`` and ``nonfinite`` no
+    least-squares answer is returned: λ, C, C_p and the margins are zero/-inf and d = -inf.
     Nothing is NaN.
 
     **Derivatives:** ``jax.grad``/``jax.jvp`` of ``d``, ``C``, ``lam`` w.r.t. W, F, A, P (and so
@@ -171,8 +174,16 @@ def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, method, 
     W, F, A, P = (jnp.where(finite, x, 0.0) for x in (W, F, A, P))
     # A zeroed W is rank 0; keep the shapes sane for the (discarded) computation.
     W = jnp.where(finite, W, jnp.eye(6, W.shape[1], dtype=dt))
+    user_N_ok = jnp.ones((), bool)
     if N is not None:
+        finite &= jnp.isfinite(N).all()
         N = jnp.where(jnp.isfinite(N).all(), N, 0.0)
+        # A user basis must be orthonormal and span (part of) null(W), or C does not balance F.
+        tol_N = 1e3 * _default_rtol(W) * (1.0 + jnp.max(jnp.abs(W)))
+        eye = jnp.eye(N.shape[1], dtype=dt)
+        user_N_ok = (jnp.max(jnp.abs(W @ N), initial=0.0) <= tol_N) & (
+            jnp.max(jnp.abs(N.T @ N - eye), initial=0.0) <= 1e3 * _default_rtol(W)
+        )
     N, C_p, balance, AN, b, scale, rank = _polygon(W, F, A, P, null_dim, distance, N)
     m = N.shape[1]
     # Eq. 14: variables λ_d = (λ, d); min -d  s.t.  [scale·AN | -1] λ_d >= scale·b.
@@ -187,18 +198,27 @@ def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, method, 
     code = lp.result._value
     unbounded = code == RESULTS.unbounded._value
     has_point = (code == RESULTS.successful._value) | (code == RESULTS.max_steps_reached._value)
-    d = jnp.where(has_point, lp.x[m], jnp.where(unbounded, jnp.inf, -jnp.inf))
-    C = jnp.where(unbounded, C_p, C_p + N @ lam)
     margins = jnp.where(unbounded, jnp.inf, scale * (AN @ lam - b))
+    # At max_steps the LP's d variable may lag its rows: report the margin λ attains (eq. 13).
+    d_point = jnp.where(
+        code == RESULTS.max_steps_reached._value, jnp.min(margins, initial=jnp.inf), lp.x[m]
+    )
+    d = jnp.where(has_point, d_point, jnp.where(unbounded, jnp.inf, -jnp.inf))
+    # For unbounded, lp.x is a unit ray in (λ, d); report its λ part as a unit direction.
+    lam_norm = jnp.sqrt(jnp.sum(lam * lam))
+    lam = jnp.where(unbounded, lam / jnp.where(lam_norm > 0, lam_norm, 1.0), lam)
+    C = jnp.where(unbounded, C_p, C_p + N @ lam)
     # Result codes, most fundamental first.
     bal_tol = max(100.0 * tol, float(_default_rtol(W)) * 100.0)
     code = jnp.where((code == RESULTS.successful._value) & (d < 0), RESULTS.impossible._value, code)
     if m < W.shape[1]:  # is the true null space larger than the static width?
         extra = rank < W.shape[1] - m
         code = jnp.where(extra, RESULTS.rank_deficient._value, code)
+    code = jnp.where(user_N_ok, code, RESULTS.invalid_null_space._value)
     code = jnp.where(balance > bal_tol, RESULTS.unbalanced._value, code)
     code = jnp.where(finite, code, RESULTS.nonfinite._value)
-    bad = ~finite
+    # No least-squares answer where F cannot be balanced or N is not a null-space basis.
+    bad = ~finite | (balance > bal_tol) | ~user_N_ok
     zero = lambda x: jnp.where(bad, 0.0, x)  # noqa: E731
     result = result_from_code(code)
     sol = GraspForces(
@@ -206,7 +226,7 @@ def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, method, 
         d=jnp.where(bad, -jnp.inf, d),
         C=zero(C),
         C_p=zero(C_p),
-        N=zero(N),
+        N=jnp.where(finite, N, 0.0),
         margins=jnp.where(bad, -jnp.inf, margins),
         result=result,
         lp=lp,

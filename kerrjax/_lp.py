@@ -393,6 +393,8 @@ def _solve_jvp(max_steps, tol, warm, method, primals, tangents):
     c, G, h, A, b, x0 = primals
     dc, dG, dh, dA, db, _ = tangents  # the starting point does not change the answer
     x, z, y, code, stats = _solve(c, G, h, A, b, x0, max_steps, tol, warm, method)
+    # Non-finite data (result nonfinite, zero tangents) must not leak NaN into the masked solve.
+    c, G, h, A, b = (jnp.where(jnp.isfinite(v), v, 0.0) for v in (c, G, h, A, b))
     n, m, p = c.shape[0], G.shape[0], A.shape[0]
     # Linearised KKT conditions (c = Gᵀz + Aᵀy, G x - s = h, A x = b, z∘s = 0):
     #   Gᵀ dz + Aᵀ dy             = dc - dGᵀ z - dAᵀ y

@@ -28,6 +28,10 @@ class RESULTS(eqx.Enumeration):
         "W has a larger null space than the static null_dim allows: pass a larger null_dim "
         "(for example n - 5 for two point contacts)."
     )
+    invalid_null_space = (
+        "The given N is not an orthonormal basis inside null(W) (|W N| or |NᵀN - I| above "
+        "tolerance): C = C_p + N λ would not balance F."
+    )
     impossible = (
         "d* < 0: no internal grasp force satisfies every constraint; d is the largest achievable "
         "minimum margin, i.e. minus the smallest possible worst violation."

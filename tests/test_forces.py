@@ -127,6 +127,11 @@ def test_result_codes_and_no_nan():
     sol = kj.internal_forces(ex.W, ex.F, Af, Pf)
     assert sol.result == R.unbounded and sol.d == np.inf
     assert np.isfinite(np.asarray(sol.lam)).all()
+    np.testing.assert_allclose(np.linalg.norm(sol.lam), 1.0, rtol=1e-12)  # a unit direction
+    # ... along which every margin grows: (A N) λ > 0 on every row that depends on λ.
+    AN = np.asarray(Af @ sol.N)
+    live = np.linalg.norm(AN, axis=1) > 1e-12
+    assert np.all(AN[live] @ np.asarray(sol.lam) > 0)
     # Impossible grasp: torque limits too small to hold the object.
     Jrows = kj.torque_constraints(ex.J, -0.1, 0.1)
     A, P = kj.stack_constraints((Af, Pf), Jrows)
@@ -138,6 +143,21 @@ def test_result_codes_and_no_nan():
     A1, P1 = kj.friction_constraints("frictionless", 0.5, num_contacts=1)
     sol = kj.internal_forces(W1, jnp.array([1.0, 0, 0, 0, 0, 0]), A1, P1)
     assert sol.result == R.unbalanced
+    # ... and no least-squares answer comes with it.
+    assert sol.d == -np.inf and not np.any(np.asarray(sol.C)) and not np.any(np.asarray(sol.C_p))
+    # A user N that is not an orthonormal basis of null(W): a code, not a wrong answer.
+    Q = np.linalg.qr(np.random.default_rng(0).normal(size=(8, 2)))[0]
+    sol = kj.internal_forces(ex.W, ex.F, ex.A, ex.P, N=Q)
+    assert sol.result == R.invalid_null_space and sol.d == -np.inf
+    sol = kj.internal_forces(ex.W, ex.F, ex.A, ex.P, N=2.0 * np.asarray(ex.N))
+    assert sol.result == R.invalid_null_space
+    sol = kj.internal_forces(ex.W, ex.F, ex.A, ex.P, N=np.asarray(ex.N).copy() * np.nan)
+    assert sol.result == R.nonfinite
+    # max_steps: d is the margin the returned λ attains, finite.
+    sol = kj.internal_forces(ex.W, ex.F, ex.A, ex.P, method="ipm", max_steps=1)
+    assert sol.result == R.max_steps_reached
+    np.testing.assert_allclose(sol.d, np.min(np.asarray(sol.margins)), rtol=1e-12)
+    assert np.isfinite(np.asarray(sol.lam)).all()
     # Nonfinite input.
     for bad in (ex.P.at[3].set(jnp.nan), ex.P.at[0].set(jnp.inf)):
         sol = kj.internal_forces(ex.W, ex.F, ex.A, bad)

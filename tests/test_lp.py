@@ -176,6 +176,12 @@ def test_mixed_batch_freezes_finished_elements_and_stays_finite():
     assert np.all(codes[8:] == R.infeasible._value)
     for leaf in jax.tree.leaves((sol.x, sol.z, sol.y, sol.stats)):
         assert not np.any(np.isnan(np.asarray(leaf)))
+    # The nonfinite element's derivatives are zero, not NaN.
+    grads = jax.grad(lambda c, G, h: jnp.sum(kj.solve_lp(c, G, h).x), argnums=(0, 1, 2))(
+        c[0], G[0], h[0]
+    )
+    for g in grads:
+        assert np.all(np.asarray(g) == 0.0)
     # Each element's answer is what it gets alone: the batch does not disturb finished ones.
     single = kj.solve_lp(c[2], G[2], h[2])
     np.testing.assert_allclose(sol.x[2], single.x, rtol=1e-12, atol=1e-12)
