@@ -91,8 +91,8 @@ def _user_grasp(path: str) -> int:
     print("C* =", _fmt(sol.C))
     msg = kj.RESULTS[sol.result]
     print("result:", msg or "successful")
-    ok = sol.result == kj.RESULTS.successful
-    return 0 if bool(ok) else 1
+    # exit 0 where a grasp satisfying every constraint exists (d* >= 0, also unbounded)
+    return 0 if bool(sol.feasible) else 1
 
 
 def _section(module: str, outdir: pathlib.Path) -> int:

@@ -40,6 +40,8 @@ def contact_models(model: str | Sequence[str], num_contacts: int) -> tuple[str, 
 
     Raises ``ValueError`` for an unknown name or a sequence of the wrong length.
     """
+    if not isinstance(model, str) and not isinstance(model, Sequence):
+        raise ValueError(f"model: expected a contact model name or a list of them, got {model!r}")
     names = (model,) * num_contacts if isinstance(model, str) else tuple(model)
     if len(names) != num_contacts:
         raise ValueError(
@@ -48,6 +50,11 @@ def contact_models(model: str | Sequence[str], num_contacts: int) -> tuple[str, 
         )
     out = []
     for name in names:
+        if not isinstance(name, str):
+            raise ValueError(
+                f"model: expected a contact model name, one of {sorted(CONTACT_MODELS)}, "
+                f"got {name!r}"
+            )
         canon = _ALIASES.get(str(name).lower(), str(name).lower())
         if canon not in CONTACT_MODELS:
             raise ValueError(

@@ -63,6 +63,8 @@ def _check_inputs(W, F, A, P):
     _check_shape("F", F, (6,))
     _check_shape("A", A, (None, W.shape[1]))
     _check_shape("P", P, (A.shape[0],))
+    if A.shape[0] == 0:
+        raise ValueError("A: expected at least one constraint row (A C >= P), got 0 rows")
     return W, F, A, P
 
 
@@ -153,7 +155,7 @@ def internal_forces(
         null_dim = N.shape[1]
     elif null_dim is None and not isinstance(W, jax.core.Tracer) and not np.isfinite(W).all():
         null_dim = W.shape[1] - min(6, W.shape[1])
-    null_dim = _null_dim(W, null_dim, _default_rtol(W))
+    null_dim = _null_dim(W, null_dim, _default_rtol(W), "null_dim")
     tol = _default_tol(W.dtype) if tol is None else float(tol)
     if method not in ("ipm", "active_set"):
         raise ValueError(f"method: expected 'ipm' or 'active_set', got {method!r}")
@@ -266,7 +268,7 @@ def smoothed_margin(
     W, F, A, P = _check_inputs(W, F, A, P)
     T = jnp.asarray(temperature, W.dtype)
     _check_shape("temperature", T, ())
-    null_dim = _null_dim(W, null_dim, _default_rtol(W))
+    null_dim = _null_dim(W, null_dim, _default_rtol(W), "null_dim")
     return _smoothed_margin(W, F, A, P, T, distance, null_dim, int(max_steps))
 
 

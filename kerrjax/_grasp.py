@@ -55,6 +55,8 @@ def grasp_matrix(
     R = _as_float(frames)
     _check_shape("positions", p, (None, 3))
     k = p.shape[0]
+    if k == 0:
+        raise ValueError("positions: expected at least one contact, got shape (0, 3)")
     _check_shape("frames", R, (k, 3, 3))
     models = contact_models(model, k)
     cols = []
@@ -216,9 +218,11 @@ def _decompose_jvp(dim, rtol, primals, tangents):
     return (N, Wp, rank), (dN, dWp, jnp.zeros_like(rank))
 
 
-def _null_dim(W, dim: int | None, rtol: float) -> int:
+def _null_dim(W, dim: int | None, rtol: float, name: str = "dim") -> int:
     n = W.shape[1]
     if dim is None:
+        if not isinstance(W, jax.core.Tracer) and not np.isfinite(np.asarray(W)).all():
+            raise ValueError("W: expected finite entries (got NaN/inf), or pass dim")
         if isinstance(W, jax.core.Tracer):
             dim = n - min(6, n)
         else:
@@ -227,7 +231,7 @@ def _null_dim(W, dim: int | None, rtol: float) -> int:
             dim = n - rank
     dim = int(dim)
     if not 0 <= dim <= n:
-        raise ValueError(f"dim: expected 0 <= dim <= n = {n}, got {dim}")
+        raise ValueError(f"{name}: expected 0 <= {name} <= n = {n}, got {dim}")
     return dim
 
 

@@ -31,6 +31,10 @@ from ._contacts import CONTACT_MODELS, contact_frame, contact_models, num_compon
 
 __all__ = ["GraspFileError", "load_grasp"]
 
+_KEYS = {
+    "contacts", "mu", "mu_t", "F", "J", "tau_min", "tau_max", "normal_max", "facets", "distance"
+}
+
 
 class GraspFileError(ValueError):
     """A malformed grasp file; the message names the field and what was expected."""
@@ -78,8 +82,8 @@ def load_grasp(path) -> dict:
     path = pathlib.Path(path)
     try:
         text = path.read_text()
-    except OSError as e:
-        raise GraspFileError("FILE", "a readable JSON or TOML file", str(path)) from e
+    except (OSError, UnicodeDecodeError) as e:
+        raise GraspFileError("FILE", "a readable UTF-8 JSON or TOML file", str(path)) from e
     try:
         data = tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as e:
@@ -88,6 +92,9 @@ def load_grasp(path) -> dict:
         ) from None
     if not isinstance(data, dict):
         raise GraspFileError("FILE", "a table/object at the top level")
+    unknown = sorted(set(data) - _KEYS)
+    if unknown:
+        raise GraspFileError(unknown[0], f"one of the known keys {sorted(_KEYS)}")
     contacts = data.get("contacts")
     if not isinstance(contacts, list) or not contacts:
         raise GraspFileError("contacts", "a non-empty list of contact tables", contacts)
@@ -114,6 +121,8 @@ def load_grasp(path) -> dict:
         frames.append(R)
         name = c.get("model", "soft")
         try:
+            if not isinstance(name, str):
+                raise ValueError(name)
             models.append(contact_models(name, 1)[0])
         except ValueError:
             raise GraspFileError(f"{f}.model", f"one of {sorted(CONTACT_MODELS)}", name) from None
@@ -126,6 +135,9 @@ def load_grasp(path) -> dict:
         mu=_scalar_or_list(data, "mu", k),
         mu_t=_scalar_or_list(data, "mu_t", k, default=0.0),
     )
+    for key in ("mu", "mu_t"):
+        if isinstance(data.get(key), bool) or np.any(out[key] < 0):
+            raise GraspFileError(key, "numbers >= 0", data[key])
     if "F" not in data:
         raise GraspFileError("F", "a list of 6 numbers (force; moment) (missing)")
     out["F"] = _array(data["F"], "F", (6,), "a list of 6 numbers (force; moment)")
@@ -139,10 +151,20 @@ def load_grasp(path) -> dict:
             out[key] = _scalar_or_list(data, key, nj)
         if np.any(out["tau_min"] > out["tau_max"]):
             raise GraspFileError("tau_min", "values <= tau_max", data["tau_min"])
+        if nj == 0:
+            raise GraspFileError("J", "at least one joint column", data["J"])
+    else:
+        for key in ("tau_min", "tau_max"):
+            if key in data:
+                raise GraspFileError("J", f"a hand Jacobian (missing, but {key} is given)")
     if "normal_max" in data:
         out["normal_max"] = _scalar_or_list(data, "normal_max", k)
+        if np.any(out["normal_max"] <= 0):
+            raise GraspFileError("normal_max", "numbers > 0", data["normal_max"])
     facets = data.get("facets")
-    if facets is not None and (not isinstance(facets, int) or facets < 3):
+    if facets is not None and (
+        not isinstance(facets, int) or isinstance(facets, bool) or facets < 3
+    ):
         raise GraspFileError("facets", "an integer >= 3 or null", facets)
     out["facets"] = facets
     distance = data.get("distance", "paper")

@@ -64,9 +64,15 @@ class RollResult(eqx.Enumeration):
     )
     joint_limit = "A finger joint reached its joint limit (`fk.lower`/`fk.upper`)."
     left_domain = "A surface parameter left the surface's parameter domain (`surface.domain`)."
-    nonfinite = "The state became non-finite (NaN or inf), e.g. from a non-finite object motion."
+    nonfinite = (
+        "The state or the vector field became non-finite (NaN or inf), e.g. from an object "
+        "motion that turns non-finite."
+    )
     max_steps_reached = "The maximum number of solver steps was reached; increase `max_steps`."
-    solver_failed = "The differential equation solver failed (e.g. the step size underflowed)."
+    solver_failed = (
+        "The differential equation solver failed (e.g. the step size fell below 1e-11 of the "
+        "span of `ts`)."
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -156,6 +162,20 @@ def _lstsq(a, b):
     return x
 
 
+_RANK = 7  # rank of a regular eq.-30 M: 3 (eq. 22) + 4 (eqs. 27/29, two rows dependent)
+
+
+def _sigma_rank(a, sweeps=8):
+    """The singularity measure of the eq.-30 matrix ``a`` (9 × (n+4)): its ``min(n+4, 7)``-th
+    singular value, i.e. the smallest one that is not zero by construction. A redundant finger
+    (n > 3) has an (n − 3)-dimensional self-motion, so M has n − 3 structurally zero singular
+    values that are not singularities; for n ≤ 3 this is the smallest singular value."""
+    n = a.shape[1]
+    if n <= _RANK:
+        return _sigma_min(a, sweeps)
+    return jnp.sort(_singular_values(a, sweeps))[n - _RANK]
+
+
 def _sigma_min(a, sweeps=8):
     """Smallest singular value of a small ``a`` (m × n, m ≥ n) by one-sided (Hestenes) Jacobi.
 
@@ -163,6 +183,12 @@ def _sigma_min(a, sweeps=8):
     column norms. For any number of sweeps ``min_i ‖a V e_i‖ ≥ σ_min`` (an upper bound that
     converges quadratically); 8 sweeps reach rounding level for 9 × 7. No gradient (stopped).
     """
+    return jnp.min(_singular_values(a, sweeps))
+
+
+def _singular_values(a, sweeps=8):
+    """The column norms of ``a V`` after one-sided Jacobi: the singular values of ``a`` (with
+    zeros for the surplus columns when ``a`` has more columns than rows), unsorted."""
     a = jax.lax.stop_gradient(a)
     n = a.shape[1]
     pairs = [(p, q) for p in range(n - 1) for q in range(p + 1, n)]
@@ -182,7 +208,14 @@ def _sigma_min(a, sweeps=8):
         return tuple(cols)
 
     cols = jax.lax.fori_loop(0, sweeps, sweep, tuple(a[:, i] for i in range(n)))
-    return jnp.sqrt(jnp.min(jnp.stack([c @ c for c in cols])))
+    return jnp.sqrt(jnp.stack([c @ c for c in cols]))
+
+
+def _singularity_estimate(a):
+    """Per-step singularity margin of :func:`roll`: the cheap estimate below for n ≤ 3 joints;
+    for redundant fingers (whose MᵀM is singular by construction) the Jacobi value of
+    :func:`_sigma_rank`."""
+    return _sigma_min_estimate(a) if a.shape[1] <= _RANK else _sigma_rank(a)
 
 
 def _sigma_min_estimate(a, iterations=4):
@@ -214,6 +247,9 @@ def _sigma_min_estimate(a, iterations=4):
             w[i] = (z[i] - sum(chol[k][i] * w[k] for k in range(i + 1, n))) / chol[i][i]
         x = list(normalise(jnp.stack(w)))
     return safe_norm(a @ jnp.stack(x))
+
+
+_DTMIN = 1e-11  # smallest step, relative to the span of `ts` (see `roll`)
 
 
 def _pose_twist(motion, t):
@@ -367,7 +403,9 @@ class Eq30(eqx.Module):
         V_b: object twist ``(Ȯ_b, ω_b)``, shape ``(6,)`` (length/s, rad/s).
         rates: ``θ̇′ = (θ̇, α̇, β̇, η̇, ξ̇)``, shape ``(n+4,)``.
         residual: ``‖M θ̇′ − R V_b‖`` (length/s), ~1e-15 on a consistent state.
-        sigma_min: smallest singular value of M (the singularity measure of :func:`roll`).
+        sigma_min: smallest singular value of M (the singularity measure of :func:`roll`); for a
+            redundant finger (n > 3) the 7th, as M then has n − 3 structurally zero ones (the
+            finger's self-motion, not a singularity).
         contact_error: eq. 23 residual ``O_t + T_r ᵀc − O_b − B_r ᴮc``, shape ``(3,)``.
         normal_error: eq. 24 residual ``T_r ᵀn − B_r ᴮn``, shape ``(3,)``.
     """
@@ -517,7 +555,7 @@ def eq30(
     rates = _solve(k, b_r, twist[:3], twist[3:], e_c, e_n, stabilise, linear_solve)
     m, r = _assemble(k, b_r, n, length_scale)
     res = safe_norm(m @ rates - r @ twist)
-    smin = _sigma_min(m)
+    smin = _sigma_rank(m)
     return Eq30(
         M=m,
         R=r,
@@ -773,7 +811,8 @@ class RollSolution(eqx.Module):
         contact_residual: ``‖eq. 23 residual‖`` at ``ts`` (length), shape ``(T,)``.
         normal_residual: ``‖eq. 24 residual‖`` at ``ts`` (dimensionless), shape ``(T,)``.
         eq30_residual: ``‖M θ̇′ − R V_b‖`` at ``ts`` (length/s), shape ``(T,)``.
-        sigma_min: smallest singular value of the row-scaled M at ``ts``, shape ``(T,)``.
+        sigma_min: smallest singular value of the row-scaled M at ``ts`` (the 7th for fingers
+            with more than 3 joints, see :class:`Eq30`), shape ``(T,)``.
         t_final: time the solve stopped (``ts[-1]``, or the event time), shape ``()``.
         y_final: state at ``t_final``, shape ``(n_joints + 4,)``.
         start_residual: max of the scaled eq. 23/24 residuals at ``ts[0]``.
@@ -915,6 +954,10 @@ def roll(
             four steps of inverse iteration on ``MᵀM`` (Cholesky, in plain jnp), returning
             ``‖M x‖`` for the approximate singular vector ``x``: an upper bound on ``σ_min(M)``,
             sharp near a singularity, so the event never fires while ``σ_min(M) ≥ singular_tol``.
+            For fingers with more than 3 joints the measure is M's 7th singular value (one-sided
+            Jacobi at every step end), since their self-motion makes the smallest ones zero. A
+            planar finger in this spatial problem is singular by construction (it cannot move
+            its tip out of its plane), and is reported so.
             ``sigma_min`` at the saved times is the converged value (one-sided Jacobi).
         pole_tol: stop with ``chart_pole`` when a surface's ``(σ_min/σ_max)²`` of ``J_c`` falls
             below this.
@@ -977,7 +1020,7 @@ def roll(
         theta, ut, ub = _split(y, n)
         return jnp.stack(
             [
-                _sigma_min_estimate(_assemble(k, k.b_r, n, length_scale)[0]) - singular_tol,
+                _singularity_estimate(_assemble(k, k.b_r, n, length_scale)[0]) - singular_tol,
                 _pole_margin(k) - pole_tol,
                 _joint_margin(fk, theta),
                 jnp.minimum(_domain_margin(tip, ut), _domain_margin(obj, ub)),
@@ -1009,6 +1052,7 @@ def roll(
             direction={"margin": False, "nonfinite": None},
         )
 
+    span = jnp.abs(ts[-1] - ts[0])
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(field),
         solver,
@@ -1018,7 +1062,11 @@ def roll(
         y0,
         args,
         saveat=diffrax.SaveAt(subs=[diffrax.SubSaveAt(ts=ts), diffrax.SubSaveAt(t1=True)]),
-        stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol, dtmax=dtmax),
+        # dtmin: a vector field that turns non-finite ahead (e.g. the object motion) makes the
+        # controller reject and shrink forever; stop at a tiny step instead (and probe below).
+        stepsize_controller=diffrax.PIDController(
+            rtol=rtol, atol=atol, dtmax=dtmax, dtmin=_DTMIN * span, force_dtmin=False
+        ),
         adjoint=adjoint,
         event=event,
         max_steps=max_steps,
@@ -1054,7 +1102,7 @@ def roll(
         m, r = _assemble(k, b_r, n, length_scale)
         v = jnp.concatenate([do_b, w_b])
         mg = stacked_margins(k, fk, tip, obj, y)
-        smin = _sigma_min(m)
+        smin = _sigma_rank(m)
         return safe_norm(e_c), safe_norm(e_n), safe_norm(m @ rates - r @ v), mg, smin
 
     ec, en, r30, mg, smin = jax.vmap(diag)(all_t, all_y)
@@ -1067,6 +1115,15 @@ def roll(
     )
     result = RollResult.where(
         sol.result == diffrax.RESULTS.max_steps_reached, RollResult.max_steps_reached, result
+    )
+    # The step size collapsed: if the vector field is non-finite just past t_final (a motion
+    # that turns NaN/inf mid-run), say so; otherwise it stays `solver_failed`.
+    probe_t = t_final + span * jnp.logspace(-10, -2, 9)
+    probe = jax.vmap(lambda t: jnp.all(jnp.isfinite(field(t, safe_y(y_final), args))))(probe_t)
+    result = RollResult.where(
+        (sol.result == diffrax.RESULTS.dt_min_reached) & ~jnp.all(probe),
+        RollResult.nonfinite,
+        result,
     )
     if events:
         occurred = sol.result == diffrax.RESULTS.event_occurred

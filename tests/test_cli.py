@@ -94,6 +94,13 @@ def test_grasp_file_json_and_toml(tmp_path, capsys):
         (lambda g: g.pop("tau_max"), "tau_max"),
         (lambda g: g.update(contacts=[]), "contacts"),
         (lambda g: g.update(facets=2), "facets"),
+        (lambda g: g.update(facets=3.5), "facets"),
+        (lambda g: g["contacts"][0].update(model=5), r"contacts\[0\].model"),
+        (lambda g: g.update(mu=-0.1), "mu"),
+        (lambda g: g.update(mu_t=True), "mu_t"),
+        (lambda g: g.update(normal_max=-1), "normal_max"),
+        (lambda g: g.update(normal_maximum=10), "normal_maximum"),
+        (lambda g: g.pop("J"), "J"),  # tau limits without a Jacobian
     ],
 )
 def test_malformed_grasp_file(tmp_path, capsys, mutate, field):
@@ -112,6 +119,9 @@ def test_unparsable_file(tmp_path, capsys):
     assert main(["grasp", str(f)]) == 2
     assert "FILE: expected valid JSON" in capsys.readouterr().err
     assert main(["grasp", str(tmp_path / "missing.json")]) == 2
+    f.write_bytes(b"\xff\xfe{")
+    assert main(["grasp", str(f)]) == 2
+    assert "FILE: expected a readable UTF-8" in capsys.readouterr().err
 
 
 def test_readme_section_1_example_runs():

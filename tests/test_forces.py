@@ -194,6 +194,16 @@ def test_shape_errors():
         kj.internal_forces(ex.W, ex.F, ex.A, ex.P, N=np.zeros((7, 2)))
     with pytest.raises(ValueError, match="distance"):
         kj.internal_forces(ex.W, ex.F, ex.A, ex.P, distance="manhattan")
+    with pytest.raises(ValueError, match="A: expected at least one"):
+        kj.internal_forces(ex.W, ex.F, ex.A[:0], ex.P[:0])
+    with pytest.raises(ValueError, match="null_dim"):
+        kj.internal_forces(ex.W, ex.F, ex.A, ex.P, null_dim=10)
+    with pytest.raises(ValueError, match="positions: expected at least one"):
+        kj.grasp_matrix(np.zeros((0, 3)), np.zeros((0, 3, 3)), "soft")
+    with pytest.raises(ValueError, match="model"):
+        kj.grasp_matrix(ex.positions, ex.frames, 5)
+    with pytest.raises(ValueError, match="W: expected finite"):
+        kj.null_space(np.asarray(ex.W).copy() * np.nan)
 
 
 def _grasp_from_geometry(p, normals, mu, tau):

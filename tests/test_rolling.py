@@ -3,7 +3,8 @@ events and result codes, shape errors, vmap and gradients (issue 3, items 5-10, 
 
 All forward solves go through ONE jitted runner with a fixed pytree structure (3-joint
 DHFinger, Sphere tip, Ellipsoid object, SmoothMotion with K = 2, 11 save times), so the whole
-file compiles ``roll`` once forward, once batched and once for reverse mode.
+file compiles ``roll`` once forward and once batched; the gradient tests compile their own
+(forward mode, and reverse mode with the default adjoint).
 """
 
 import diffrax
@@ -231,6 +232,28 @@ def test_inconsistent_and_nonfinite_starts():
     assert sol.result == kj.RollResult.nonfinite
 
 
+class _CutMotion(eqx.Module):
+    """A motion that turns non-finite at ``t_cut`` (mid-run)."""
+
+    motion: kj.SmoothMotion
+    t_cut: jax.Array
+
+    def __call__(self, t):
+        o, r = self.motion(t)
+        return jnp.where(t > self.t_cut, jnp.nan, o), r
+
+
+def test_motion_turning_nonfinite_mid_run_stops_with_nonfinite():
+    # The controller rejects every step into the NaN region; the solve must stop there with
+    # `nonfinite` (it used to spin to max_steps and report max_steps_reached).
+    y0, motion = _general()
+    sol = run(FK, TIP, OBJ, _CutMotion(motion, jnp.asarray(0.5)), y0, 1.0, 1e-8)
+    assert sol.result == kj.RollResult.nonfinite
+    assert 0.4 < float(sol.t_final) <= 0.5
+    assert int(sol.stats["num_steps"]) < 200
+    assert np.all(np.isfinite(np.asarray(sol.y_final)))
+
+
 def test_consistent_start_helpers():
     y0, motion = _general()
     pose = motion(0.0)
@@ -317,3 +340,25 @@ def test_gradients_match_central_differences():
         ad = jnp.dot(grads[0], dy) + grads[1] * dr + jnp.sum(grads[2] * da)
         assert abs(fd) > 1e-3
         np.testing.assert_allclose(ad, fd, rtol=1e-6, atol=1e-8)
+
+
+def test_reverse_mode_default_adjoint_matches_forward_mode():
+    """jax.grad through roll's defaults (RecursiveCheckpointAdjoint, events on) equals the
+    ForwardMode Jacobian of the same solve."""
+    y0, motion = _general()
+    w = jnp.asarray(np.random.default_rng(7).normal(size=7))
+    ts = jnp.linspace(0.0, 0.5, 3)
+
+    def loss(y0, radius, adjoint):
+        obj = kj.Ellipsoid(jnp.stack([radius, 0.4, 0.3]))
+        kw = {} if adjoint is None else dict(adjoint=adjoint, events=False)
+        sol = kj.roll(FK, TIP, obj, motion, y0, ts, rtol=1e-12, atol=1e-14, **kw)
+        return jnp.dot(w, sol.y_final)
+
+    rev = jax.jit(jax.grad(lambda y, r: loss(y, r, None), argnums=(0, 1)))(y0, jnp.asarray(0.5))
+    fwd = jax.jit(jax.jacfwd(lambda y, r: loss(y, r, diffrax.ForwardMode()), argnums=(0, 1)))(
+        y0, jnp.asarray(0.5)
+    )
+    assert float(jnp.linalg.norm(rev[0])) > 1e-2 and abs(float(rev[1])) > 1e-3
+    for a, b in zip(rev, fwd):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-11)

@@ -82,6 +82,17 @@ def test_redundant_finger_gets_minimum_norm_joint_rates():
     a22 = jp - skew(ct) @ jo
     ref = np.linalg.pinv(a22) @ (np.asarray(TWIST[:3]) - np.cross(cb, np.asarray(TWIST[3:])))
     np.testing.assert_allclose(e.rates[:4], ref, atol=1e-12)
+    # The self-motion is not a singularity: sigma_min is M's 7th singular value, not its 8th (0).
+    sv = np.linalg.svd(np.asarray(e.M), compute_uv=False)
+    assert sv[7] < 1e-12 < 0.05 < sv[6]
+    np.testing.assert_allclose(e.sigma_min, sv[6], rtol=1e-10)
+    # ... so roll integrates a redundant finger to the end (it used to stop as `singular`).
+    motion = kj.SmoothMotion.through(pose, v=jnp.array([0.05, -0.03, 0.02]),
+                                     spin=jnp.array([0.0, 0.2, 0.1]))
+    sol = kj.roll(fk4, TIP, OBJ, motion, y, jnp.array([0.0, 0.5]), singular_tol=0.01)
+    assert sol.result == kj.RollResult.successful and float(sol.t_final) == 0.5
+    assert float(sol.contact_residual[-1]) < 1e-8 and float(sol.normal_residual[-1]) < 1e-8
+    np.testing.assert_allclose(sol.sigma_min[0], sv[6], rtol=1e-10)
 
 
 def test_vmap_and_grad():
