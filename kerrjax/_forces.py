@@ -178,14 +178,15 @@ def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, method, 
     W = jnp.where(finite, W, jnp.eye(6, W.shape[1], dtype=dt))
     user_N_ok = jnp.ones((), bool)
     if N is not None:
-        finite &= jnp.isfinite(N).all()
-        N = jnp.where(jnp.isfinite(N).all(), N, 0.0)
+        N_finite = jnp.isfinite(N).all()
+        finite &= N_finite
+        N = jnp.where(N_finite, N, 0.0)
         # A user basis must be orthonormal and span (part of) null(W), or C does not balance F.
-        tol_N = 1e3 * _default_rtol(W) * (1.0 + jnp.max(jnp.abs(W)))
+        tol_N = 1e3 * _default_rtol(W)
         eye = jnp.eye(N.shape[1], dtype=dt)
-        user_N_ok = (jnp.max(jnp.abs(W @ N), initial=0.0) <= tol_N) & (
-            jnp.max(jnp.abs(N.T @ N - eye), initial=0.0) <= 1e3 * _default_rtol(W)
-        )
+        user_N_ok = (
+            jnp.max(jnp.abs(W @ N), initial=0.0) <= tol_N * (1.0 + jnp.max(jnp.abs(W)))
+        ) & (jnp.max(jnp.abs(N.T @ N - eye), initial=0.0) <= tol_N)
     N, C_p, balance, AN, b, scale, rank = _polygon(W, F, A, P, null_dim, distance, N)
     m = N.shape[1]
     # Eq. 14: variables λ_d = (λ, d); min -d  s.t.  [scale·AN | -1] λ_d >= scale·b.

@@ -221,12 +221,13 @@ def _decompose_jvp(dim, rtol, primals, tangents):
 def _null_dim(W, dim: int | None, rtol: float, name: str = "dim") -> int:
     n = W.shape[1]
     if dim is None:
-        if not isinstance(W, jax.core.Tracer) and not np.isfinite(np.asarray(W)).all():
-            raise ValueError("W: expected finite entries (got NaN/inf), or pass dim")
         if isinstance(W, jax.core.Tracer):
             dim = n - min(6, n)
         else:
-            sv = np.linalg.svd(np.asarray(W), compute_uv=False)
+            W = np.asarray(W)
+            if not np.isfinite(W).all():
+                raise ValueError("W: expected finite entries (got NaN/inf), or pass dim")
+            sv = np.linalg.svd(W, compute_uv=False)
             rank = int(np.sum(sv > rtol * max(sv[0], np.finfo(sv.dtype).tiny))) if sv.size else 0
             dim = n - rank
     dim = int(dim)

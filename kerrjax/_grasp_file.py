@@ -121,8 +121,6 @@ def load_grasp(path) -> dict:
         frames.append(R)
         name = c.get("model", "soft")
         try:
-            if not isinstance(name, str):
-                raise ValueError(name)
             models.append(contact_models(name, 1)[0])
         except ValueError:
             raise GraspFileError(f"{f}.model", f"one of {sorted(CONTACT_MODELS)}", name) from None

@@ -1118,13 +1118,15 @@ def roll(
     )
     # The step size collapsed: if the vector field is non-finite just past t_final (a motion
     # that turns NaN/inf mid-run), say so; otherwise it stays `solver_failed`.
-    probe_t = t_final + span * jnp.logspace(-10, -2, 9)
-    probe = jax.vmap(lambda t: jnp.all(jnp.isfinite(field(t, safe_y(y_final), args))))(probe_t)
-    result = RollResult.where(
-        (sol.result == diffrax.RESULTS.dt_min_reached) & ~jnp.all(probe),
-        RollResult.nonfinite,
-        result,
-    )
+    # (Evaluated only then; under vmap the cond becomes a select and runs for every element.)
+    def field_nonfinite_ahead():
+        probe_t = t_final + span * jnp.logspace(-10, -2, 9)
+        ok = jax.vmap(lambda t: jnp.all(jnp.isfinite(field(t, safe_y(y_final), args))))(probe_t)
+        return ~jnp.all(ok)
+
+    dt_min = sol.result == diffrax.RESULTS.dt_min_reached
+    ahead = jax.lax.cond(dt_min, field_nonfinite_ahead, lambda: jnp.zeros((), bool))
+    result = RollResult.where(dt_min & ahead, RollResult.nonfinite, result)
     if events:
         occurred = sol.result == diffrax.RESULTS.event_occurred
         # Which margin stopped the solve: among those crossed at the final state, the most
