@@ -9,6 +9,7 @@ no global JAX setting: enable float64 yourself with ``jax.config.update("jax_ena
 from ._contacts import CONTACT_MODELS as CONTACT_MODELS
 from ._contacts import contact_frame as contact_frame
 from ._forces import GraspForces as GraspForces
+from ._forces import SmoothedMargin as SmoothedMargin
 from ._forces import internal_forces as internal_forces
 from ._forces import smoothed_margin as smoothed_margin
 from ._grasp import constraint_polygon as constraint_polygon

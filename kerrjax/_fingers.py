@@ -156,14 +156,22 @@ class PoEFinger(eqx.Module):
         n = axes.shape[0]
         if points.shape != (n, 3):
             raise ValueError(f"PoEFinger: `points` must have shape ({n}, 3), got {points.shape}")
-        self.axes = axes / jnp.linalg.norm(axes, axis=1, keepdims=True)
+        norms = jnp.linalg.norm(axes, axis=1, keepdims=True)
+        if not isinstance(norms, jax.core.Tracer) and not bool(jnp.all(norms > 0)):
+            raise ValueError("PoEFinger: every joint axis must be a non-zero vector")
+        self.axes = axes / norms
         self.points = points
-        self.home_p = jnp.asarray(home_p, dtype=float)
-        if self.home_p.shape != (3,):
-            raise ValueError(f"PoEFinger: `home_p` must have shape (3,), got {self.home_p.shape}")
-        self.home_R = jnp.eye(3) if home_R is None else jnp.asarray(home_R, dtype=float)
-        self.lower = jnp.full((n,), -jnp.inf) if lower is None else jnp.asarray(lower, float)
-        self.upper = jnp.full((n,), jnp.inf) if upper is None else jnp.asarray(upper, float)
+
+        def vec(x, default, name, shape):
+            x = jnp.full(shape, default, dtype=float) if x is None else jnp.asarray(x, float)
+            if x.shape != shape:
+                raise ValueError(f"PoEFinger: `{name}` must have shape {shape}, got {x.shape}")
+            return x
+
+        self.home_p = vec(home_p, 0.0, "home_p", (3,))
+        self.home_R = jnp.eye(3) if home_R is None else vec(home_R, 0.0, "home_R", (3, 3))
+        self.lower = vec(lower, -jnp.inf, "lower", (n,))
+        self.upper = vec(upper, jnp.inf, "upper", (n,))
 
     @property
     def n_joints(self) -> int:

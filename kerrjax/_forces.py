@@ -16,7 +16,7 @@ from ._types import Array, ArrayLike, Float
 from ._validate import as_float as _as_float
 from ._validate import check_shape as _check_shape
 
-__all__ = ["GraspForces", "internal_forces", "smoothed_margin"]
+__all__ = ["GraspForces", "SmoothedMargin", "internal_forces", "smoothed_margin"]
 
 
 class GraspForces(eqx.Module):
@@ -133,8 +133,10 @@ def internal_forces(
     margin, e.g. friction rows only), ``unbalanced`` (F not in the range of W), ``rank_deficient``,
     ``invalid_null_space`` (a given ``N`` is not an orthonormal basis inside null(W)),
     ``nonfinite`` (NaN/inf input, ``N`` included), ``max_steps_reached`` (d is then the minimum
-    margin that λ attains). For ``unbalanced``, ``invalid_null_space`` and ``nonfinite`` no
-    least-squares answer is returned: λ, C, C_p and the margins are zero/-inf and d = -inf.
+    margin that λ attains), ``ill_conditioned`` (the LP solver broke down on badly scaled data,
+    seen with ``method="ipm"`` and a Jacobian entry of 1e9; d = -inf). For ``unbalanced``,
+    ``invalid_null_space`` and ``nonfinite`` no least-squares answer is returned: λ, C, C_p and
+    the margins are zero/-inf and d = -inf.
     Nothing is NaN.
 
     **Derivatives:** ``jax.grad``/``jax.jvp`` of ``d``, ``C``, ``lam`` w.r.t. W, F, A, P (and so
@@ -214,6 +216,8 @@ def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, method, 
     # Result codes, most fundamental first.
     bal_tol = max(100.0 * tol, float(_default_rtol(W)) * 100.0)
     code = jnp.where((code == RESULTS.successful._value) & (d < 0), RESULTS.impossible._value, code)
+    # eq. 14 always has a feasible point: an `infeasible` LP is a numerical breakdown
+    code = jnp.where(code == RESULTS.infeasible._value, RESULTS.ill_conditioned._value, code)
     if m < W.shape[1]:  # is the true null space larger than the static width?
         extra = rank < W.shape[1] - m
         code = jnp.where(extra, RESULTS.rank_deficient._value, code)
@@ -239,6 +243,30 @@ def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, method, 
     return sol
 
 
+class SmoothedMargin(eqx.Module):
+    """The answer of :func:`smoothed_margin`; unpacks as ``d_T, lam_T = smoothed_margin(...)``.
+
+    - ``d``: d_T, the maximised soft minimum of the margins. ``+inf`` if ``unbounded``;
+      ``-inf`` (with zero gradients) for ``nonfinite``, ``unbalanced`` and
+      ``invalid_temperature``.
+    - ``lam`` (m,): its maximiser λ_T (0 where ``d`` is not finite).
+    - ``result``: a :class:`kerrjax.RESULTS` code: ``successful``, ``unbounded``, ``nonfinite``
+      (NaN/inf in W, F, A, P or T), ``unbalanced`` (F not in the range of W),
+      ``invalid_temperature`` (T <= 0, traced) or ``max_steps_reached`` (the Newton iterations
+      did not reach a stationary point; d is then a lower bound of d_T).
+    """
+
+    d: Float[Array, ""]
+    lam: Float[Array, " m"]
+    result: RESULTS
+
+    def __iter__(self):
+        return iter((self.d, self.lam))
+
+    def __getitem__(self, i):
+        return (self.d, self.lam)[i]
+
+
 def smoothed_margin(
     W: Float[ArrayLike, "6 n"],
     F: Float[ArrayLike, "6"],
@@ -249,7 +277,8 @@ def smoothed_margin(
     distance: Literal["paper", "euclidean"] = "paper",
     null_dim: int | None = None,
     max_steps: int = 50,
-) -> tuple[Float[Array, ""], Float[Array, " m"]]:
+    throw: bool = False,
+) -> SmoothedMargin:
     """A smooth surrogate of d* for gradient-based grasp design.
 
     ``d_T = max_λ  -T log Σ_i exp(-d_i(λ) / T)``, the soft minimum of the margins (eq. 12)
@@ -260,24 +289,38 @@ def smoothed_margin(
     the LP's λ*; its derivative comes from implicit differentiation of the stationarity condition
     (``jaxopt.implicit_diff.custom_root``), not from the iterations.
 
-    **Arguments:** as :func:`internal_forces`, plus ``temperature`` T > 0 (units of the margins).
-    If the LP is unbounded (the soft minimum has no maximiser) the result is ``+inf``.
+    **Arguments:** as :func:`internal_forces`, plus ``temperature`` T > 0 (units of the margins)
+    and ``max_steps`` Newton iterations. If the LP is unbounded (the soft minimum has no
+    maximiser) ``d`` is ``+inf``. With ``throw=True`` any result other than ``successful`` and
+    ``unbounded`` raises (as in :func:`internal_forces`).
 
-    **Returns:** ``(d_T, λ_T)``.
+    **Returns:** a :class:`SmoothedMargin` ``(d, lam, result)``; it unpacks as ``(d_T, λ_T)``.
+
+    **Raises:** ``ValueError`` (at trace time) for wrong shapes, or a concrete temperature that is
+    not positive and finite (a traced one gives ``invalid_temperature``).
     """
     _check_distance(distance)
     W, F, A, P = _check_inputs(W, F, A, P)
     T = jnp.asarray(temperature, W.dtype)
     _check_shape("temperature", T, ())
+    if not isinstance(T, jax.core.Tracer) and not (np.isfinite(T) and float(T) > 0):
+        raise ValueError(f"temperature: expected a positive finite number, got {float(T)}")
+    if null_dim is None and not isinstance(W, jax.core.Tracer) and not np.isfinite(W).all():
+        null_dim = W.shape[1] - min(6, W.shape[1])
     null_dim = _null_dim(W, null_dim, _default_rtol(W), "null_dim")
-    return _smoothed_margin(W, F, A, P, T, distance, null_dim, int(max_steps))
+    return _smoothed_margin(W, F, A, P, T, distance, null_dim, int(max_steps), bool(throw))
 
 
 # Jitted so that eager (notebook) calls reuse one compilation per shape; under an outer
 # jit/vmap/grad it inlines.
-@functools.partial(jax.jit, static_argnums=(5, 6, 7))
-def _smoothed_margin(W, F, A, P, T, distance, null_dim, max_steps):
-    N, C_p, _, AN, b, scale, _ = _polygon(W, F, A, P, null_dim, distance)
+@functools.partial(jax.jit, static_argnums=(5, 6, 7, 8))
+def _smoothed_margin(W, F, A, P, T, distance, null_dim, max_steps, throw):
+    finite = jnp.all(jnp.stack([jnp.isfinite(x).all() for x in (W, F, A, P, T)]))
+    T_ok = T > 0
+    W, F, A, P = (jnp.where(finite, x, 0.0) for x in (W, F, A, P))
+    W = jnp.where(finite, W, jnp.eye(6, W.shape[1], dtype=W.dtype))
+    T = jnp.where(finite & T_ok, T, 1.0)
+    N, C_p, balance, AN, b, scale, _ = _polygon(W, F, A, P, null_dim, distance)
     G, h = scale[:, None] * AN, scale * b
     m = N.shape[1]
     # Start at the LP's λ* (eq. 14 in this very basis N), solved from the same polygon: a
@@ -315,7 +358,22 @@ def _smoothed_margin(W, F, A, P, T, distance, null_dim, max_steps):
 
     lam_T = argmax(lam0, G, h, T)
     d_T = softmin(lam_T, G, h, T)
-    return jnp.where(unbounded, jnp.inf, d_T), lam_T
+    # Stationary? The gradient of the soft minimum is a convex combination of the rows of G.
+    g_norm = jnp.max(jnp.abs(jax.lax.stop_gradient(grad_fn(lam_T, G, h, T))), initial=0.0)
+    g_tol = 1e3 * jnp.finfo(G.dtype).eps ** 0.5 * (1.0 + jnp.max(jnp.abs(G), initial=0.0))
+    code = jnp.where(g_norm <= g_tol, RESULTS.successful._value, RESULTS.max_steps_reached._value)
+    code = jnp.where(unbounded, RESULTS.unbounded._value, code)
+    bal_tol = float(_default_rtol(W)) * 100.0
+    code = jnp.where(balance > bal_tol, RESULTS.unbalanced._value, code)
+    code = jnp.where(T_ok, code, RESULTS.invalid_temperature._value)
+    code = jnp.where(finite, code, RESULTS.nonfinite._value)
+    bad = ~finite | ~T_ok | (balance > bal_tol)
+    d = jnp.where(bad, -jnp.inf, jnp.where(unbounded, jnp.inf, d_T))
+    result = result_from_code(code)
+    sol = SmoothedMargin(d=d, lam=jnp.where(bad | unbounded, 0.0, lam_T), result=result)
+    if throw:
+        sol = result.error_if(sol, (result != RESULTS.successful) & (result != RESULTS.unbounded))
+    return sol
 
 
 def _dense_solve(matvec, rhs, m):

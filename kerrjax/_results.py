@@ -36,6 +36,12 @@ class RESULTS(eqx.Enumeration):
         "d* < 0: no internal grasp force satisfies every constraint; d is the largest achievable "
         "minimum margin, i.e. minus the smallest possible worst violation."
     )
+    invalid_temperature = "smoothed_margin: the temperature must be positive and finite."
+    ill_conditioned = (
+        "The LP solver reported eq. 14 infeasible, which it cannot be (λ = 0 with d below every "
+        "margin is feasible): the data are too badly scaled for it (e.g. a Jacobian entry of "
+        "1e9 beside ones). Rescale the rows, or use method='active_set'."
+    )
 
 
 def result_from_code(code) -> EnumerationItem:

@@ -24,6 +24,7 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optimistix as optx
 
 from ._fingers import check_fk, finger_jacobians
@@ -504,6 +505,16 @@ def _n_joints(fk, n_joints):
     return int(n)
 
 
+def _check_pose(pose):
+    """``pose = (O_b (3,), B_r (3, 3))`` as arrays, or a ValueError naming ``pose``."""
+    if not (isinstance(pose, tuple | list) and len(pose) == 2):
+        raise ValueError("`pose` must be a pair (O_b of shape (3,), B_r of shape (3, 3))")
+    o_b, b_r = (jnp.asarray(x) for x in pose)
+    if o_b.shape != (3,) or b_r.shape != (3, 3):
+        raise ValueError(f"`pose` must be (O_b (3,), B_r (3, 3)), got {o_b.shape}, {b_r.shape}")
+    return o_b, b_r
+
+
 def eq30(
     fk: Callable,
     tip: Callable,
@@ -544,10 +555,8 @@ def eq30(
         Near a singularity (``sigma_min`` → 0) the rates blow up: see :func:`roll`'s events.
     """
     n = _n_joints(fk, n_joints)
-    o_b, b_r = (jnp.asarray(x) for x in pose)
+    o_b, b_r = _check_pose(pose)
     twist = jnp.asarray(twist)
-    if o_b.shape != (3,) or b_r.shape != (3, 3):
-        raise ValueError(f"`pose` must be (O_b (3,), B_r (3, 3)), got {o_b.shape}, {b_r.shape}")
     if twist.shape != (6,):
         raise ValueError(f"`twist` must have shape (6,) = (Ȯ_b, ω_b), got {twist.shape}")
     k = _kinematics(fk, tip, obj, y, o_b, b_r, n)
@@ -601,6 +610,11 @@ def contact_rates(
     ft = surface_frame(tip, tip_uv)
     fb = surface_frame(obj, obj_uv)
     t_r, b_r = jnp.asarray(tip_rotation), jnp.asarray(obj_rotation)
+    tip_omega, obj_omega = jnp.asarray(tip_omega), jnp.asarray(obj_omega)
+    for name, x, shape in (("tip_rotation", t_r, (3, 3)), ("obj_rotation", b_r, (3, 3)),
+                           ("tip_omega", tip_omega, (3,)), ("obj_omega", obj_omega, (3,))):
+        if x.shape != shape:
+            raise ValueError(f"`{name}` must have shape {shape}, got {x.shape}")
     s = jnp.concatenate(
         [
             jnp.concatenate([t_r @ ft.J_c, -b_r @ fb.J_c], axis=1),
@@ -621,7 +635,7 @@ def contact_residuals(fk: Callable, tip: Callable, obj: Callable, y, pose, *, n_
     Arguments as in :func:`eq30`. Returns ``(contact_error, normal_error)``.
     """
     n = _n_joints(fk, n_joints)
-    o_b, b_r = (jnp.asarray(x) for x in pose)
+    o_b, b_r = _check_pose(pose)
     k = _kinematics(fk, tip, obj, y, o_b, b_r, n)
     return _errors(k, o_b)
 
@@ -687,7 +701,7 @@ def solve_contact(
         units). Check ``residual`` (or let :func:`roll` flag ``inconsistent_start``).
     """
     n = _n_joints(fk, n_joints)
-    o_b, b_r = (jnp.asarray(x) for x in pose)
+    o_b, b_r = _check_pose(pose)
     y_guess = jnp.asarray(y_guess, dtype=float)
     _split(y_guess, n)
 
@@ -975,7 +989,10 @@ def roll(
             ``vmap`` one failing element raises for the whole batch.
         root_finder: an optimistix root finder (e.g. ``optx.Newton(1e-10, 1e-10)``) to locate
             an event's time exactly; default ``None`` stops at the end of the step on which the
-            event's margin crossed zero (cheaper to compile).
+            event's margin crossed zero (cheaper to compile). If the root find fails the result
+            is ``solver_failed``: seen when one step carried a contact right across a chart pole
+            (Newton from a step end past the pole); a ``dtmax`` that keeps steps short against
+            the motion avoids it (tested with ``dtmax = 0.01`` s at 2.5 rad/s).
         linear_solve: ``"qr"`` or ``"direct"``, see :func:`eq30`.
 
     Returns:
@@ -994,6 +1011,10 @@ def roll(
     ts = jnp.asarray(ts, dtype=float)
     if ts.ndim != 1 or ts.shape[0] < 2:
         raise ValueError(f"`ts` must have shape (T,) with T >= 2, got {ts.shape}")
+    if not isinstance(ts, jax.core.Tracer):
+        dts = np.diff(np.asarray(ts))
+        if not (np.all(np.isfinite(np.asarray(ts))) and (np.all(dts > 0) or np.all(dts < 0))):
+            raise ValueError(f"`ts` must be finite and strictly monotonic, got {np.asarray(ts)}")
     y0 = jnp.asarray(y0, dtype=float)
     _split(y0, n)
     _check_surface(tip, "tip")

@@ -58,7 +58,9 @@ def constraint_polygon_figure(
     ``AN λ >= b`` and mark λ*.
 
     **Arguments:** ``AN`` (r, 2), ``b`` (r,) from :func:`kerrjax.constraint_polygon`;
-    ``lam_star`` (2,) optional; ``labels`` one per row (rows with the same line are drawn once);
+    ``lam_star`` (2,) optional; ``labels`` one per row (rows on the same line are drawn once,
+    with their labels joined by " = "; rows whose λ coefficients vanish are constant in λ and
+    not drawn);
     ``path`` to save a PNG; ``xlim``/``ylim`` the axes ranges (default: around the polygon).
 
     **Returns:** the matplotlib figure.
@@ -68,6 +70,10 @@ def constraint_polygon_figure(
     b = np.asarray(b, float)
     if AN.ndim != 2 or AN.shape[1] != 2:
         raise ValueError(f"AN: expected shape (r, 2) for a λ1–λ2 figure, got {AN.shape}")
+    if b.shape != (AN.shape[0],):
+        raise ValueError(f"b: expected shape ({AN.shape[0]},) to match AN, got {b.shape}")
+    if labels is not None and len(labels) != AN.shape[0]:
+        raise ValueError(f"labels: expected {AN.shape[0]} labels (one per row), got {len(labels)}")
     verts = _polygon_vertices(AN, b)
     if xlim is None or ylim is None:
         ref = verts if len(verts) else np.zeros((1, 2))
@@ -88,15 +94,17 @@ def constraint_polygon_figure(
         if ng < 1e-12:
             continue
         key = tuple(np.round(np.r_[g, hi_] / ng, 9))
-        if key in seen:
+        lab = labels[i] if labels is not None else f"row {i}"
+        if key in seen:  # the same line (and side): one curve, both labels in the legend
+            seen[key].set_label(f"{seen[key].get_label()} = {lab}")
             continue
-        seen[key] = i
         x0 = g * hi_ / ng**2
         d = np.array([-g[1], g[0]]) / ng
         line = x0[:, None] + np.outer(d, t * span)
-        lab = labels[i] if labels is not None else f"row {i}"
-        k = len(seen) - 1
-        ax.plot(line[0], line[1], color=cmap(k % 10), ls=styles[(k // 10) % 4], lw=1.4, label=lab)
+        k = len(seen)
+        (seen[key],) = ax.plot(
+            line[0], line[1], color=cmap(k % 10), ls=styles[(k // 10) % 4], lw=1.4, label=lab
+        )
     if lam_star is not None:
         ls = np.asarray(lam_star, float)
         ax.plot(*ls, "k*", ms=14, label="λ*")

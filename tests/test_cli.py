@@ -140,3 +140,24 @@ def test_out_folder_is_honoured_before_and_after_the_subcommand():
     assert _parse(["workspace", "--out", "Y"]).out == "Y"
     assert _parse(["roll"]).out == "kerrjax-out"
     assert _parse([]).out == "kerrjax-out"
+
+
+def test_polygon_figure_draws_and_labels_every_lambda_row(tmp_path):
+    plot = pytest.importorskip("kerrjax.plot")
+    ex = kj.paper_example()
+    sol = kj.internal_forces(ex.W, ex.F, ex.A, ex.P, N=ex.N)
+    AN, b = np.asarray(ex.A @ ex.N), np.asarray(ex.P - ex.A @ sol.C_p)
+    fig = plot.constraint_polygon_figure(AN, b, sol.lam, labels=ex.labels, path=tmp_path / "f.png")
+    legend = " ".join(t.get_text() for t in fig.axes[0].get_legend().get_texts())
+    live = np.linalg.norm(AN, axis=1) > 1e-12
+    for lab, is_live in zip(ex.labels, live, strict=True):
+        assert (lab in legend) == bool(is_live), lab
+    # one drawn line per distinct (normalised) row, λ* marked
+    lines = [ln for ln in fig.axes[0].get_lines() if ln.get_label() != "λ*"]
+    keys = {tuple(np.round(np.r_[g, h] / np.linalg.norm(g), 9)) for g, h in zip(AN[live], b[live])}
+    assert len(lines) == len(keys)
+    with pytest.raises(ValueError, match="labels"):
+        plot.constraint_polygon_figure(AN, b, labels=ex.labels[:-1])
+    with pytest.raises(ValueError, match="b: expected"):
+        plot.constraint_polygon_figure(AN, b[:-1])
+    plot.pyplot().close("all")

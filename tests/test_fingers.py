@@ -55,3 +55,12 @@ def test_bad_shapes_raise():
         kj.finger_jacobians(lambda th: jnp.zeros(3), jnp.zeros(3))
     with pytest.raises(ValueError, match="alpha"):
         kj.DHFinger(a=[1.0, 1.0], alpha=[0.0], d=[0.0, 0.0])
+    axes, pts = jnp.tile(jnp.array([0.0, 0, 1]), (2, 1)), jnp.zeros((2, 3))
+    with pytest.raises(ValueError, match="non-zero"):
+        kj.PoEFinger(axes.at[1].set(0.0), pts, jnp.ones(3))
+    with pytest.raises(ValueError, match="home_R"):
+        kj.PoEFinger(axes, pts, jnp.ones(3), jnp.eye(2))
+    with pytest.raises(ValueError, match="lower"):
+        kj.PoEFinger(axes, pts, jnp.ones(3), lower=jnp.zeros(3))
+    with pytest.raises(ValueError, match="points"):
+        kj.PoEFinger(axes, pts[:1], jnp.ones(3))

@@ -73,7 +73,7 @@ def test_internal_forces_match_highs_on_random_grasps(batches):
                 assert codes[i] == R.unbounded._value and d == np.inf
                 seen.add("unbounded")
                 continue
-            assert abs(d - d_ref) <= 1e-8 * max(1.0, abs(d_ref)), (models, i, d, d_ref)
+            assert abs(d - d_ref) <= 1e-9 * max(1.0, abs(d_ref)), (models, i, d, d_ref)
             expect = R.successful if d_ref >= 0 else R.impossible
             assert codes[i] == expect._value or abs(d_ref) < 1e-9
             seen.add("negative" if d_ref < 0 else "positive")
@@ -84,6 +84,28 @@ def test_internal_forces_match_highs_on_random_grasps(batches):
             assert not np.any(np.isnan(np.asarray(leaf)))
     assert seen == {"unbounded", "negative", "positive"}
     assert "point" in batches[1][0]  # the rank-deficient configuration was exercised
+
+
+@pytest.mark.parametrize("cfg", [1, 3])
+def test_ipm_and_euclidean_distance_match_highs(batches, cfg):
+    # the other solver and the other distance, on the rank-deficient and the 4-contact mixed
+    # configurations (15 grasps each; unbounded ones occur in both)
+    models, (W, F, A, P), _ = batches[cfg]
+    W, F, A, P = (x[:15] for x in (W, F, A, P))
+    nd = CONFIGS[cfg][2]
+    sol = jax.jit(jax.vmap(lambda W, F, A, P: kj.internal_forces(
+        W, F, A, P, null_dim=nd, method="ipm", distance="euclidean")))(W, F, A, P)
+    codes = np.asarray(sol.result._value)
+    for i in range(len(W)):
+        d_ref, _, _, _, status = margin_lp_highs(W[i], F[i], A[i], P[i], distance="euclidean")
+        if status == "unbounded":
+            assert codes[i] == R.unbounded._value and sol.d[i] == np.inf, (models, i)
+            continue
+        d = float(sol.d[i])
+        assert abs(d - d_ref) <= 1e-9 * max(1.0, abs(d_ref)), (models, i, d, d_ref)
+        expect = R.successful if d_ref >= 0 else R.impossible
+        assert codes[i] == expect._value or abs(d_ref) < 1e-9
+    assert not np.any(np.isnan(np.asarray(sol.d)))
 
 
 def test_basis_invariance_of_d_and_C(batches):
@@ -166,6 +188,15 @@ def test_result_codes_and_no_nan():
             assert not np.any(np.isnan(np.asarray(leaf)))
     sol = jax.jit(kj.internal_forces)(ex.W.at[0, 0].set(jnp.nan), ex.F, ex.A, ex.P)
     assert sol.result == R.nonfinite
+    # Badly scaled data (one Jacobian entry 1e9): the IPM breaks down, and says so; the
+    # default active-set method still solves it (d* ~ -2.5e8; HiGHS agrees to 1e-8 relative).
+    Js = ex.J.at[0, 0].set(1e9)
+    As, Ps = kj.stack_constraints((Af, Pf), kj.torque_constraints(Js, -5.0, 5.0))
+    sol = kj.internal_forces(ex.W, ex.F, As, Ps, method="ipm")
+    assert sol.result == R.ill_conditioned and sol.d == -np.inf
+    sol = kj.internal_forces(ex.W, ex.F, As, Ps)
+    assert sol.result == R.impossible
+    np.testing.assert_allclose(sol.d, margin_lp_highs(ex.W, ex.F, As, Ps)[0], rtol=1e-7)
     # Rank deficiency under jit: the default static width is too small for two point contacts.
     rng = np.random.default_rng(3)
     W, F, A, P = random_grasp(rng, ("point", "point"), 2)
@@ -204,6 +235,22 @@ def test_shape_errors():
         kj.grasp_matrix(ex.positions, ex.frames, 5)
     with pytest.raises(ValueError, match="W: expected finite"):
         kj.null_space(np.asarray(ex.W).copy() * np.nan)
+    # every builder names the argument whose shape is wrong
+    with pytest.raises(ValueError, match="P"):
+        kj.constraint_polygon(ex.W, ex.F, ex.A, ex.P[:-1])
+    with pytest.raises(ValueError, match="c_max"):
+        kj.normal_force_limits("soft", [1.0, 2.0, 3.0], num_contacts=2)
+    with pytest.raises(ValueError, match="tau_max"):
+        kj.torque_constraints(ex.J, -5.0, jnp.ones(ex.J.shape[1] + 1))
+    with pytest.raises(ValueError, match="normal"):
+        kj.contact_frame(jnp.ones(2))
+    a = jnp.broadcast_to(jnp.array([[0.0, 0.0, 1.0]]), (2, 1, 3))
+    with pytest.raises(ValueError, match="frames"):
+        kj.hand_jacobian(ex.positions, ex.frames[:1], "soft", a, a)
+    with pytest.raises(ValueError, match="joint_axes"):
+        kj.hand_jacobian(ex.positions, ex.frames, "soft", a, a[:, :, :2])
+    with pytest.raises(ValueError, match="x0"):
+        kj.solve_lp(jnp.ones(2), jnp.eye(2), jnp.zeros(2), x0=jnp.zeros(3))
 
 
 def _grasp_from_geometry(p, normals, mu, tau):
@@ -308,6 +355,45 @@ def test_smoothed_margin_converges_and_differentiates():
     # Unbounded polygons give +inf, not NaN.
     Af, Pf = kj.friction_constraints(ex.model, ex.mu, ex.mu_t)
     assert kj.smoothed_margin(ex.W, ex.F, Af, Pf, 0.1)[0] == np.inf
+
+
+def test_smoothed_margin_result_codes_and_euclidean():
+    ex = kj.paper_example()
+    sm = jax.jit(kj.smoothed_margin, static_argnames=("distance", "max_steps"))
+    sol = sm(ex.W, ex.F, ex.A, ex.P, 0.01)
+    assert sol.result == R.successful
+    d_T, lam_T = sol  # unpacks as (d_T, λ_T)
+    assert d_T is sol.d and lam_T is sol.lam
+    # Euclidean distance: the same bounds against its own d* (row-normalised margins).
+    d_e = float(kj.internal_forces(ex.W, ex.F, ex.A, ex.P, distance="euclidean").d)
+    r = ex.A.shape[0]
+    for T in (1e-2, 1e-4):
+        s = sm(ex.W, ex.F, ex.A, ex.P, T, distance="euclidean")
+        assert s.result == R.successful
+        assert d_e - T * np.log(r) - 1e-9 <= float(s.d) <= d_e + 1e-9
+    # Non-finite data or temperature: -inf with a code, and zero (not NaN) gradients; one
+    # batched call, per-element codes.
+    Ps = jnp.stack([ex.P, ex.P.at[2].set(jnp.nan), ex.P, ex.P, ex.P])
+    Ts = jnp.array([0.1, 0.1, jnp.nan, 0.0, -1.0])
+    sols = jax.vmap(lambda P, T: sm(ex.W, ex.F, ex.A, P, T))(Ps, Ts)
+    expect = [R.successful, R.nonfinite, R.nonfinite, R.invalid_temperature,
+              R.invalid_temperature]
+    assert list(np.asarray(sols.result._value)) == [c._value for c in expect]
+    assert np.isfinite(float(sols.d[0])) and np.all(np.asarray(sols.d[1:]) == -np.inf)
+    assert not np.any(np.isnan(np.asarray(sols.lam)))
+    g = jax.vmap(jax.grad(lambda P, T: sm(ex.W, ex.F, ex.A, P, T).d))(Ps, Ts)
+    assert np.all(np.asarray(g[1:]) == 0.0) and np.all(np.isfinite(np.asarray(g[0])))
+    # A concrete bad temperature is a ValueError at call time.
+    for T in (0.0, -1.0, np.inf):
+        with pytest.raises(ValueError, match="temperature"):
+            kj.smoothed_margin(ex.W, ex.F, ex.A, ex.P, T)
+    with pytest.raises(ValueError, match="temperature"):
+        kj.smoothed_margin(ex.W, ex.F, ex.A, ex.P, jnp.ones(2))
+    # Unbalanced: one frictionless contact cannot resist a sideways force.
+    W1 = kj.grasp_matrix(np.zeros((1, 3)), np.eye(3)[None], "frictionless")
+    A1, P1 = kj.friction_constraints("frictionless", 0.5, num_contacts=1)
+    s = kj.smoothed_margin(W1, jnp.array([1.0, 0, 0, 0, 0, 0]), A1, P1, 0.1)
+    assert s.result == R.unbalanced and s.d == -np.inf
 
 
 def test_import_changes_no_global_config_and_prints_nothing():

@@ -12,6 +12,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 import pytest
 from rolling_numpy import SmoothMotionNP, make_rhs
 from scipy.integrate import solve_ivp
@@ -277,6 +278,21 @@ def test_bad_shapes_raise():
         kj.roll(FK, TIP, OBJ, lambda t: (jnp.zeros(3), jnp.eye(4)), y0, ts)
     with pytest.raises(ValueError, match="ts"):
         kj.roll(FK, TIP, OBJ, motion, y0, jnp.array([0.0]))
+    with pytest.raises(ValueError, match="strictly monotonic"):
+        kj.roll(FK, TIP, OBJ, motion, y0, jnp.array([0.0, 0.6, 0.4, 1.0]))
+    with pytest.raises(ValueError, match="strictly monotonic"):
+        kj.roll(FK, TIP, OBJ, motion, y0, jnp.array([0.0, jnp.nan]))
+    # the pose and twist of the contact helpers are checked and named
+    bad_pose = (jnp.zeros(2), jnp.eye(3))
+    with pytest.raises(ValueError, match="pose"):
+        kj.contact_residuals(FK, TIP, OBJ, y0, bad_pose)
+    with pytest.raises(ValueError, match="pose"):
+        kj.solve_contact(FK, TIP, OBJ, (jnp.zeros(3),), y0)
+    with pytest.raises(ValueError, match="pose"):
+        kj.eq30(FK, TIP, OBJ, y0, bad_pose, jnp.zeros(6))
+    with pytest.raises(ValueError, match="obj_omega"):
+        kj.contact_rates(TIP, OBJ, y0[3:5], y0[5:], jnp.eye(3), jnp.zeros(3), jnp.eye(3),
+                         jnp.zeros(2))
 
 
 # --- batching and gradients -----------------------------------------------------------------
@@ -303,35 +319,44 @@ def _loss_parts(y0, radius, amp, motion):
     return kj.Ellipsoid(jnp.stack([radius, 0.4, 0.3])), m
 
 
-def test_gradients_match_central_differences():
-    """d(final state)/d(initial state, object radius, motion amplitudes) through diffrax's
-    ForwardMode adjoint, against central differences of the forward solve (rtol 1e-12)."""
+W_LOSS = jnp.asarray(np.random.default_rng(7).normal(size=7))
+TS_GRAD = jnp.linspace(0.0, 0.5, 3)
+
+
+@pytest.fixture(scope="module")
+def forward_jacobian():
+    """d(w · final state)/d(initial state, object radius, motion amplitudes) through diffrax's
+    ForwardMode adjoint (one compilation, shared by the two gradient tests)."""
     y0, motion = _general()
-    w = jnp.asarray(np.random.default_rng(7).normal(size=7))
-    ts = jnp.linspace(0.0, 0.5, 3)
 
     @jax.jit
     def jac(y0, radius, amp):
         def loss(y0, radius, amp):
             obj, m = _loss_parts(y0, radius, amp, motion)
-            sol = kj.roll(FK, TIP, obj, m, y0, ts, rtol=1e-12, atol=1e-14, events=False,
+            sol = kj.roll(FK, TIP, obj, m, y0, TS_GRAD, rtol=1e-12, atol=1e-14, events=False,
                           adjoint=diffrax.ForwardMode(), start_tol=1.0)
-            return jnp.dot(w, sol.y_final)
+            return jnp.dot(W_LOSS, sol.y_final)
 
         return jax.jacfwd(loss, argnums=(0, 1, 2))(y0, radius, amp)
 
+    args = (y0, jnp.asarray(0.5), motion.lin_amp)
+    return motion, args, jac(*args)
+
+
+def test_gradients_match_central_differences(forward_jacobian):
+    """The ForwardMode Jacobian against central differences of the forward solve (rtol 1e-12)."""
+    motion, args, grads = forward_jacobian
+
     def loss_fd(y0, radius, amp):
         obj, m = _loss_parts(y0, radius, amp, motion)
-        return jnp.dot(w, run(FK, TIP, obj, m, y0, 0.5, 1e-12, start_tol=1.0).y_final)
+        return jnp.dot(W_LOSS, run(FK, TIP, obj, m, y0, 0.5, 1e-12, start_tol=1.0).y_final)
 
-    args = (y0, jnp.asarray(0.5), motion.lin_amp)
-    grads = jac(*args)
     h = 1e-5
     rng = np.random.default_rng(8)
     dirs = [
         (jnp.asarray(rng.normal(size=7)), 0.0, 0.0 * motion.lin_amp),
-        (0.0 * y0, 1.0, 0.0 * motion.lin_amp),
-        (0.0 * y0, 0.0, jnp.asarray(rng.normal(size=(K, 3)))),
+        (0.0 * args[0], 1.0, 0.0 * motion.lin_amp),
+        (0.0 * args[0], 0.0, jnp.asarray(rng.normal(size=(K, 3)))),
     ]
     for dy, dr, da in dirs:
         plus = loss_fd(args[0] + h * dy, args[1] + h * dr, args[2] + h * da)
@@ -342,23 +367,45 @@ def test_gradients_match_central_differences():
         np.testing.assert_allclose(ad, fd, rtol=1e-6, atol=1e-8)
 
 
-def test_reverse_mode_default_adjoint_matches_forward_mode():
+def test_reverse_mode_default_adjoint_matches_forward_mode(forward_jacobian):
     """jax.grad through roll's defaults (RecursiveCheckpointAdjoint, events on) equals the
     ForwardMode Jacobian of the same solve."""
-    y0, motion = _general()
-    w = jnp.asarray(np.random.default_rng(7).normal(size=7))
-    ts = jnp.linspace(0.0, 0.5, 3)
+    motion, (y0, radius, _), fwd = forward_jacobian
 
-    def loss(y0, radius, adjoint):
+    def loss(y0, radius):
         obj = kj.Ellipsoid(jnp.stack([radius, 0.4, 0.3]))
-        kw = {} if adjoint is None else dict(adjoint=adjoint, events=False)
-        sol = kj.roll(FK, TIP, obj, motion, y0, ts, rtol=1e-12, atol=1e-14, **kw)
-        return jnp.dot(w, sol.y_final)
+        sol = kj.roll(FK, TIP, obj, motion, y0, TS_GRAD, rtol=1e-12, atol=1e-14)
+        return jnp.dot(W_LOSS, sol.y_final)
 
-    rev = jax.jit(jax.grad(lambda y, r: loss(y, r, None), argnums=(0, 1)))(y0, jnp.asarray(0.5))
-    fwd = jax.jit(jax.jacfwd(lambda y, r: loss(y, r, diffrax.ForwardMode()), argnums=(0, 1)))(
-        y0, jnp.asarray(0.5)
-    )
+    rev = jax.jit(jax.grad(loss, argnums=(0, 1)))(y0, radius)
     assert float(jnp.linalg.norm(rev[0])) > 1e-2 and abs(float(rev[1])) > 1e-3
-    for a, b in zip(rev, fwd):
+    for a, b in zip(rev, fwd[:2]):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-11)
+
+
+class _Turned(eqx.Module):
+    """``surface`` turned by the rotation ``r`` in its body frame (outward normal kept)."""
+
+    surface: kj.Sphere
+    r: jax.Array
+
+    def __call__(self, u):
+        return self.r @ self.surface(u)
+
+
+def test_fingertip_chart_pole_located_by_root_finder():
+    # The spinning-spheres case with the tip sphere turned so that its pole axis (body z) lies
+    # along the palm-frame direction in which the contact moves over the tip: the contact
+    # latitude on the tip is ωR/r · t, and chart quality cos²(lat) reaches pole_tol at t_tol.
+    # (dtmax: with steps that carry the contact across the pole in one go, Newton from the step
+    # end can fail -- `solver_failed` -- see the `root_finder` docstring)
+    y0, motion = _spin_setup()
+    turned = _Turned(TIP, jnp.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]))  # z -> y, x fixed
+    sol = jax.jit(lambda y0: kj.roll(
+        FK_AXIS, turned, OBJ_SPHERE, motion, y0, jnp.linspace(0.0, 1.0, 3), rtol=1e-10,
+        atol=1e-12, pole_tol=1e-3, root_finder=optx.Newton(rtol=1e-10, atol=1e-10), dtmax=0.01,
+    ))(y0)
+    assert sol.result == kj.RollResult.chart_pole
+    t_tol = np.arccos(np.sqrt(1e-3)) / (OMEGA * R_OBJ / R_TIP)
+    np.testing.assert_allclose(float(sol.t_final), t_tol, rtol=1e-7)
+    assert np.isinf(np.asarray(sol.contact_residual)[-1])  # saved times past the event

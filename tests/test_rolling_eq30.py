@@ -71,8 +71,8 @@ def test_row_scaling_changes_diagnostics_not_rates():
 def test_redundant_finger_gets_minimum_norm_joint_rates():
     fk4 = kj.DHFinger(a=[0.0, 0.8, 0.6, 0.4], alpha=[np.pi / 2, 0, 0, 0], d=[0.2, 0, 0, 0])
     th4 = jnp.array([0.3, 0.5, 0.7, 0.6])
-    y, pose = _state(fk4, th4)
-    e = kj.eq30(fk4, TIP, OBJ, y, pose, TWIST)
+    y, pose = jax.jit(lambda th: _state(fk4, th))(th4)
+    e = jax.jit(lambda y, pose: kj.eq30(fk4, TIP, OBJ, y, pose, TWIST))(y, pose)
     assert e.M.shape == (9, 8)
     assert float(e.residual) < 1e-12
     o_t, t_r, jp, jo = dh_kinematics([0.0, 0.8, 0.6, 0.4], [np.pi / 2, 0, 0, 0], [0.2, 0, 0, 0],
@@ -89,7 +89,8 @@ def test_redundant_finger_gets_minimum_norm_joint_rates():
     # ... so roll integrates a redundant finger to the end (it used to stop as `singular`).
     motion = kj.SmoothMotion.through(pose, v=jnp.array([0.05, -0.03, 0.02]),
                                      spin=jnp.array([0.0, 0.2, 0.1]))
-    sol = kj.roll(fk4, TIP, OBJ, motion, y, jnp.array([0.0, 0.5]), singular_tol=0.01)
+    sol = jax.jit(lambda y: kj.roll(fk4, TIP, OBJ, motion, y, jnp.array([0.0, 0.5]),
+                                    singular_tol=0.01))(y)
     assert sol.result == kj.RollResult.successful and float(sol.t_final) == 0.5
     assert float(sol.contact_residual[-1]) < 1e-8 and float(sol.normal_residual[-1]) < 1e-8
     np.testing.assert_allclose(sol.sigma_min[0], sv[6], rtol=1e-10)

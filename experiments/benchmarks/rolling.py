@@ -9,7 +9,18 @@ first ``--n-scipy`` successful trajectories. Starts are drawn away from the elbo
 (θ₃ ∈ [0.9, 1.9] rad and σ_min(M) ≥ 0.3 at the start) and the singularity event fires at 0.1;
 trajectories that still end with a result code are counted and left out of the comparison.
 
-    python experiments/benchmarks/rolling.py [--n 1024] [--n-scipy 32] [--linear-solve qr]
+Two batches are timed in one run:
+
+* ``start-screened``: the first 1,024 candidates with σ_min(M) ≥ 0.3 at the start. About 1 % of
+  them still run into the elbow singularity within the second; the event stops them, but they
+  take the most steps (up to 18 against a mean of 7), and under ``vmap`` every element steps until
+  the slowest finishes, so these few set the batch time.
+* ``path-screened``: candidates whose whole trajectory stays away from the singularity
+  (σ_min(M) ≥ 0.2 at 21 times of a loose pre-run, rtol 1e-5, not timed), as the issue asks
+  ("choose benchmark starts away from it").
+
+    python experiments/benchmarks/rolling.py [--n 1024] [--n-scipy 32] [--rounds 5]
+                                             [--linear-solve qr]
 """
 
 import argparse
@@ -37,11 +48,12 @@ RTOL, ATOL = 1e-8, 1e-10
 K = 2
 
 
-def cases(n, seed=0, min_sigma=0.3):
+def cases(n, seed=0, min_sigma=0.3, path_sigma=None):
     """Random consistent starts and random smooth motions, stacked as pytrees.
 
     Draws 3n candidates and keeps the first n whose eq.-30 matrix has σ_min(M) ≥ ``min_sigma``
-    at the start (away from the elbow singularity).
+    at the start (away from the elbow singularity); with ``path_sigma``, also σ_min(M) ≥
+    ``path_sigma`` along the whole trajectory (21 saved times of a loose pre-run).
     """
     n_req, n = n, 3 * n
     rng = np.random.default_rng(seed)
@@ -70,7 +82,18 @@ def cases(n, seed=0, min_sigma=0.3):
         jnp.asarray(rng.uniform(0, 2 * np.pi, (n, K))),
     )
     sig = jax.jit(jax.vmap(lambda y, m: kj.eq30(fk, tip, obj, y, m(0.0), jnp.zeros(6)).sigma_min))
-    keep = np.flatnonzero(np.asarray(sig(y0, motions)) >= min_sigma)[:n_req]
+    keep = np.flatnonzero(np.asarray(sig(y0, motions)) >= min_sigma)
+    if path_sigma is not None:
+        # (only start-screened candidates: one that starts below the event threshold is never
+        # stopped by it and would run to max_steps)
+        keep = keep[: len(keep) // 8 * 8]
+        pre = jax.jit(jax.vmap(lambda y, m: kj.roll(
+            fk, tip, obj, m, y, jnp.linspace(0.0, 1.0, 21), rtol=1e-5, atol=1e-7,
+            singular_tol=0.1)))(y0[keep], jax.tree.map(lambda x: x[keep], motions))
+        path = np.where(np.isfinite(pre.sigma_min), pre.sigma_min, 0.0).min(axis=1)
+        ok = np.asarray(pre.result._value) == kj.RollResult.successful._value
+        keep = keep[ok & (path >= path_sigma)]
+    keep = keep[:n_req]
     if len(keep) < n_req:
         raise RuntimeError(f"only {len(keep)} of {n} candidate starts are well conditioned")
     return fk, tip, obj, y0[keep], jax.tree.map(lambda x: x[keep], motions)
@@ -80,58 +103,70 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=1024)
     p.add_argument("--n-scipy", type=int, default=32)
+    p.add_argument("--rounds", type=int, default=5,
+                   help="interleaved kerrjax/scipy timing rounds (median reported)")
     p.add_argument("--linear-solve", default="qr", choices=["direct", "qr"])
     p.add_argument("--drift", action="store_true",
                    help="instead: residual drift over 100 s with and without stabilisation")
     a = p.parse_args(argv)
     if a.drift:
         return drift()
-    fk, tip, obj, y0, motions = cases(a.n)
     ts = jnp.array([0.0, 1.0])
+    print(f"machine: {jax.devices()[0].device_kind}, {a.n} trajectories x 1 s, rtol {RTOL:g}")
+    batch = None
+    for label, path_sigma in (("start-screened", None), ("path-screened", 0.2)):
+        fk, tip, obj, y0, motions = cases(a.n, path_sigma=path_sigma)
+        if batch is None:  # one compiled function for both case sets (same shapes)
 
-    @jax.jit
-    def batch(y0, motions):
-        def one(y, m):
-            return kj.roll(fk, tip, obj, m, y, ts, rtol=RTOL, atol=ATOL, singular_tol=0.1,
-                           linear_solve=a.linear_solve)
+            def one(y, m, fk=fk, tip=tip, obj=obj):
+                return kj.roll(fk, tip, obj, m, y, ts, rtol=RTOL, atol=ATOL,
+                               singular_tol=0.1, linear_solve=a.linear_solve)
 
-        return jax.vmap(one)(y0, motions)
+            batch = jax.jit(jax.vmap(one))
 
+        print(f"\n== {label} cases ==")
+        time_one(a, batch, fk, tip, obj, y0, motions)
+
+
+def time_one(a, batch, fk, tip, obj, y0, motions):
+    """Time kerrjax and scipy in interleaved rounds (the machine's speed drifts)."""
     t = time.perf_counter()
     sol = jax.block_until_ready(batch(y0, motions))
     first = time.perf_counter() - t
-    runs = []
-    for _ in range(2):
-        t = time.perf_counter()
-        sol = jax.block_until_ready(batch(y0, motions))
-        runs.append(time.perf_counter() - t)
-    t_jax = min(runs)
     codes = np.asarray(sol.result._value)
     ok = codes == kj.RollResult.successful._value
     res = np.maximum(np.asarray(sol.contact_residual), np.asarray(sol.normal_residual))
 
     rhs_dh = ([0.0, LENGTHS[1], LENGTHS[2]], [np.pi / 2, 0, 0], [LENGTHS[0], 0, 0])
     idx = [i for i in range(a.n) if ok[i]][: a.n_scipy]
-    diffs, t_sc = [], 0.0
-    for i in idx:
-        m = SmoothMotionNP(jax.tree.map(lambda x, i=i: x[i], motions))
-        rhs = make_rhs(rhs_dh, R_TIP, AXES, m)
+    rhss = [make_rhs(rhs_dh, R_TIP, AXES, SmoothMotionNP(jax.tree.map(lambda x, i=i: x[i],
+                                                                      motions))) for i in idx]
+    diffs, t_jax, t_sc, ratios = [], [], [], []
+    for r in range(a.rounds):
         t = time.perf_counter()
-        ref = solve_ivp(rhs, (0.0, 1.0), np.asarray(y0[i]), method="DOP853", rtol=RTOL, atol=ATOL)
-        t_sc += time.perf_counter() - t
-        assert ref.success
-        diffs.append(np.max(np.abs(ref.y[:, -1] - np.asarray(sol.y_final[i]))))
-    per_sc = t_sc / len(idx)
-    per_jax = t_jax / a.n
-    print(f"machine: {jax.devices()[0].device_kind}, {a.n} trajectories x 1 s, rtol {RTOL:g}")
+        jax.block_until_ready(batch(y0, motions))
+        t_jax.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        for i, rhs in zip(idx, rhss, strict=True):
+            ref = solve_ivp(rhs, (0.0, 1.0), np.asarray(y0[i]), method="DOP853", rtol=RTOL,
+                            atol=ATOL)
+            assert ref.success
+            if r == 0:
+                diffs.append(np.max(np.abs(ref.y[:, -1] - np.asarray(sol.y_final[i]))))
+        t_sc.append(time.perf_counter() - t)
+        ratios.append((t_sc[-1] / len(idx)) / (t_jax[-1] / a.n))
+    per_jax = np.median(t_jax) / a.n
+    per_sc = np.median(t_sc) / len(idx)
     print(f"kerrjax jit(vmap(roll)) [linear_solve={a.linear_solve}]: "
-          f"compile+first run {first:.1f} s, run {t_jax:.3f} s "
-          f"= {1e3 * per_jax:.3f} ms/trajectory "
+          f"compile+first run {first:.1f} s, run {np.median(t_jax):.3f} s (median of "
+          f"{a.rounds}; {min(t_jax):.3f}-{max(t_jax):.3f}) = {1e3 * per_jax:.3f} ms/trajectory "
           f"(steps: max {int(np.max(sol.stats['num_steps']))}, "
-          f"mean {np.mean(sol.stats['num_steps']):.0f})")
-    print(f"scipy solve_ivp DOP853 loop over {len(idx)}: {t_sc:.2f} s "
-          f"= {1e3 * per_sc:.2f} ms/trajectory")
-    print(f"ratio (scipy / kerrjax per trajectory): {per_sc / per_jax:.0f}x")
+          f"mean {np.mean(sol.stats['num_steps']):.1f})")
+    print(f"scipy solve_ivp DOP853 loop over {len(idx)}: {np.median(t_sc):.2f} s "
+          f"= {1e3 * per_sc:.2f} ms/trajectory (median of {a.rounds}; "
+          f"{1e3 * min(t_sc) / len(idx):.1f}-{1e3 * max(t_sc) / len(idx):.1f})")
+    print(f"ratio (scipy / kerrjax per trajectory): median of rounds {np.median(ratios):.0f}x "
+          f"(rounds: {', '.join(f'{x:.0f}' for x in ratios)})")
     names = {int(getattr(kj.RollResult, nm)._value): nm for nm in (
         "inconsistent_start", "singular", "chart_pole", "joint_limit", "left_domain",
         "nonfinite", "max_steps_reached", "solver_failed")}
