@@ -62,6 +62,7 @@ def batches():
     return out
 
 
+@pytest.mark.xdist_group("forces_batches")  # one worker computes the shared fixture
 def test_internal_forces_match_highs_on_random_grasps(batches):
     seen = set()
     for models, (W, F, A, P), sol in batches:
@@ -86,6 +87,7 @@ def test_internal_forces_match_highs_on_random_grasps(batches):
     assert "point" in batches[1][0]  # the rank-deficient configuration was exercised
 
 
+@pytest.mark.xdist_group("forces_batches")  # one worker computes the shared fixture
 @pytest.mark.parametrize("cfg", [1, 3])
 def test_ipm_and_euclidean_distance_match_highs(batches, cfg):
     # the other solver and the other distance, on the rank-deficient and the 4-contact mixed
@@ -108,6 +110,7 @@ def test_ipm_and_euclidean_distance_match_highs(batches, cfg):
     assert not np.any(np.isnan(np.asarray(sol.d)))
 
 
+@pytest.mark.xdist_group("forces_batches")  # one worker computes the shared fixture
 def test_basis_invariance_of_d_and_C(batches):
     _, (W, F, A, P), sol = batches[3]
     rng = np.random.default_rng(1)

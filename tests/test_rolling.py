@@ -113,6 +113,7 @@ def forward():
     return y0, motion, run(FK, TIP, OBJ, motion, y0, 1.0, 1e-10)
 
 
+@pytest.mark.xdist_group("rolling_forward")  # one worker computes the shared fixture
 def test_matches_independent_numpy_solve_ivp(forward):
     y0, motion, sol = forward
     assert sol.result == kj.RollResult.successful
@@ -125,6 +126,7 @@ def test_matches_independent_numpy_solve_ivp(forward):
     assert np.max(np.abs(ys[-1] - ys[0])) > 0.05  # it did move
 
 
+@pytest.mark.xdist_group("rolling_forward")  # one worker computes the shared fixture
 def test_residual_target_without_stabilisation(forward):
     _, _, sol = forward
     assert float(jnp.max(sol.contact_residual)) <= 1e-9
@@ -133,6 +135,7 @@ def test_residual_target_without_stabilisation(forward):
     assert int(sol.stats["num_steps"]) > 0
 
 
+@pytest.mark.xdist_group("rolling_forward")  # one worker computes the shared fixture
 def test_forward_then_reversed_motion_returns_to_start(forward):
     y0, motion, sol = forward
     back = run(FK, TIP, OBJ, motion.reversed(1.0), sol.y_final, 1.0, 1e-10)
@@ -343,6 +346,7 @@ def forward_jacobian():
     return motion, args, jac(*args)
 
 
+@pytest.mark.xdist_group("rolling_jacobian")  # one worker computes the shared fixture
 def test_gradients_match_central_differences(forward_jacobian):
     """The ForwardMode Jacobian against central differences of the forward solve (rtol 1e-12)."""
     motion, args, grads = forward_jacobian
@@ -367,6 +371,7 @@ def test_gradients_match_central_differences(forward_jacobian):
         np.testing.assert_allclose(ad, fd, rtol=1e-6, atol=1e-8)
 
 
+@pytest.mark.xdist_group("rolling_jacobian")  # one worker computes the shared fixture
 def test_reverse_mode_default_adjoint_matches_forward_mode(forward_jacobian):
     """jax.grad through roll's defaults (RecursiveCheckpointAdjoint, events on) equals the
     ForwardMode Jacobian of the same solve."""
