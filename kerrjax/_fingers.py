@@ -15,6 +15,7 @@ Joint limits are the ``lower``/``upper`` attributes (radians, ``±inf`` for none
 :func:`kerrjax.roll`.
 """
 
+import functools
 from collections.abc import Callable
 
 import equinox as eqx
@@ -51,6 +52,14 @@ def _check_theta(theta, n):
     if theta.shape != (n,):
         raise ValueError(f"`theta` must have shape ({n},) (one angle per joint), got {theta.shape}")
     return theta
+
+
+def _param(owner, x, default, name, shape):
+    """A finger parameter as a float array of ``shape`` (``default`` everywhere if ``None``)."""
+    x = jnp.full(shape, default, dtype=float) if x is None else jnp.asarray(x, float)
+    if x.shape != shape:
+        raise ValueError(f"{owner}: `{name}` must have shape {shape}, got {x.shape}")
+    return x
 
 
 class DHFinger(eqx.Module):
@@ -96,12 +105,7 @@ class DHFinger(eqx.Module):
             raise ValueError(f"DHFinger: `a` must have shape (n,), got {a.shape}")
         n = a.shape[0]
 
-        def vec(x, default, name, shape):
-            x = jnp.full(shape, default, dtype=float) if x is None else jnp.asarray(x, float)
-            if x.shape != shape:
-                raise ValueError(f"DHFinger: `{name}` must have shape {shape}, got {x.shape}")
-            return x
-
+        vec = functools.partial(_param, "DHFinger")
         self.a = a
         self.alpha = vec(alpha, 0.0, "alpha", (n,))
         self.d = vec(d, 0.0, "d", (n,))
@@ -161,12 +165,7 @@ class PoEFinger(eqx.Module):
             raise ValueError("PoEFinger: every joint axis must be a non-zero vector")
         self.axes = axes / norms
         self.points = points
-
-        def vec(x, default, name, shape):
-            x = jnp.full(shape, default, dtype=float) if x is None else jnp.asarray(x, float)
-            if x.shape != shape:
-                raise ValueError(f"PoEFinger: `{name}` must have shape {shape}, got {x.shape}")
-            return x
+        vec = functools.partial(_param, "PoEFinger")
 
         self.home_p = vec(home_p, 0.0, "home_p", (3,))
         self.home_R = jnp.eye(3) if home_R is None else vec(home_R, 0.0, "home_R", (3, 3))

@@ -68,6 +68,24 @@ def _check_inputs(W, F, A, P):
     return W, F, A, P
 
 
+def _static_null_dim(W, null_dim):
+    """The static null-space width: as given, else from W's rank when W is concrete (the default
+    width when W is traced or not finite -- the latter is then reported as ``nonfinite``)."""
+    if null_dim is None and not isinstance(W, jax.core.Tracer) and not np.isfinite(W).all():
+        null_dim = W.shape[1] - min(6, W.shape[1])
+    return _null_dim(W, null_dim, _default_rtol(W), "null_dim")
+
+
+def _sanitise(W, F, A, P, *extra):
+    """Whether the data (and any ``extra`` arrays) are all finite, and the data with non-finite
+    input replaced by a harmless problem (zeros, W = the first columns of I), so that the discarded
+    computation stays NaN-free in value and gradient."""
+    finite = jnp.all(jnp.stack([jnp.isfinite(x).all() for x in (W, F, A, P, *extra)]))
+    W, F, A, P = (jnp.where(finite, x, 0.0) for x in (W, F, A, P))
+    W = jnp.where(finite, W, jnp.eye(6, W.shape[1], dtype=W.dtype))
+    return finite, W, F, A, P
+
+
 def _polygon(W, F, A, P, null_dim, distance, N=None):
     """Eq. 11 (λ-space rows) plus the row scaling of the chosen distance, from one factorisation
     of W.
@@ -154,10 +172,9 @@ def internal_forces(
     if N is not None:
         N = jnp.asarray(N, W.dtype)
         _check_shape("N", N, (W.shape[1], None))
-        null_dim = N.shape[1]
-    elif null_dim is None and not isinstance(W, jax.core.Tracer) and not np.isfinite(W).all():
-        null_dim = W.shape[1] - min(6, W.shape[1])
-    null_dim = _null_dim(W, null_dim, _default_rtol(W), "null_dim")
+        null_dim = _null_dim(W, N.shape[1], _default_rtol(W), "null_dim")
+    else:
+        null_dim = _static_null_dim(W, null_dim)
     tol = _default_tol(W.dtype) if tol is None else float(tol)
     if method not in ("ipm", "active_set"):
         raise ValueError(f"method: expected 'ipm' or 'active_set', got {method!r}")
@@ -169,15 +186,7 @@ def internal_forces(
 @functools.partial(jax.jit, static_argnums=(5, 6, 7, 8, 9, 10))
 def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, method, throw):
     dt = W.dtype
-    finite = jnp.all(
-        jnp.stack(
-            [jnp.isfinite(W).all(), jnp.isfinite(F).all()]
-            + [jnp.isfinite(x).all() for x in (A, P) if x.size]
-        )
-    )
-    W, F, A, P = (jnp.where(finite, x, 0.0) for x in (W, F, A, P))
-    # A zeroed W is rank 0; keep the shapes sane for the (discarded) computation.
-    W = jnp.where(finite, W, jnp.eye(6, W.shape[1], dtype=dt))
+    finite, W, F, A, P = _sanitise(W, F, A, P)
     user_N_ok = jnp.ones((), bool)
     if N is not None:
         N_finite = jnp.isfinite(N).all()
@@ -305,9 +314,7 @@ def smoothed_margin(
     _check_shape("temperature", T, ())
     if not isinstance(T, jax.core.Tracer) and not (np.isfinite(T) and float(T) > 0):
         raise ValueError(f"temperature: expected a positive finite number, got {float(T)}")
-    if null_dim is None and not isinstance(W, jax.core.Tracer) and not np.isfinite(W).all():
-        null_dim = W.shape[1] - min(6, W.shape[1])
-    null_dim = _null_dim(W, null_dim, _default_rtol(W), "null_dim")
+    null_dim = _static_null_dim(W, null_dim)
     return _smoothed_margin(W, F, A, P, T, distance, null_dim, int(max_steps), bool(throw))
 
 
@@ -315,10 +322,8 @@ def smoothed_margin(
 # jit/vmap/grad it inlines.
 @functools.partial(jax.jit, static_argnums=(5, 6, 7, 8))
 def _smoothed_margin(W, F, A, P, T, distance, null_dim, max_steps, throw):
-    finite = jnp.all(jnp.stack([jnp.isfinite(x).all() for x in (W, F, A, P, T)]))
+    finite, W, F, A, P = _sanitise(W, F, A, P, T)
     T_ok = T > 0
-    W, F, A, P = (jnp.where(finite, x, 0.0) for x in (W, F, A, P))
-    W = jnp.where(finite, W, jnp.eye(6, W.shape[1], dtype=W.dtype))
     T = jnp.where(finite & T_ok, T, 1.0)
     N, C_p, balance, AN, b, scale, _ = _polygon(W, F, A, P, null_dim, distance)
     G, h = scale[:, None] * AN, scale * b

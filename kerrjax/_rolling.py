@@ -1012,9 +1012,10 @@ def roll(
     if ts.ndim != 1 or ts.shape[0] < 2:
         raise ValueError(f"`ts` must have shape (T,) with T >= 2, got {ts.shape}")
     if not isinstance(ts, jax.core.Tracer):
-        dts = np.diff(np.asarray(ts))
-        if not (np.all(np.isfinite(np.asarray(ts))) and (np.all(dts > 0) or np.all(dts < 0))):
-            raise ValueError(f"`ts` must be finite and strictly monotonic, got {np.asarray(ts)}")
+        ts_np = np.asarray(ts)
+        dts = np.diff(ts_np)
+        if not (np.all(np.isfinite(ts_np)) and (np.all(dts > 0) or np.all(dts < 0))):
+            raise ValueError(f"`ts` must be finite and strictly monotonic, got {ts_np}")
     y0 = jnp.asarray(y0, dtype=float)
     _split(y0, n)
     _check_surface(tip, "tip")
