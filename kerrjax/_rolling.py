@@ -1038,11 +1038,14 @@ def roll(
     def safe_y(y):
         return jnp.where(jnp.isfinite(y), y, 0.0)
 
-    def stacked_margins(k, fk, tip, obj, y):
+    def stacked_margins(k, fk, tip, obj, y, sigma=None):
+        # (`sigma`: the singularity measure when the caller has it already)
         theta, ut, ub = _split(y, n)
+        if sigma is None:
+            sigma = _singularity_estimate(_assemble(k, k.b_r, n, length_scale)[0])
         return jnp.stack(
             [
-                _singularity_estimate(_assemble(k, k.b_r, n, length_scale)[0]) - singular_tol,
+                sigma - singular_tol,
                 _pole_margin(k) - pole_tol,
                 _joint_margin(fk, theta),
                 jnp.minimum(_domain_margin(tip, ut), _domain_margin(obj, ub)),
@@ -1123,8 +1126,9 @@ def roll(
         rates = _solve(k, b_r, do_b, w_b, e_c, e_n, stabilise, linear_solve)
         m, r = _assemble(k, b_r, n, length_scale)
         v = jnp.concatenate([do_b, w_b])
-        mg = stacked_margins(k, fk, tip, obj, y)
         smin = _sigma_rank(m)
+        # for n > 3 the event's measure is this same Jacobi value: compute it once
+        mg = stacked_margins(k, fk, tip, obj, y, smin if n + 4 > _RANK else None)
         return safe_norm(e_c), safe_norm(e_n), safe_norm(m @ rates - r @ v), mg, smin
 
     ec, en, r30, mg, smin = jax.vmap(diag)(all_t, all_y)

@@ -302,19 +302,52 @@ def test_bad_shapes_raise():
 
 
 def test_vmap_over_starts_motions_and_geometry():
+    """roll_batch, whose first pass is ``jax.vmap(roll)`` over starts, motions and fingertip
+    radii (3 steps each), and whose second pass restarts the unfinished 2 at a time (in a
+    ``vmap`` of their own), against one ``roll`` per trajectory (one compilation for the batch:
+    the suite's time is mostly compilation)."""
     radii = jnp.array([0.28, 0.3, 0.33])
     cases = [_general(seed=s, tip=kj.Sphere(r)) for s, r in zip(range(3), radii, strict=True)]
     y0s = jnp.stack([c[0] for c in cases])
     motions = jax.tree.map(lambda *x: jnp.stack(x), *[c[1] for c in cases])
-    batched = jax.vmap(lambda r, m, y: run(FK, kj.Sphere(r), OBJ, m, y, 1.0, 1e-9))(
-        radii, motions, y0s
-    )
-    assert batched.theta.shape == (3, T_SAVE, 3)
-    assert batched.tip_uv.shape == (3, T_SAVE, 2)
-    for i in (0, 2):
+    ts = jnp.linspace(0.0, 1.0, T_SAVE)
+    batched = jax.jit(lambda r, m, y: kj.roll_batch(
+        FK, jax.vmap(kj.Sphere)(r), OBJ, m, y, ts, in_axes=(None, 0, None, 0), chunk=2,
+        first_steps=3, rtol=1e-9, atol=1e-11, max_steps=8192))(radii, motions, y0s)
+    assert batched.theta.shape == (3, T_SAVE, 3) and batched.tip_uv.shape == (3, T_SAVE, 2)
+    assert batched.ts.shape == (3, T_SAVE)
+    assert np.all(np.asarray(batched.stats["num_steps"]) > 3)  # every one was restarted
+    for i in range(3):
         one = run(FK, kj.Sphere(radii[i]), OBJ, cases[i][1], y0s[i], 1.0, 1e-9)
-        np.testing.assert_allclose(batched.y_final[i], one.y_final, atol=1e-8)
-        assert batched.result._value[i] == kj.RollResult.successful._value
+        assert batched.result._value[i] == one.result._value == kj.RollResult.successful._value
+        for k in ("theta", "tip_uv", "obj_uv", "y_final"):
+            np.testing.assert_allclose(getattr(batched, k)[i], getattr(one, k), atol=1e-8)
+        for k in ("contact_residual", "normal_residual", "eq30_residual"):
+            assert float(jnp.max(getattr(batched, k)[i])) < 1e-8
+        np.testing.assert_allclose(batched.sigma_min[i], one.sigma_min, rtol=1e-6)
+        np.testing.assert_allclose(batched.start_residual[i], one.start_residual, atol=1e-15)
+        assert float(batched.t_final[i]) == 1.0
+
+
+def test_roll_batch_rejects_bad_input_and_differentiation():
+    y0, motion = _general()
+    ys = jnp.stack([y0, y0])
+    ms = jax.tree.map(lambda x: jnp.stack([x, x]), motion)
+    ts = jnp.linspace(0.0, 0.2, 3)
+    with pytest.raises(ValueError, match="y0"):
+        kj.roll_batch(FK, TIP, OBJ, ms, y0, ts)
+    with pytest.raises(ValueError, match="in_axes"):
+        kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, in_axes=(None, None, 1, 0))
+    with pytest.raises(ValueError, match="motion"):
+        kj.roll_batch(FK, TIP, OBJ, motion, ys, ts)  # unbatched motion marked batched
+    with pytest.raises(ValueError, match="max_steps"):
+        kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, first_steps=8, max_steps=8)
+    with pytest.raises(ValueError, match="chunk"):
+        kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, chunk=0)
+    with pytest.raises(ValueError, match="adjoint"):
+        kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, adjoint=diffrax.ForwardMode())
+    with pytest.raises(TypeError, match="not differentiable"):
+        jax.grad(lambda y: kj.roll_batch(FK, TIP, OBJ, ms, y, ts).y_final.sum())(ys)
 
 
 def _loss_parts(y0, radius, amp, motion):

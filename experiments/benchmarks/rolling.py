@@ -1,13 +1,15 @@
 """Benchmark: batched rolling-contact integration, kerrjax jit(vmap(roll)) vs scipy solve_ivp.
 
 A 3R finger with a spherical tip (r = 0.3) rolls on an ellipsoidal object (0.5, 0.4, 0.3) that
-follows random smooth motions for 1 s, from random consistent starts (``place_object``), at
-rtol = 1e-8 (atol = 1e-10). kerrjax integrates the whole batch with ``jit(vmap(roll))`` (Dopri8,
-events on); the peer is ``scipy.integrate.solve_ivp`` (DOP853, same tolerances) looping over a
-NumPy right-hand side with hand-derived derivatives (``tests/rolling_numpy.py``), timed on the
-first ``--n-scipy`` successful trajectories. Starts are drawn away from the elbow singularity
-(θ₃ ∈ [0.9, 1.9] rad and σ_min(M) ≥ 0.3 at the start) and the singularity event fires at 0.1;
-trajectories that still end with a result code are counted and left out of the comparison.
+follows random smooth motions for 1 s, from random consistent starts (``place_object``), at rtol
+= 1e-8 (atol = 1e-10). kerrjax integrates the whole batch with ``jit(vmap(roll))`` (Dopri8,
+events on), and again with ``jit(roll_batch)`` (the same, with finished trajectories compacted
+away after ``--first-steps`` steps, the rest ``--chunk`` at a time); the peer is
+``scipy.integrate.solve_ivp`` (DOP853, same tolerances) looping over a NumPy right-hand side
+with hand-derived derivatives (``tests/rolling_numpy.py``), timed on the first ``--n-scipy``
+successful trajectories. Starts are drawn away from the elbow singularity (θ₃ ∈ [0.9, 1.9] rad
+and σ_min(M) ≥ 0.3 at the start) and the singularity event fires at 0.1; trajectories that still
+end with a result code are counted and left out of the comparison.
 
 Two batches are timed in one run:
 
@@ -20,7 +22,7 @@ Two batches are timed in one run:
   ("choose benchmark starts away from it").
 
     python experiments/benchmarks/rolling.py [--n 1024] [--n-scipy 32] [--rounds 5]
-                                             [--linear-solve qr]
+                                             [--linear-solve qr] [--chunk 64] [--first-steps 8]
 """
 
 import argparse
@@ -106,6 +108,8 @@ def main(argv=None):
     p.add_argument("--rounds", type=int, default=5,
                    help="interleaved kerrjax/scipy timing rounds (median reported)")
     p.add_argument("--linear-solve", default="qr", choices=["direct", "qr"])
+    p.add_argument("--chunk", type=int, default=64, help="roll_batch: trajectories per round")
+    p.add_argument("--first-steps", type=int, default=8, help="roll_batch: steps of pass 1")
     p.add_argument("--drift", action="store_true",
                    help="instead: residual drift over 100 s with and without stabilisation")
     a = p.parse_args(argv)
@@ -123,29 +127,41 @@ def main(argv=None):
                                singular_tol=0.1, linear_solve=a.linear_solve)
 
             batch = jax.jit(jax.vmap(one))
+            compact = jax.jit(lambda y, m, fk=fk, tip=tip, obj=obj: kj.roll_batch(
+                fk, tip, obj, m, y, ts, rtol=RTOL, atol=ATOL, singular_tol=0.1,
+                linear_solve=a.linear_solve, chunk=a.chunk, first_steps=a.first_steps))
 
         print(f"\n== {label} cases ==")
-        time_one(a, batch, fk, tip, obj, y0, motions)
+        time_one(a, batch, compact, fk, tip, obj, y0, motions)
 
 
-def time_one(a, batch, fk, tip, obj, y0, motions):
-    """Time kerrjax and scipy in interleaved rounds (the machine's speed drifts)."""
+def time_one(a, batch, compact, fk, tip, obj, y0, motions):
+    """Time kerrjax (vmap(roll) and roll_batch) and scipy in interleaved rounds (the machine's
+    speed drifts)."""
     t = time.perf_counter()
     sol = jax.block_until_ready(batch(y0, motions))
     first = time.perf_counter() - t
+    t = time.perf_counter()
+    sol_c = jax.block_until_ready(compact(y0, motions))
+    first_c = time.perf_counter() - t
     codes = np.asarray(sol.result._value)
     ok = codes == kj.RollResult.successful._value
     res = np.maximum(np.asarray(sol.contact_residual), np.asarray(sol.normal_residual))
+    ok_c = np.asarray(sol_c.result._value) == kj.RollResult.successful._value
+    res_c = np.maximum(np.asarray(sol_c.contact_residual), np.asarray(sol_c.normal_residual))
 
     rhs_dh = ([0.0, LENGTHS[1], LENGTHS[2]], [np.pi / 2, 0, 0], [LENGTHS[0], 0, 0])
     idx = [i for i in range(a.n) if ok[i]][: a.n_scipy]
     rhss = [make_rhs(rhs_dh, R_TIP, AXES, SmoothMotionNP(jax.tree.map(lambda x, i=i: x[i],
                                                                       motions))) for i in idx]
-    diffs, t_jax, t_sc, ratios = [], [], [], []
+    diffs, diffs_c, t_jax, t_c, t_sc, ratios, ratios_c = [], [], [], [], [], [], []
     for r in range(a.rounds):
         t = time.perf_counter()
         jax.block_until_ready(batch(y0, motions))
         t_jax.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        jax.block_until_ready(compact(y0, motions))
+        t_c.append(time.perf_counter() - t)
         t = time.perf_counter()
         for i, rhs in zip(idx, rhss, strict=True):
             ref = solve_ivp(rhs, (0.0, 1.0), np.asarray(y0[i]), method="DOP853", rtol=RTOL,
@@ -153,27 +169,38 @@ def time_one(a, batch, fk, tip, obj, y0, motions):
             assert ref.success
             if r == 0:
                 diffs.append(np.max(np.abs(ref.y[:, -1] - np.asarray(sol.y_final[i]))))
+                diffs_c.append(np.max(np.abs(ref.y[:, -1] - np.asarray(sol_c.y_final[i]))))
         t_sc.append(time.perf_counter() - t)
         ratios.append((t_sc[-1] / len(idx)) / (t_jax[-1] / a.n))
-    per_jax = np.median(t_jax) / a.n
+        ratios_c.append((t_sc[-1] / len(idx)) / (t_c[-1] / a.n))
     per_sc = np.median(t_sc) / len(idx)
-    print(f"kerrjax jit(vmap(roll)) [linear_solve={a.linear_solve}]: "
-          f"compile+first run {first:.1f} s, run {np.median(t_jax):.3f} s (median of "
-          f"{a.rounds}; {min(t_jax):.3f}-{max(t_jax):.3f}) = {1e3 * per_jax:.3f} ms/trajectory "
-          f"(steps: max {int(np.max(sol.stats['num_steps']))}, "
-          f"mean {np.mean(sol.stats['num_steps']):.1f})")
+    steps, steps_c = np.asarray(sol.stats["num_steps"]), np.asarray(sol_c.stats["num_steps"])
+    for name, tt, fst, st in (("jit(vmap(roll))", t_jax, first, steps),
+                              (f"jit(roll_batch) [chunk {a.chunk}, first_steps "
+                               f"{a.first_steps}]", t_c, first_c, steps_c)):
+        print(f"kerrjax {name} [linear_solve={a.linear_solve}]: compile+first run {fst:.1f} s "
+              f"(compile ≈ {fst - np.median(tt):.1f} s), run {np.median(tt):.3f} s (median of "
+              f"{a.rounds}; {min(tt):.3f}-{max(tt):.3f}) = "
+              f"{1e3 * np.median(tt) / a.n:.3f} ms/trajectory (steps per trajectory: max "
+              f"{int(st.max())}, mean {st.mean():.1f})")
     print(f"scipy solve_ivp DOP853 loop over {len(idx)}: {np.median(t_sc):.2f} s "
           f"= {1e3 * per_sc:.2f} ms/trajectory (median of {a.rounds}; "
           f"{1e3 * min(t_sc) / len(idx):.1f}-{1e3 * max(t_sc) / len(idx):.1f})")
-    print(f"ratio (scipy / kerrjax per trajectory): median of rounds {np.median(ratios):.0f}x "
-          f"(rounds: {', '.join(f'{x:.0f}' for x in ratios)})")
+    for name, rs in (("jit(vmap(roll))", ratios), ("roll_batch", ratios_c)):
+        print(f"ratio scipy / kerrjax {name} per trajectory: median of rounds "
+              f"{np.median(rs):.0f}x (rounds: {', '.join(f'{x:.0f}' for x in rs)})")
     names = {int(getattr(kj.RollResult, nm)._value): nm for nm in (
         "inconsistent_start", "singular", "chart_pole", "joint_limit", "left_domain",
         "nonfinite", "max_steps_reached", "solver_failed")}
     other = {names.get(int(c), int(c)): int((codes == c).sum()) for c in np.unique(codes[~ok])}
-    print(f"successful: {int(ok.sum())}/{a.n}; stopped by events/codes: {other}")
-    print(f"max |state diff| kerrjax vs scipy at t = 1 s: {max(diffs):.1e}")
-    print(f"max contact residual (eqs. 23/24) over successful: {res[ok].max():.1e}")
+    print(f"successful: {int(ok.sum())}/{a.n}; stopped by events/codes: {other}; roll_batch: "
+          f"same codes {bool(np.all(np.asarray(sol_c.result._value) == codes))}")
+    both = ok & ok_c
+    print(f"max |state diff| vs scipy at t = 1 s: vmap(roll) {max(diffs):.1e}, roll_batch "
+          f"{max(diffs_c):.1e}; roll_batch vs vmap(roll) over successful "
+          f"{np.abs(np.asarray(sol_c.y_final) - np.asarray(sol.y_final))[both].max():.1e}")
+    print(f"max contact residual (eqs. 23/24) over successful: vmap(roll) {res[ok].max():.1e}, "
+          f"roll_batch {res_c[ok_c].max():.1e}")
 
 
 def drift():
