@@ -124,14 +124,15 @@ def roll_batch(
     fk, tip, obj, motion, y0, ts = jax.tree.map(guard, (fk, tip, obj, motion, y0, ts))
     sign = jnp.where(ts[-1] >= ts[0], 1.0, -1.0)
 
-    def batched(steps):
-        def one(fk, tip, obj, motion, y, t0, tol):
+    def batched(steps, restart):
+        def one(fk, tip, obj, motion, y, t0, tol, dt0):
             # restart at t0: save times before it collapse onto it (their rows are discarded)
             ts_lane = t0 + sign * jnp.maximum(sign * (ts - t0), 0.0)
+            opts = {**roll_options, "dt0": dt0} if restart else roll_options
             return roll(fk, tip, obj, motion, y, ts_lane, max_steps=steps, start_tol=tol,
-                        throw=False, **roll_options)
+                        throw=False, **opts)
 
-        return jax.vmap(one, in_axes=(*in_axes, 0, 0, 0))
+        return jax.vmap(one, in_axes=(*in_axes, 0, 0, 0, 0))
 
     args = (fk, tip, obj, motion)
 
@@ -142,8 +143,8 @@ def roll_batch(
     rows = ("theta", "tip_uv", "obj_uv", "contact_residual", "normal_residual",
             "eq30_residual", "sigma_min")
     # the accumulated solution, for all B trajectories (rows of unreached times stay inf)
-    proto = jax.eval_shape(batched(1), *take(jnp.zeros((C,), jnp.int32)), y0[:C],
-                           jnp.zeros((C,)), jnp.zeros((C,)))
+    proto = jax.eval_shape(batched(1, False), *take(jnp.zeros((C,), jnp.int32)), y0[:C],
+                           jnp.zeros((C,)), jnp.zeros((C,)), jnp.zeros((C,)))
     acc = {k: jnp.full((B, *getattr(proto, k).shape[1:]), jnp.inf) for k in rows}
     acc.update(
         t_final=jnp.full((B,), ts[0]),
@@ -160,7 +161,13 @@ def roll_batch(
         live, fresh = acc["active"][idx], acc["fresh"][idx]
         # a finished trajectory drawn into the round restarts at the end: a zero-length solve
         t0 = jnp.where(live, acc["t_final"][idx], ts[-1])
-        sol = solve(*take(idx), acc["y_final"][idx], t0, jnp.where(fresh, start_tol, jnp.inf))
+        # a restart's first step: the mean accepted step so far (instead of the controller's
+        # initial guess, which costs evaluations and usually starts small)
+        done_t = acc["t_final"][idx] - ts[0]
+        n_acc = acc["num_accepted_steps"][idx]
+        dt0 = jnp.where(live & (n_acc > 0), done_t / jnp.maximum(n_acc, 1), 1e-3 * (ts[-1] - ts[0]))
+        sol = solve(*take(idx), acc["y_final"][idx], t0, jnp.where(fresh, start_tol, jnp.inf),
+                    dt0)
 
         def put(key, new, mask):
             old = acc[key][idx]
@@ -184,8 +191,8 @@ def roll_batch(
 
     # Pass 1: the whole batch, `first_steps` steps. Pass 2: the unfinished rest, `chunk` at a
     # time (the next `chunk` in index order), each to the end of its step budget.
-    acc = advance(acc, jnp.arange(B), batched(K))
-    rest = batched(int(max_steps) - K)
+    acc = advance(acc, jnp.arange(B), batched(K, False))
+    rest = batched(int(max_steps) - K, True)
 
     def round_(acc):
         return advance(acc, jnp.argsort(~acc["active"], stable=True)[:C], rest)
