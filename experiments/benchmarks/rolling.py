@@ -178,8 +178,10 @@ def time_one(a, batch, compact, fk, tip, obj, y0, motions):
     for name, tt, fst, st in (("jit(vmap(roll))", t_jax, first, steps),
                               (f"jit(roll_batch) [chunk {a.chunk}, first_steps "
                                f"{a.first_steps}]", t_c, first_c, steps_c)):
-        print(f"kerrjax {name} [linear_solve={a.linear_solve}]: compile+first run {fst:.1f} s "
-              f"(compile ≈ {fst - np.median(tt):.1f} s), run {np.median(tt):.3f} s (median of "
+        comp = (f"compile ≈ {fst - np.median(tt):.1f} s" if fst > 2 * np.median(tt)
+                else "compiled above")
+        print(f"kerrjax {name} [linear_solve={a.linear_solve}]: first run {fst:.1f} s "
+              f"({comp}), run {np.median(tt):.3f} s (median of "
               f"{a.rounds}; {min(tt):.3f}-{max(tt):.3f}) = "
               f"{1e3 * np.median(tt) / a.n:.3f} ms/trajectory (steps per trajectory: max "
               f"{int(st.max())}, mean {st.mean():.1f})")
