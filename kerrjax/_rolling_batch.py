@@ -63,8 +63,9 @@ def roll_batch(
 
     Same answers as ``jax.vmap(roll, in_axes=(*in_axes, 0, None))(fk, tip, obj, motion, y0, ts)``
     to the integration tolerance (an unfinished trajectory is restarted where the first pass
-    stopped it, so its step sequence differs), 1.4-1.9x faster on the benchmark's batches, whose
-    step counts vary. Wrap it in ``jax.jit``; it compiles two ``vmap(roll)``s.
+    stopped it, so its step sequence differs; so does the step end at which an event stops a
+    trajectory, unless a ``root_finder`` locates it), 1.4-1.9x faster on the benchmark's batches,
+    whose step counts vary. Wrap it in ``jax.jit``; it compiles two ``vmap(roll)``s.
 
     Arguments:
         fk, tip, obj, motion: as in :func:`kerrjax.roll`; batched where ``in_axes`` says 0 (a
@@ -153,7 +154,7 @@ def roll_batch(
         code=jnp.zeros((B,), jnp.int32),
         fresh=jnp.ones((B,), bool),
         active=jnp.ones((B,), bool),
-        **{k: jnp.zeros((B,), jnp.int32) for k in _STATS},
+        **{k: jnp.zeros((B,), proto.stats[k].dtype) for k in _STATS},
     )
 
     def advance(acc, idx, solve):
