@@ -31,6 +31,7 @@ from ._fingers import check_fk, finger_jacobians
 from ._geometry import normalise, safe_norm, skew, so3_exp, vee
 from ._surfaces import chart_quality, surface_frame
 from ._types import Array, ArrayLike, Float
+from ._validate import check_shape
 
 __all__ = [
     "RollResult",
@@ -613,8 +614,7 @@ def contact_rates(
     tip_omega, obj_omega = jnp.asarray(tip_omega), jnp.asarray(obj_omega)
     for name, x, shape in (("tip_rotation", t_r, (3, 3)), ("obj_rotation", b_r, (3, 3)),
                            ("tip_omega", tip_omega, (3,)), ("obj_omega", obj_omega, (3,))):
-        if x.shape != shape:
-            raise ValueError(f"`{name}` must have shape {shape}, got {x.shape}")
+        check_shape(name, x, shape)
     s = jnp.concatenate(
         [
             jnp.concatenate([t_r @ ft.J_c, -b_r @ fb.J_c], axis=1),
@@ -903,6 +903,20 @@ def _check_surface(surface, name):
         )
 
 
+def _check_ts(ts):
+    """Save times as a float array of shape (T,), T >= 2; when concrete, finite and strictly
+    monotonic (else a ValueError naming ``ts``)."""
+    ts = jnp.asarray(ts, dtype=float)
+    if ts.ndim != 1 or ts.shape[0] < 2:
+        raise ValueError(f"`ts` must have shape (T,) with T >= 2, got {ts.shape}")
+    if not isinstance(ts, jax.core.Tracer):
+        ts_np = np.asarray(ts)
+        dts = np.diff(ts_np)
+        if not (np.all(np.isfinite(ts_np)) and (np.all(dts > 0) or np.all(dts < 0))):
+            raise ValueError(f"`ts` must be finite and strictly monotonic, got {ts_np}")
+    return ts
+
+
 def roll(
     fk: Callable,
     tip: Callable,
@@ -1008,14 +1022,7 @@ def roll(
         ``(3,)``, ``fk``/``motion`` returning the wrong shapes.
     """
     n = _n_joints(fk, n_joints)
-    ts = jnp.asarray(ts, dtype=float)
-    if ts.ndim != 1 or ts.shape[0] < 2:
-        raise ValueError(f"`ts` must have shape (T,) with T >= 2, got {ts.shape}")
-    if not isinstance(ts, jax.core.Tracer):
-        ts_np = np.asarray(ts)
-        dts = np.diff(ts_np)
-        if not (np.all(np.isfinite(ts_np)) and (np.all(dts > 0) or np.all(dts < 0))):
-            raise ValueError(f"`ts` must be finite and strictly monotonic, got {ts_np}")
+    ts = _check_ts(ts)
     y0 = jnp.asarray(y0, dtype=float)
     _split(y0, n)
     _check_surface(tip, "tip")

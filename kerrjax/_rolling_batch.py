@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 from equinox._enum import EnumerationItem
 
-from ._rolling import RollResult, RollSolution, roll
+from ._rolling import RollResult, RollSolution, _check_ts, roll
 from ._types import ArrayLike, Float
 
 __all__ = ["roll_batch"]
@@ -105,9 +105,8 @@ def roll_batch(
     if y0.ndim != 2:
         raise ValueError(f"`y0` must have shape (B, n_joints + 4), got {y0.shape}")
     B = y0.shape[0]
-    ts = jnp.asarray(ts, dtype=float)
-    if ts.ndim != 1 or ts.shape[0] < 2:
-        raise ValueError(f"`ts` must have shape (T,) with T >= 2, got {ts.shape}")
+    # (checked here: inside, each trajectory's save times are traced, so roll cannot)
+    ts = _check_ts(ts)
     in_axes = tuple(in_axes)
     if len(in_axes) != 4 or any(a not in (0, None) for a in in_axes):
         raise ValueError(f"`in_axes` must be four entries, each 0 or None, got {in_axes}")

@@ -344,6 +344,8 @@ def test_roll_batch_rejects_bad_input_and_differentiation():
         kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, first_steps=8, max_steps=8)
     with pytest.raises(ValueError, match="chunk"):
         kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, chunk=0)
+    with pytest.raises(ValueError, match="strictly monotonic"):
+        kj.roll_batch(FK, TIP, OBJ, ms, ys, jnp.array([0.0, 0.2, 0.2]))
     with pytest.raises(ValueError, match="adjoint"):
         kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, adjoint=diffrax.ForwardMode())
     with pytest.raises(TypeError, match="not differentiable"):
