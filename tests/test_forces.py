@@ -62,22 +62,30 @@ def batches():
     return out
 
 
+def _check_d_against_highs(models, i, data, sol, distance="paper"):
+    """Grasp ``i``: d* and the result code against HiGHS on eq. 14 (1e-9 relative); returns
+    "unbounded", "negative" or "positive"."""
+    d_ref, _, _, _, status = margin_lp_highs(*(x[i] for x in data), distance=distance)
+    d, code = float(sol.d[i]), int(sol.result._value[i])
+    if status == "unbounded":
+        assert code == R.unbounded._value and d == np.inf, (models, i)
+        return "unbounded"
+    assert abs(d - d_ref) <= 1e-9 * max(1.0, abs(d_ref)), (models, i, d, d_ref)
+    expect = R.successful if d_ref >= 0 else R.impossible
+    assert code == expect._value or abs(d_ref) < 1e-9
+    return "negative" if d_ref < 0 else "positive"
+
+
 @pytest.mark.xdist_group("forces_batches")  # one worker computes the shared fixture
 def test_internal_forces_match_highs_on_random_grasps(batches):
     seen = set()
     for models, (W, F, A, P), sol in batches:
-        codes = np.asarray(sol.result._value)
         for i in range(len(W)):
-            d_ref, _, _, _, status = margin_lp_highs(W[i], F[i], A[i], P[i])
-            d = float(sol.d[i])
-            if status == "unbounded":
-                assert codes[i] == R.unbounded._value and d == np.inf
-                seen.add("unbounded")
+            kind = _check_d_against_highs(models, i, (W, F, A, P), sol)
+            seen.add(kind)
+            if kind == "unbounded":
                 continue
-            assert abs(d - d_ref) <= 1e-9 * max(1.0, abs(d_ref)), (models, i, d, d_ref)
-            expect = R.successful if d_ref >= 0 else R.impossible
-            assert codes[i] == expect._value or abs(d_ref) < 1e-9
-            seen.add("negative" if d_ref < 0 else "positive")
+            d = float(sol.d[i])
             C = np.asarray(sol.C[i])
             np.testing.assert_allclose(W[i] @ C, -F[i], atol=1e-9 * (1 + np.abs(F[i]).max()))
             assert np.all(A[i] @ C - P[i] >= d - 1e-8 * max(1.0, abs(d)))  # every margin >= d*
@@ -97,16 +105,8 @@ def test_ipm_and_euclidean_distance_match_highs(batches, cfg):
     nd = CONFIGS[cfg][2]
     sol = jax.jit(jax.vmap(lambda W, F, A, P: kj.internal_forces(
         W, F, A, P, null_dim=nd, method="ipm", distance="euclidean")))(W, F, A, P)
-    codes = np.asarray(sol.result._value)
     for i in range(len(W)):
-        d_ref, _, _, _, status = margin_lp_highs(W[i], F[i], A[i], P[i], distance="euclidean")
-        if status == "unbounded":
-            assert codes[i] == R.unbounded._value and sol.d[i] == np.inf, (models, i)
-            continue
-        d = float(sol.d[i])
-        assert abs(d - d_ref) <= 1e-9 * max(1.0, abs(d_ref)), (models, i, d, d_ref)
-        expect = R.successful if d_ref >= 0 else R.impossible
-        assert codes[i] == expect._value or abs(d_ref) < 1e-9
+        _check_d_against_highs(models, i, (W, F, A, P), sol, distance="euclidean")
     assert not np.any(np.isnan(np.asarray(sol.d)))
 
 
