@@ -284,7 +284,8 @@ def _margin(p, mu, tau, F):
 
 def test_gradients_against_finite_differences():
     # Three compilations in all (they dominate the time): the solve, vmap(grad), and the jvp.
-    args = (P0, jnp.asarray(0.5), jnp.asarray(3.0), F0)
+    # (Strongly typed scalars: a weakly typed 0.5 plus a float64 step would compile again.)
+    args = (P0, jnp.asarray(0.5, dtype=float), jnp.asarray(3.0, dtype=float), F0)
     full = jax.jit(_margin)
     sol = full(*args)
     assert sol.result == R.successful
@@ -332,38 +333,44 @@ def test_degenerate_gradient_is_finite():
     )  # shifting every row by t lowers d* by t
 
 
+# One jitted smoothed margin for both tests below (T traced, so every temperature shares it), its
+# gradient in P, and their vmaps: the compilations dominate these tests' time.
+_SM = jax.jit(kj.smoothed_margin, static_argnames=("distance", "max_steps"))
+_SM_GRAD = jax.jit(jax.grad(lambda W, F, A, P, T: _SM(W, F, A, P, T).d, argnums=3))
+_SM_VMAP = jax.jit(jax.vmap(_SM, in_axes=(None, None, None, 0, 0)))
+_SM_VMAP_GRAD = jax.jit(jax.vmap(_SM_GRAD, in_axes=(None, None, None, 0, 0)))
+
+
 def test_smoothed_margin_converges_and_differentiates():
     ex = kj.paper_example()
     d_star = float(kj.internal_forces(ex.W, ex.F, ex.A, ex.P).d)
     r = ex.A.shape[0]
     prev = -np.inf
     for T in (1e-1, 1e-2, 1e-3, 1e-4):
-        d_T, _ = kj.smoothed_margin(ex.W, ex.F, ex.A, ex.P, T)
+        d_T = _SM(ex.W, ex.F, ex.A, ex.P, T).d
         assert d_star - T * np.log(r) - 1e-9 <= float(d_T) <= d_star + 1e-9
         assert float(d_T) >= prev
         prev = float(d_T)
     assert d_star - prev < 1e-3
-    f = jax.jit(lambda P: kj.smoothed_margin(ex.W, ex.F, ex.A, P, 0.05)[0])
-    g = jax.grad(lambda P: kj.smoothed_margin(ex.W, ex.F, ex.A, P, 0.05)[0])(ex.P)
+    g = _SM_GRAD(ex.W, ex.F, ex.A, ex.P, 0.05)
     dP = jnp.asarray(np.random.default_rng(0).normal(size=ex.P.shape))
-    fd = (f(ex.P + 1e-6 * dP) - f(ex.P - 1e-6 * dP)) / 2e-6
+    fd = (_SM(ex.W, ex.F, ex.A, ex.P + 1e-6 * dP, 0.05).d
+          - _SM(ex.W, ex.F, ex.A, ex.P - 1e-6 * dP, 0.05).d) / 2e-6
     np.testing.assert_allclose(jnp.sum(g * dP), fd, rtol=1e-6)
     # vmap over temperature and constraint offsets gives what single calls give.
     Ts = jnp.array([0.1, 0.05])
     Ps = jnp.stack([ex.P, ex.P + 0.1 * dP])
-    dv, _ = jax.vmap(lambda P, T: kj.smoothed_margin(ex.W, ex.F, ex.A, P, T))(Ps, Ts)
+    dv = _SM_VMAP(ex.W, ex.F, ex.A, Ps, Ts).d
     for P, T, d in zip(Ps, Ts, dv):
-        single = kj.smoothed_margin(ex.W, ex.F, ex.A, P, T)[0]
-        np.testing.assert_allclose(d, single, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(d, _SM(ex.W, ex.F, ex.A, P, float(T)).d, rtol=1e-10, atol=1e-12)
     # Unbounded polygons give +inf, not NaN.
     Af, Pf = kj.friction_constraints(ex.model, ex.mu, ex.mu_t)
-    assert kj.smoothed_margin(ex.W, ex.F, Af, Pf, 0.1)[0] == np.inf
+    assert _SM(ex.W, ex.F, Af, Pf, 0.1).d == np.inf
 
 
 def test_smoothed_margin_result_codes_and_euclidean():
     ex = kj.paper_example()
-    sm = jax.jit(kj.smoothed_margin, static_argnames=("distance", "max_steps"))
-    sol = sm(ex.W, ex.F, ex.A, ex.P, 0.01)
+    sol = _SM(ex.W, ex.F, ex.A, ex.P, 0.01)
     assert sol.result == R.successful
     d_T, lam_T = sol  # unpacks as (d_T, λ_T)
     assert d_T is sol.d and lam_T is sol.lam
@@ -371,20 +378,20 @@ def test_smoothed_margin_result_codes_and_euclidean():
     d_e = float(kj.internal_forces(ex.W, ex.F, ex.A, ex.P, distance="euclidean").d)
     r = ex.A.shape[0]
     for T in (1e-2, 1e-4):
-        s = sm(ex.W, ex.F, ex.A, ex.P, T, distance="euclidean")
+        s = _SM(ex.W, ex.F, ex.A, ex.P, T, distance="euclidean")
         assert s.result == R.successful
         assert d_e - T * np.log(r) - 1e-9 <= float(s.d) <= d_e + 1e-9
     # Non-finite data or temperature: -inf with a code, and zero (not NaN) gradients; one
     # batched call, per-element codes.
     Ps = jnp.stack([ex.P, ex.P.at[2].set(jnp.nan), ex.P, ex.P, ex.P])
     Ts = jnp.array([0.1, 0.1, jnp.nan, 0.0, -1.0])
-    sols = jax.vmap(lambda P, T: sm(ex.W, ex.F, ex.A, P, T))(Ps, Ts)
+    sols = _SM_VMAP(ex.W, ex.F, ex.A, Ps, Ts)
     expect = [R.successful, R.nonfinite, R.nonfinite, R.invalid_temperature,
               R.invalid_temperature]
     assert list(np.asarray(sols.result._value)) == [c._value for c in expect]
     assert np.isfinite(float(sols.d[0])) and np.all(np.asarray(sols.d[1:]) == -np.inf)
     assert not np.any(np.isnan(np.asarray(sols.lam)))
-    g = jax.vmap(jax.grad(lambda P, T: sm(ex.W, ex.F, ex.A, P, T).d))(Ps, Ts)
+    g = _SM_VMAP_GRAD(ex.W, ex.F, ex.A, Ps, Ts)
     assert np.all(np.asarray(g[1:]) == 0.0) and np.all(np.isfinite(np.asarray(g[0])))
     # A concrete bad temperature is a ValueError at call time.
     for T in (0.0, -1.0, np.inf):
@@ -395,7 +402,7 @@ def test_smoothed_margin_result_codes_and_euclidean():
     # Unbalanced: one frictionless contact cannot resist a sideways force.
     W1 = kj.grasp_matrix(np.zeros((1, 3)), np.eye(3)[None], "frictionless")
     A1, P1 = kj.friction_constraints("frictionless", 0.5, num_contacts=1)
-    s = kj.smoothed_margin(W1, jnp.array([1.0, 0, 0, 0, 0, 0]), A1, P1, 0.1)
+    s = _SM(W1, jnp.array([1.0, 0, 0, 0, 0, 0]), A1, P1, 0.1)
     assert s.result == R.unbalanced and s.d == -np.inf
 
 

@@ -147,8 +147,8 @@ def test_particular_solution_unbalanced_and_grad():
     p = rng.normal(size=(3, 3))
     R = np.stack([random_frame(rng) for _ in range(3)])
     F = jnp.asarray(rng.normal(size=6))
-    f = lambda p: jnp.sum(kj.particular_solution(kj.grasp_matrix(p, R, "soft"), F)[0] ** 2)  # noqa: E731
-    g = jax.grad(f)(jnp.asarray(p))
+    f = jax.jit(lambda p: jnp.sum(kj.particular_solution(kj.grasp_matrix(p, R, "soft"), F)[0] ** 2))
+    g = jax.jit(jax.grad(f))(jnp.asarray(p))
     dp = rng.normal(size=p.shape)
     eps = 1e-6
     fd = (f(p + eps * dp) - f(p - eps * dp)) / (2 * eps)
@@ -277,10 +277,11 @@ def test_transforms_of_constraint_builders():
         # Basis-invariant functions of the polygon (λ coordinates depend on the basis of N).
         return jnp.sum((A @ C - P) ** 2) + jnp.sum(AN @ AN.T) + jnp.sum(b**2)
 
-    args = (p, jnp.asarray(2.0), jnp.asarray(3.0))
+    # Strongly typed scalars (a weakly typed 2.0 plus a float64 step would compile f again);
+    # everything jitted: eager calls compile every primitive on its own, which costs more here.
+    args = (p, jnp.asarray(2.0, dtype=float), jnp.asarray(3.0, dtype=float))
     f = jax.jit(scalar)
-    np.testing.assert_allclose(f(*args), scalar(*args), rtol=1e-12)
-    g = jax.grad(scalar, argnums=(0, 1, 2))(*args)
+    g = jax.jit(jax.grad(scalar, argnums=(0, 1, 2)))(*args)
     eps = 1e-6
     for k in range(3):
         d = jnp.asarray(rng.normal(size=np.shape(args[k])))
@@ -288,9 +289,9 @@ def test_transforms_of_constraint_builders():
         plus[k], minus[k] = args[k] + eps * d, args[k] - eps * d
         fd = (f(*plus) - f(*minus)) / (2 * eps)
         np.testing.assert_allclose(jnp.sum(g[k] * d), fd, rtol=1e-6)
-    vals = jax.vmap(scalar, in_axes=(None, 0, None))(p, jnp.array([1.0, 2.0, 3.0]), 3.0)
-    np.testing.assert_allclose(vals[1], scalar(*args), rtol=1e-12)
-    Ns = jax.vmap(lambda p: kj.null_space(kj.grasp_matrix(p, R, "soft"), dim=2))(
+    vals = jax.jit(jax.vmap(scalar, in_axes=(None, 0, None)))(p, jnp.array([1.0, 2.0, 3.0]), 3.0)
+    np.testing.assert_allclose(vals[1], f(*args), rtol=1e-12)
+    Ns = jax.jit(jax.vmap(lambda p: kj.null_space(kj.grasp_matrix(p, R, "soft"), dim=2)))(
         jnp.stack([p, 2 * p])
     )
     assert Ns.shape == (2, 8, 2)

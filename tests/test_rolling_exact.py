@@ -214,4 +214,6 @@ def test_contact_rates_vmap_and_grad_vs_fd():
         return _config(rad, ut[0], ub[0], w[0], jnp.zeros(3))[-1][1][0]
 
     h = 1e-6
-    np.testing.assert_allclose(jax.grad(f)(0.4), (f(0.4 + h) - f(0.4 - h)) / (2 * h), rtol=1e-6)
+    f = jax.jit(f)  # eager, every primitive would compile on its own (that costs more here)
+    np.testing.assert_allclose(jax.jit(jax.grad(f))(0.4), (f(0.4 + h) - f(0.4 - h)) / (2 * h),
+                               rtol=1e-6)
