@@ -23,6 +23,11 @@ Two batches are timed in one run:
 
     python experiments/benchmarks/rolling.py [--n 1024] [--n-scipy 32] [--rounds 5]
                                              [--linear-solve qr] [--chunk 64] [--first-steps 8]
+                                             [--legacy-emitters]
+
+``--legacy-emitters`` compiles with XLA:CPU's classic loop emitters instead of its MLIR fusion
+emitters (a per-``jit`` option a user can pass too): compile time about halves, and these
+programs ran 8 % (``vmap(roll)``) and 19 % (``roll_batch``) faster in interleaved A/B runs.
 """
 
 import argparse
@@ -110,6 +115,9 @@ def main(argv=None):
     p.add_argument("--linear-solve", default="qr", choices=["direct", "qr"])
     p.add_argument("--chunk", type=int, default=64, help="roll_batch: trajectories per round")
     p.add_argument("--first-steps", type=int, default=8, help="roll_batch: steps of pass 1")
+    p.add_argument("--legacy-emitters", action="store_true",
+                   help="compile both with jax.jit(..., compiler_options="
+                   "{'xla_cpu_use_fusion_emitters': False}) (XLA:CPU's classic loop emitters)")
     p.add_argument("--drift", action="store_true",
                    help="instead: residual drift over 100 s with and without stabilisation")
     a = p.parse_args(argv)
@@ -117,6 +125,10 @@ def main(argv=None):
         return drift()
     ts = jnp.array([0.0, 1.0])
     print(f"machine: {jax.devices()[0].device_kind}, {a.n} trajectories x 1 s, rtol {RTOL:g}")
+    jit_kw = {}
+    if a.legacy_emitters:
+        jit_kw = {"compiler_options": {"xla_cpu_use_fusion_emitters": False}}
+        print(f"jax.jit(..., **{jit_kw})")
     batch = None
     for label, path_sigma in (("start-screened", None), ("path-screened", 0.2)):
         fk, tip, obj, y0, motions = cases(a.n, path_sigma=path_sigma)
@@ -126,10 +138,10 @@ def main(argv=None):
                 return kj.roll(fk, tip, obj, m, y, ts, rtol=RTOL, atol=ATOL,
                                singular_tol=0.1, linear_solve=a.linear_solve)
 
-            batch = jax.jit(jax.vmap(one))
+            batch = jax.jit(jax.vmap(one), **jit_kw)
             compact = jax.jit(lambda y, m, fk=fk, tip=tip, obj=obj: kj.roll_batch(
                 fk, tip, obj, m, y, ts, rtol=RTOL, atol=ATOL, singular_tol=0.1,
-                linear_solve=a.linear_solve, chunk=a.chunk, first_steps=a.first_steps))
+                linear_solve=a.linear_solve, chunk=a.chunk, first_steps=a.first_steps), **jit_kw)
 
         print(f"\n== {label} cases ==")
         time_one(a, batch, compact, fk, tip, obj, y0, motions)
