@@ -5,9 +5,9 @@ inputs, so the tests compile with XLA:CPU's cheapest settings: LLVM at -O0 witho
 passes, and the classic loop emitters instead of the MLIR fusion emitters. Measured on the whole
 suite (2 workers, 2-core Xeon VM): the fusion emitters alone cost two thirds of the compile time
 (1,060 s of CPU against 360 s) and the suite ran in 14:26 with them, 7:15 without. The programs
-compute the same results up to rounding. The flags are probed once in a subprocess, so a jaxlib
-that no longer knows one of them runs the suite with its defaults instead of aborting; a
-caller's own ``XLA_FLAGS`` win. pytest-xdist workers inherit the probed value.
+compute the same results up to rounding. The flags are probed once in a subprocess (XLA aborts on a
+flag it does not know), falling back to fewer flags on a jaxlib without one; a caller's own
+``XLA_FLAGS`` win. pytest-xdist workers inherit the probed value.
 
 ``KERRJAX_COMPILE_LOG=PREFIX`` writes, per process, every XLA compilation with its test and its
 time to ``PREFIX.<pid>`` (to find the tests that compile most).
@@ -17,17 +17,25 @@ import os
 import subprocess
 import sys
 
-_FAST_COMPILE = (
+_FAST_COMPILE = (  # the first set this jaxlib accepts
     "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
-    " --xla_cpu_use_fusion_emitters=false"
+    " --xla_cpu_use_fusion_emitters=false",
+    "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true",
+    "",
 )
-if "XLA_FLAGS" not in os.environ:
-    _probe = subprocess.run(
+
+
+def _accepted(flags):
+    probe = subprocess.run(
         [sys.executable, "-c", "import jax; jax.jit(lambda x: x + 1)(1.0).block_until_ready()"],
-        env={**os.environ, "XLA_FLAGS": _FAST_COMPILE, "JAX_PLATFORMS": "cpu"},
+        env={**os.environ, "XLA_FLAGS": flags, "JAX_PLATFORMS": "cpu"},
         capture_output=True,
     )
-    os.environ["XLA_FLAGS"] = _FAST_COMPILE if _probe.returncode == 0 else ""
+    return probe.returncode == 0
+
+
+if "XLA_FLAGS" not in os.environ:
+    os.environ["XLA_FLAGS"] = next(f for f in _FAST_COMPILE if not f or _accepted(f))
 
 import jax  # noqa: E402
 
