@@ -93,7 +93,9 @@ def _figure(outdir, ts, theta, tip, obj, tip_pts, obj_pts):
     ax.set_xlabel("t [s]")
     ax.set_ylabel("joint angle [rad]")
     ax.set_title("joint angles (eq. 30)")
-    ax.legend()
+    # explicit legend places: loc="best" searches the data and warns when that takes over 1 s
+    # (it did on a loaded machine, for the 3-D surface meshes)
+    ax.legend(loc="lower left", fontsize=8)
     for k, (surface, pts, title) in enumerate(
         [(tip, tip_pts, "contact path on the fingertip (frame T)"),
          (obj, obj_pts, "contact path on the object (frame B)")]
@@ -109,7 +111,7 @@ def _figure(outdir, ts, theta, tip, obj, tip_pts, obj_pts):
         mid = pts.mean(axis=0)  # look at the path from outside the body
         ax3.view_init(elev=np.degrees(np.arcsin(mid[2] / np.linalg.norm(mid))),
                       azim=np.degrees(np.arctan2(mid[1], mid[0])))
-        ax3.legend(fontsize=7)
+        ax3.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     path = outdir / "rolling.png"
     fig.savefig(path, dpi=120)
