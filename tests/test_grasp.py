@@ -278,9 +278,10 @@ def test_transforms_of_constraint_builders():
         return jnp.sum((A @ C - P) ** 2) + jnp.sum(AN @ AN.T) + jnp.sum(b**2)
 
     # Strongly typed scalars (a weakly typed 2.0 plus a float64 step would compile f again);
-    # everything jitted: eager calls compile every primitive on its own, which costs more here.
+    # grad and vmap jitted: eager, every primitive compiles on its own, which costs more here.
     args = (p, jnp.asarray(2.0, dtype=float), jnp.asarray(3.0, dtype=float))
     f = jax.jit(scalar)
+    np.testing.assert_allclose(f(*args), scalar(*args), rtol=1e-12)  # jit equals eager
     g = jax.jit(jax.grad(scalar, argnums=(0, 1, 2)))(*args)
     eps = 1e-6
     for k in range(3):
