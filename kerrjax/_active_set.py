@@ -33,19 +33,37 @@ __all__ = ["active_set_kernel"]
 OPTIMAL, UNBOUNDED, FAILED = 0, 1, 2
 
 
-# Matrix-vector products as real reduce ops. XLA:CPU fuses cheap elementwise producers into
-# every consumer, so an unrolled sum feeding the (n, n, B) basis update would be recomputed for
-# each of its n² entries; a reduce is materialised once.
+# Matrix-vector products over the batch-last layout.
+#
+# G·p (rows × columns × B, summed over the middle axis) as a reduce op is handed by XLA:CPU to
+# a YNNPACK fusion that costs more than the rest of a pivot together (profiled: about 40 % of
+# the loop); as an unrolled sum of c multiply-adds it is a plain vectorised loop over B. The
+# optimisation barrier materialises the sum once: without it XLA would fuse the unrolled sum
+# into every consumer (the ratio test, the slack update, ...) and recompute it in each.
 def _mv(M, v):  # (r, c, B), (c, B) -> (r, B)
-    return jnp.sum(M * v[None], axis=1)
+    return jax.lax.optimization_barrier(sum(M[:, j] * v[j] for j in range(M.shape[1])))
 
 
+# Mᵀv for the small n × n basis inverse: a reduce over the leading axis (cheap, and its
+# unrolled form made the fused basis update slower).
 def _mtv(M, v):  # (r, c, B), (r, B) -> (c, B)
     return jnp.sum(M * v[:, None], axis=0)
 
 
+# Gᵀz for the m × n data (the dual residual): unrolled, for the same reason as _mv.
+def _mtv_unrolled(M, v):  # (r, c, B), (r, B) -> (c, B)
+    return jax.lax.optimization_barrier(sum(M[i] * v[i] for i in range(M.shape[0])))
+
+
 def _at(v, i):  # v (k, B), i (B,) -> v[i[b], b] (B,): a gather, not a masked reduction
     return jnp.take_along_axis(v, i[None], axis=0)[0]
+
+
+# The first index of the max over the leading axis, as two plain reductions: jnp.argmax is a
+# variadic (value, index) reduce that XLA:CPU runs several times slower on (k, B) data.
+def _argmax(v, idx):  # v (k, B), idx (k, 1) -> (B,)
+    best = jnp.max(v, axis=0)
+    return jnp.min(jnp.where(v == best, idx, v.shape[0]), axis=0).astype(jnp.int32)
 
 
 def _norm(v):
@@ -93,7 +111,7 @@ def active_set_kernel(c, G, h, x0, max_steps: int, tol: float):
         t_h = jnp.min(jnp.where(block, (rpos + harris) / neg, jnp.inf), axis=0)
         ratio = jnp.where(block, rpos / neg, jnp.inf)
         cand = block & (ratio <= t_h)
-        q = jnp.argmax(jnp.where(cand, -gp, -jnp.inf), axis=0).astype(jnp.int32)
+        q = _argmax(jnp.where(cand, -gp, -jnp.inf), rows)
         oneq = rows == q  # (m, B)
         t = _at(ratio, q)
         bounded = t_h < jnp.inf
@@ -152,7 +170,7 @@ def active_set_kernel(c, G, h, x0, max_steps: int, tol: float):
     z = functools.reduce(jnp.add, [jnp.where(rows == slot[k], y[k], 0.0) for k in range(n)])
     # Verify: primal feasible, dual signs right, free slots unpriced, c = Gᵀz.
     slack = _mv(G, x) - h
-    dual = c - _mtv(G, z)
+    dual = c - _mtv_unrolled(G, z)
     pres = jnp.maximum(-jnp.min(slack, axis=0), 0.0) / (1.0 + _norm(h))
     dres = _norm(dual) / (1.0 + _norm(c))
     cx, hz = jnp.sum(c * x, axis=0), jnp.sum(h * z, axis=0)

@@ -8,9 +8,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._chunks import chunked_vmap
 from ._grasp import _decompose, _default_rtol, _null_dim, _particular
 from ._jaxopt import custom_root
-from ._lp import LPSolution, _default_tol, solve_lp
+from ._lp import LPSolution, _chunk_size, _default_tol, solve_lp
 from ._results import RESULTS, result_from_code
 from ._types import Array, ArrayLike, Float
 from ._validate import as_float as _as_float
@@ -185,6 +186,55 @@ def internal_forces(
 
 @functools.partial(jax.jit, static_argnums=(5, 6, 7, 8, 9, 10))
 def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, method, throw):
+    sol = _forces_fn(distance, null_dim, max_steps, tol, method)(W, F, A, P, N)
+    if throw:
+        result = sol.result
+        sol = result.error_if(sol, (result != RESULTS.successful) & (result != RESULTS.impossible))
+    return sol
+
+
+@functools.cache
+def _forces_fn(distance, null_dim, max_steps, tol, method):
+    """``(W, F, A, P, N) -> GraspForces`` for one grasp, whose ``vmap`` runs the whole pipeline
+    (null space, polygon, LP, margins) chunk by chunk (:func:`kerrjax._chunks.chunked_vmap`), so
+    that a large batch never makes a whole-batch pass over A or AN.
+
+    The chunked batching rule is a ``custom_vmap``, which JAX cannot differentiate in reverse
+    mode; it is wrapped in a ``custom_jvp`` whose rule differentiates the plain function (whose
+    own pieces, the factorisation and the LP, have their implicit derivatives). So ``vmap``
+    alone takes the chunked path, and ``grad``/``jvp`` (under ``vmap`` or not) the plain one.
+    """
+
+    def impl(W, F, A, P, N):
+        return _forces_impl(W, F, A, P, N, distance, null_dim, max_steps, tol, method)
+
+    @jax.custom_batching.custom_vmap
+    def batched(W, F, A, P, N):
+        return impl(W, F, A, P, N)
+
+    @batched.def_vmap
+    def batched_rule(axis_size, in_batched, W, F, A, P, N):
+        def full(v, b):
+            return v if b else jnp.broadcast_to(v, (axis_size, *v.shape))
+
+        args = jax.tree.map(full, (W, F, A, P, N), tuple(in_batched))
+        m = null_dim if N is None else N.shape[-1]
+        chunk = _chunk_size(axis_size, A.shape[-2] * (m + 1), method)
+        out = chunked_vmap(impl, args, axis_size, chunk)
+        return out, jax.tree.map(lambda _: True, out)
+
+    @jax.custom_jvp
+    def forces(W, F, A, P, N):
+        return batched(W, F, A, P, N)
+
+    @forces.defjvp
+    def forces_jvp(primals, tangents):
+        return jax.jvp(impl, primals, tangents)
+
+    return forces
+
+
+def _forces_impl(W, F, A, P, N, distance, null_dim, max_steps, tol, method):
     dt = W.dtype
     finite, W, F, A, P = _sanitise(W, F, A, P)
     user_N_ok = jnp.ones((), bool)
@@ -247,8 +297,6 @@ def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, method, 
         result=result,
         lp=lp,
     )
-    if throw:
-        sol = result.error_if(sol, (result != RESULTS.successful) & (result != RESULTS.impossible))
     return sol
 
 

@@ -1,0 +1,43 @@
+"""Run a vmapped function over a large batch one cache-sized chunk at a time.
+
+On the CPU a batch of small problems (a 39 x 7 LP, a 6 x 12 factorisation) is fastest when each
+step of the computation touches one chunk of a few dozen problems that stays in L1/L2: every
+whole-batch pass (a `where` over all of A, a batched matmul, a padding copy) runs at memory
+bandwidth instead, and on a shared 2-core VM that was a third of the time of a 10,000-grasp
+``vmap(internal_forces)``. :func:`chunked_vmap` loops over chunks and writes each chunk's
+outputs into the result in place; it never pads or concatenates the batch.
+"""
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["chunked_vmap"]
+
+
+def chunked_vmap(fn, args, axis_size: int, chunk: int):
+    """``jax.vmap(fn)(*args)`` computed ``chunk`` elements at a time.
+
+    ``args`` is a tuple of pytrees whose leaves all have a leading axis of size ``axis_size``.
+    The chunks are ``[i·chunk, (i+1)·chunk)``; the last one is shifted back to end at
+    ``axis_size`` (it overlaps the one before, whose elements are then computed twice and
+    written twice with the same values), so no padding is needed. ``fn`` must treat the
+    elements independently, as any vmapped function does.
+    """
+    if chunk >= axis_size:
+        return jax.vmap(fn)(*args)
+    k = -(-axis_size // chunk)
+
+    def take(start):
+        return jax.tree.map(lambda v: jax.lax.dynamic_slice_in_dim(v, start, chunk), args)
+
+    out_shape = jax.eval_shape(jax.vmap(fn), *take(0))
+    out = jax.tree.map(lambda s: jnp.zeros((axis_size, *s.shape[1:]), s.dtype), out_shape)
+
+    def body(i, out):
+        start = jnp.minimum(i * chunk, axis_size - chunk)
+        res = jax.vmap(fn)(*take(start))
+        return jax.tree.map(
+            lambda o, r: jax.lax.dynamic_update_slice_in_dim(o, r, start, 0), out, res
+        )
+
+    return jax.lax.fori_loop(0, k, body, out)
