@@ -167,6 +167,11 @@ def internal_forces(
     the minimum-norm solution of the linearised KKT system (an element of the superdifferential
     when the active constraints are linearly independent). Use :func:`smoothed_margin` for
     design by gradient ascent.
+
+    **Batching:** under ``jax.vmap`` the whole solve (factorisation, polygon, LP, margins) runs
+    in chunks of about 32 grasps, one after another, so that each chunk's data stays in cache;
+    the answers are those of single calls. Inside ``jax.grad``/``jax.jvp`` the batch is
+    processed whole (the chunked rule has no reverse mode), which is correct but slower.
     """
     _check_distance(distance)
     W, F, A, P = _check_inputs(W, F, A, P)

@@ -111,6 +111,27 @@ def test_ipm_and_euclidean_distance_match_highs(batches, cfg):
 
 
 @pytest.mark.xdist_group("forces_batches")  # one worker computes the shared fixture
+def test_chunked_batching_rule_matches_under_nesting_and_per_element(batches):
+    # The 45 grasps of the 4-contact configuration exceed one 32-grasp chunk, so the fixture's
+    # solve ran internal_forces' chunked rule (with the last chunk shifted back over the one
+    # before); HiGHS checks it above. Here: a nested vmap (3 x 15, each inner batch below one
+    # chunk) and single unbatched calls give the same answers.
+    _, (W, F, A, P), sol = batches[3]
+    nd = CONFIGS[3][2]
+    shape = lambda x: x.reshape(3, 15, *x.shape[1:])  # noqa: E731
+    nested = jax.jit(jax.vmap(jax.vmap(
+        lambda W, F, A, P: kj.internal_forces(W, F, A, P, null_dim=nd)
+    )))(*(shape(x) for x in (W, F, A, P)))
+    np.testing.assert_array_equal(nested.result._value.reshape(-1), sol.result._value)
+    np.testing.assert_allclose(nested.d.reshape(-1), sol.d, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(nested.C.reshape(-1, W.shape[-1]), sol.C, atol=1e-9)
+    for i in (0, 31, 32, 44):  # first chunk, the overlap, the shifted last chunk
+        one = kj.internal_forces(W[i], F[i], A[i], P[i], null_dim=nd)
+        assert int(one.result._value) == int(sol.result._value[i])
+        np.testing.assert_allclose(one.d, sol.d[i], rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.xdist_group("forces_batches")  # one worker computes the shared fixture
 def test_basis_invariance_of_d_and_C(batches):
     _, (W, F, A, P), sol = batches[3]
     rng = np.random.default_rng(1)
