@@ -12,7 +12,7 @@ from ._chunks import chunked_vmap
 from ._grasp import _decompose, _default_rtol, _null_dim, _particular
 from ._jaxopt import custom_root
 from ._lp import LPSolution, _chunk_size, _default_tol, solve_lp
-from ._results import RESULTS, result_from_code
+from ._results import RESULTS, raise_if, result_from_code
 from ._types import Array, ArrayLike, Float
 from ._validate import as_float as _as_float
 from ._validate import check_shape as _check_shape
@@ -194,7 +194,7 @@ def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, method, 
     sol = _forces_fn(distance, null_dim, max_steps, tol, method)(W, F, A, P, N)
     if throw:
         result = sol.result
-        sol = result.error_if(sol, (result != RESULTS.successful) & (result != RESULTS.impossible))
+        sol = raise_if(result, sol, (result != RESULTS.successful) & (result != RESULTS.impossible))
     return sol
 
 
@@ -430,7 +430,7 @@ def _smoothed_margin(W, F, A, P, T, distance, null_dim, max_steps, throw):
     result = result_from_code(code)
     sol = SmoothedMargin(d=d, lam=jnp.where(bad | unbounded, 0.0, lam_T), result=result)
     if throw:
-        sol = result.error_if(sol, (result != RESULTS.successful) & (result != RESULTS.unbounded))
+        sol = raise_if(result, sol, (result != RESULTS.successful) & (result != RESULTS.unbounded))
     return sol
 
 

@@ -26,7 +26,7 @@ from ._active_set import FAILED as _AS_FAILED
 from ._active_set import OPTIMAL as _AS_OPTIMAL
 from ._active_set import active_set_kernel
 from ._linalg import spd_solver
-from ._results import RESULTS, result_from_code
+from ._results import RESULTS, raise_if, result_from_code
 from ._types import Array, ArrayLike, Float
 from ._validate import check_shape
 
@@ -527,5 +527,5 @@ def solve_lp(
     result = result_from_code(code)
     sol = LPSolution(x=x, z=z, y=y, value=value, result=result, stats=stats)
     if throw:
-        sol = result.error_if(sol, result != RESULTS.successful)
+        sol = raise_if(result, sol, result != RESULTS.successful)
     return sol

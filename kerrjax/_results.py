@@ -47,3 +47,12 @@ class RESULTS(eqx.Enumeration):
 def result_from_code(code) -> EnumerationItem:
     """Wrap an int32 code array as a :class:`RESULTS` item."""
     return EnumerationItem(jnp.asarray(code, jnp.int32), RESULTS)
+
+
+def raise_if(result: EnumerationItem, x, failed):
+    """``result.error_if(x, failed)`` (the ``throw=True`` option) whose message, under ``vmap``,
+    is that of a failing element: equinox reports the largest code across the batch, which
+    would otherwise be any element's (e.g. ``impossible``, not an error, beside a ``nonfinite``
+    one). Codes of elements that did not fail are masked to ``successful`` (code 0)."""
+    enum = result._enumeration
+    return enum.where(failed, result, enum.successful).error_if(x, failed)

@@ -29,6 +29,7 @@ import optimistix as optx
 
 from ._fingers import check_fk, finger_jacobians
 from ._geometry import normalise, safe_norm, skew, so3_exp, vee
+from ._results import raise_if
 from ._surfaces import chart_quality, surface_frame
 from ._types import Array, ArrayLike, Float
 from ._validate import check_shape
@@ -1190,7 +1191,7 @@ def roll(
     ec, en, r30 = (jnp.where(valid, x[1:-1], inf) for x in (ec, en, r30))
     smin = jnp.where(valid, smin[1:-1], inf)
     if throw:
-        y_final = result.error_if(y_final, result != RollResult.successful)
+        y_final = raise_if(result, y_final, result != RollResult.successful)
     return RollSolution(
         ts=ts,
         theta=ys[:, :n],

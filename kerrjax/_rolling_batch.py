@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 from equinox._enum import EnumerationItem
 
+from ._results import raise_if
 from ._rolling import RollResult, RollSolution, _check_ts, roll
 from ._types import ArrayLike, Float
 
@@ -206,5 +207,5 @@ def roll_batch(
         stats={**{k: acc[k] for k in _STATS}, "max_steps": max_steps},
     )
     if throw:
-        sol = result.error_if(sol, result != RollResult.successful)
+        sol = raise_if(result, sol, result != RollResult.successful)
     return sol

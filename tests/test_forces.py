@@ -233,6 +233,13 @@ def test_result_codes_and_no_nan():
         jax.block_until_ready(
             kj.internal_forces(W1, jnp.array([1.0, 0, 0, 0, 0, 0]), A1, P1, throw=True).d
         )
+    # ... and under vmap its message is that of the failing element (equinox reports the
+    # largest code in the batch; `impossible`'s is larger than `nonfinite`'s).
+    Ai, Pi = kj.stack_constraints((Af, Pf), kj.torque_constraints(ex.J, -0.1, 0.1))
+    Pb = jnp.stack([Pi, Pi.at[0].set(jnp.nan)])
+    throwing = jax.jit(jax.vmap(lambda P: kj.internal_forces(ex.W, ex.F, Ai, P, throw=True).d))
+    with pytest.raises(Exception, match="NaN or inf"):
+        jax.block_until_ready(throwing(Pb))
 
 
 def test_shape_errors():
