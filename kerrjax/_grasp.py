@@ -452,10 +452,14 @@ def constraint_polygon(
     """
     W, F, A, P = map(_as_float, (W, F, A, P))
     _check_shape("W", W, (6, None))
+    _check_shape("F", F, (6,))
     _check_shape("A", A, (None, W.shape[1]))
     _check_shape("P", P, (A.shape[0],))
-    N = null_space(W, dim=null_dim)
-    C_p, _ = particular_solution(W, F)
+    # One factorisation gives both N and W⁺ (null_space and particular_solution would each
+    # factorise W).
+    rtol = _default_rtol(W)
+    N, Wp, _ = _decompose(W, _null_dim(W, null_dim, rtol, "null_dim"), rtol)
+    C_p, _ = _particular(Wp, W, F)
     return A @ N, P - A @ C_p
 
 

@@ -269,6 +269,8 @@ def test_shape_errors():
     # every builder names the argument whose shape is wrong
     with pytest.raises(ValueError, match="P"):
         kj.constraint_polygon(ex.W, ex.F, ex.A, ex.P[:-1])
+    with pytest.raises(ValueError, match="F"):
+        kj.constraint_polygon(ex.W, ex.F[:5], ex.A, ex.P)
     with pytest.raises(ValueError, match="c_max"):
         kj.normal_force_limits("soft", [1.0, 2.0, 3.0], num_contacts=2)
     with pytest.raises(ValueError, match="tau_max"):
