@@ -21,6 +21,19 @@ def _tiny(dtype) -> float:
     return 1e-4 if jnp.finfo(dtype).bits <= 32 else 1e-7
 
 
+def materialize(x):
+    """``x`` itself, but evaluated once per element and stored (a reduction over a zero slice).
+
+    XLA:CPU fuses cheap elementwise producers such as ``sin``/``cos`` into every consumer, and a
+    fused consumer with many outputs per state (a 3 × 3 rotation, a stacked Jacobian) then
+    re-evaluates them for each output entry: under ``vmap`` the 3R finger's six sines and cosines
+    were evaluated ten times per state. A reduction is never fused into its consumers, so the
+    values it returns are computed once. (``lax.optimization_barrier`` does not do this on the
+    CPU.) Exact (``x + 0``; only ``-0.0`` becomes ``+0.0``) and differentiable like ``x``.
+    """
+    return jnp.sum(jnp.stack([x, jnp.zeros_like(x)]), axis=0)
+
+
 def skew(n: Float[ArrayLike, "3"]) -> Float[Array, "3 3"]:
     """The paper's ``⊗`` operator (footnote 3): the antisymmetric matrix of a 3-vector.
 
