@@ -22,7 +22,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ._geometry import materialize, so3_exp
+from ._geometry import cos_sin, so3_exp
 from ._types import Array, ArrayLike, Float
 
 __all__ = [
@@ -128,9 +128,9 @@ class DHFinger(eqx.Module):
         # columns of R updated in closed form (no 3 × 3 products: this fuses well under vmap)
         x, y, z = r[:, 0], r[:, 1], r[:, 2]
         ang = theta + self.offset
-        cs = materialize(jnp.stack([jnp.cos(ang), jnp.sin(ang)]))  # once, not per entry of R
+        cos, sin = cos_sin(ang)  # once per state, not per entry of R (and of its derivatives)
         for i in range(self.n_joints):
-            c, s_ = cs[0, i], cs[1, i]
+            c, s_ = cos[i], sin[i]
             x, y = c * x + s_ * y, c * y - s_ * x  # R · Rot_z
             p = p + self.a[i] * x + self.d[i] * z
             ca, sa = jnp.cos(self.alpha[i]), jnp.sin(self.alpha[i])

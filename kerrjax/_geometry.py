@@ -9,6 +9,7 @@ antisymmetric part). The "double where" pattern keeps the unused branch of every
 safe input, so no NaN leaks into reverse-mode gradients.
 """
 
+import jax
 import jax.numpy as jnp
 
 from ._types import Array, ArrayLike, Float
@@ -32,6 +33,23 @@ def materialize(x):
     CPU.) Exact (``x + 0``; only ``-0.0`` becomes ``+0.0``) and differentiable like ``x``.
     """
     return jnp.sum(jnp.stack([x, jnp.zeros_like(x)]), axis=0)
+
+
+@jax.custom_jvp
+def cos_sin(x):
+    """``(cos x, sin x)``, evaluated once per element (:func:`materialize`), derivatives included.
+
+    JAX's derivative of ``cos`` evaluates a new ``sin`` (and of ``sin`` a new ``cos``); this rule
+    reuses the stored values instead, so a chart differentiated twice (surface frames) evaluates
+    each sine and cosine once, not once per derivative and output entry."""
+    return tuple(materialize(jnp.stack([jnp.cos(x), jnp.sin(x)])))
+
+
+@cos_sin.defjvp
+def _cos_sin_jvp(primals, tangents):
+    (x,), (dx,) = primals, tangents
+    c, s = cos_sin(x)
+    return (c, s), (-s * dx, c * dx)
 
 
 def skew(n: Float[ArrayLike, "3"]) -> Float[Array, "3 3"]:
@@ -104,10 +122,13 @@ def so3_exp(w: Float[ArrayLike, "3"]) -> Float[Array, "3 3"]:
     small = t2 < _tiny(w.dtype) ** 2 * 1e6
     t2s = jnp.where(small, 1.0, t2)
     t = jnp.sqrt(t2s)
-    a = jnp.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, jnp.sin(t) / t)
-    b = jnp.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, (1.0 - jnp.cos(t)) / t2s)
+    cos_t, sin_t = cos_sin(t)
+    a = jnp.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, sin_t / t)
+    b = jnp.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, (1.0 - cos_t) / t2s)
     k = skew(w)
-    return jnp.eye(3, dtype=k.dtype) + a * k + b * (k @ k)
+    # (w⊗)² = w wᵀ - |w|² I, elementwise (a 3 x 3 matmul under vmap is a batched dot)
+    kk = w[:, None] * w[None, :] - t2 * jnp.eye(3, dtype=k.dtype)
+    return jnp.eye(3, dtype=k.dtype) + a * k + b * kk
 
 
 def rotation_angle(r: Float[ArrayLike, "3 3"]) -> Float[Array, ""]:

@@ -26,7 +26,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ._geometry import normalise, safe_norm
+from ._geometry import cos_sin, normalise, safe_norm
 from ._types import Array, ArrayLike, Float
 
 __all__ = [
@@ -195,8 +195,8 @@ class Sphere(eqx.Module):
 
     def __call__(self, u):
         u = jnp.asarray(u)
-        cl = jnp.cos(u[1])
-        return self.radius * jnp.stack([jnp.cos(u[0]) * cl, jnp.sin(u[0]) * cl, jnp.sin(u[1])])
+        (c0, cl), (s0, sl) = cos_sin(u)
+        return self.radius * jnp.stack([c0 * cl, s0 * cl, sl])
 
     @property
     def domain(self):
@@ -217,8 +217,8 @@ class Ellipsoid(eqx.Module):
     def __call__(self, u):
         u = jnp.asarray(u)
         ax = jnp.asarray(self.semi_axes)
-        cl = jnp.cos(u[1])
-        return ax * jnp.stack([jnp.cos(u[0]) * cl, jnp.sin(u[0]) * cl, jnp.sin(u[1])])
+        (c0, cl), (s0, sl) = cos_sin(u)
+        return ax * jnp.stack([c0 * cl, s0 * cl, sl])
 
     @property
     def domain(self):

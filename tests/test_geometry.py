@@ -78,3 +78,25 @@ def test_log_jacobian_near_pi_matches_finite_differences():
 def test_normalise_zero_vector_grad_finite():
     assert np.all(np.isfinite(jax.jacrev(kj.normalise)(jnp.zeros(3))))
     np.testing.assert_allclose(kj.normalise(jnp.array([3.0, 0, 4.0])), [0.6, 0, 0.8])
+
+
+def test_cos_sin_and_materialize_equal_the_plain_functions_with_derivatives():
+    from kerrjax._geometry import cos_sin, materialize
+
+    x = jnp.linspace(-4.0, 4.0, 9)
+    c, s = jax.jit(jax.vmap(cos_sin))(x)
+    np.testing.assert_array_equal(c, jnp.cos(x))
+    np.testing.assert_array_equal(s, jnp.sin(x))
+    np.testing.assert_array_equal(jax.jit(materialize)(x), x)
+
+    def f(x):  # a chart-like use: products of both, differentiated twice
+        c, s = cos_sin(x)
+        return c[0] * s[1] + s[0] ** 2 * c[1]
+
+    def f_ref(x):
+        return jnp.cos(x[0]) * jnp.sin(x[1]) + jnp.sin(x[0]) ** 2 * jnp.cos(x[1])
+
+    u = jnp.array([0.3, -1.2])
+    np.testing.assert_allclose(jax.grad(f)(u), jax.grad(f_ref)(u), rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(jax.hessian(f)(u), jax.hessian(f_ref)(u), rtol=1e-13, atol=1e-14)
+    np.testing.assert_allclose(jax.grad(lambda x: materialize(x) ** 3)(2.0), 12.0)
