@@ -135,8 +135,11 @@ class DHFinger(eqx.Module):
             p = p + self.a[i] * x + self.d[i] * z
             ca, sa = jnp.cos(self.alpha[i]), jnp.sin(self.alpha[i])
             y, z = ca * y + sa * z, ca * z - sa * y  # R · Rot_x
-        r = jnp.stack([x, y, z], axis=1)
-        return p + r @ self.tool_p, r @ self.tool_R
+        # the tool transform from the columns, written out (r @ tool under vmap is a batched dot,
+        # dearer than these 36 multiply-adds)
+        tp, tr = self.tool_p, self.tool_R
+        cols = [x * tr[0, j] + y * tr[1, j] + z * tr[2, j] for j in range(3)]
+        return p + x * tp[0] + y * tp[1] + z * tp[2], jnp.stack(cols, axis=1)
 
 
 class PoEFinger(eqx.Module):
