@@ -37,11 +37,11 @@ OPTIMAL, UNBOUNDED, FAILED = 0, 1, 2
 #
 # G·p (rows × columns × B, summed over the middle axis) as a reduce op is handed by XLA:CPU to
 # a YNNPACK fusion that costs more than the rest of a pivot together (profiled: about 40 % of
-# the loop); as an unrolled sum of c multiply-adds it is a plain vectorised loop over B. The
-# optimisation barrier materialises the sum once: without it XLA would fuse the unrolled sum
-# into every consumer (the ratio test, the slack update, ...) and recompute it in each.
+# the loop); as an unrolled sum of c multiply-adds it is a plain vectorised loop over B (XLA
+# keeps it as one fusion of its own here; an optimization_barrier around it, tried, changed
+# nothing: on the CPU barriers are expanded before fusion).
 def _mv(M, v):  # (r, c, B), (c, B) -> (r, B)
-    return jax.lax.optimization_barrier(sum(M[:, j] * v[j] for j in range(M.shape[1])))
+    return sum(M[:, j] * v[j] for j in range(M.shape[1]))
 
 
 # Mᵀv for the small n × n basis inverse: a reduce over the leading axis (cheap, and its
@@ -52,7 +52,7 @@ def _mtv(M, v):  # (r, c, B), (r, B) -> (c, B)
 
 # Gᵀz for the m × n data (the dual residual): unrolled, for the same reason as _mv.
 def _mtv_unrolled(M, v):  # (r, c, B), (r, B) -> (c, B)
-    return jax.lax.optimization_barrier(sum(M[i] * v[i] for i in range(M.shape[0])))
+    return sum(M[i] * v[i] for i in range(M.shape[0]))
 
 
 def _at(v, i):  # v (k, B), i (B,) -> v[i[b], b] (B,): a gather, not a masked reduction
