@@ -22,7 +22,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ._geometry import cos_sin, so3_exp
+from ._geometry import cos_sin, so3_exp, vee_rate
 from ._types import Array, ArrayLike, Float
 
 __all__ = [
@@ -225,15 +225,7 @@ def finger_jacobians(fk: Callable, theta: Float[ArrayLike, " n"]):
         return (o, r), (o, r)
 
     (jp, jr), (o, r) = jax.jacfwd(f, has_aux=True)(theta)
-    # vee(∂T_r/∂θ_i T_rᵀ), written as elementwise sums (fuses under vmap)
-    jo = jnp.stack(
-        [
-            jnp.sum(jr[2] * r[1][:, None], axis=0) - jnp.sum(jr[1] * r[2][:, None], axis=0),
-            jnp.sum(jr[0] * r[2][:, None], axis=0) - jnp.sum(jr[2] * r[0][:, None], axis=0),
-            jnp.sum(jr[1] * r[0][:, None], axis=0) - jnp.sum(jr[0] * r[1][:, None], axis=0),
-        ]
-    ) * 0.5
-    return o, r, jp, jo
+    return o, r, jp, vee_rate(jr, r)  # column i: vee(∂T_r/∂θ_i T_rᵀ)
 
 
 def finger_3r(lengths=(0.0, 1.0, 1.0), *, tool_p=None, tool_R=None, lower=None, upper=None):

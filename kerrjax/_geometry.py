@@ -89,6 +89,17 @@ def vee(m: Float[ArrayLike, "3 3"]) -> Float[Array, "3"]:
     return 0.5 * jnp.stack([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
 
 
+def vee_rate(dr, r):
+    """``vee(Ṙ Rᵀ)``, the angular velocity of a rotation ``r`` (3, 3) moving at ``dr`` (3, 3, *k),
+    written out entry by entry (a 3 × 3 matmul under ``vmap`` is a batched dot, dearer than these
+    multiply-adds). Trailing axes of ``dr`` (several rates, e.g. one per joint) carry through."""
+
+    def m(i, j):  # (Ṙ Rᵀ)[i, j]
+        return dr[i, 0] * r[j, 0] + dr[i, 1] * r[j, 1] + dr[i, 2] * r[j, 2]
+
+    return 0.5 * jnp.stack([m(2, 1) - m(1, 2), m(0, 2) - m(2, 0), m(1, 0) - m(0, 1)])
+
+
 def safe_norm(v: Float[ArrayLike, "*n"], axis: int = -1) -> Float[Array, "..."]:
     """Euclidean norm along ``axis`` whose gradient at ``v = 0`` is 0 rather than NaN."""
     v = jnp.asarray(v)

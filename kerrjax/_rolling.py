@@ -28,7 +28,7 @@ import numpy as np
 import optimistix as optx
 
 from ._fingers import check_fk, finger_jacobians
-from ._geometry import normalise, safe_norm, skew, so3_exp
+from ._geometry import normalise, safe_norm, skew, so3_exp, vee_rate
 from ._results import raise_if
 from ._surfaces import chart_quality, surface_frame
 from ._types import Array, ArrayLike, Float
@@ -269,13 +269,7 @@ def _pose_twist(motion, t):
         return o, r
 
     (o, r), (do, dr) = jax.jvp(f, (t,), (jnp.ones_like(t),))
-    # vee(Ṙ Rᵀ) from the entries it needs, written out (a 3 x 3 matmul under vmap is a batched
-    # dot, dearer than these 18 multiply-adds)
-    def m(i, j):  # (Ṙ Rᵀ)[i, j]
-        return dr[i, 0] * r[j, 0] + dr[i, 1] * r[j, 1] + dr[i, 2] * r[j, 2]
-
-    w = 0.5 * jnp.stack([m(2, 1) - m(1, 2), m(0, 2) - m(2, 0), m(1, 0) - m(0, 1)])
-    return o, r, do, w
+    return o, r, do, vee_rate(dr, r)
 
 
 def _split(y, n):
