@@ -47,9 +47,10 @@ from ._rolling import contact_rates as contact_rates
 from ._rolling import contact_residuals as contact_residuals
 from ._rolling import eq30 as eq30
 from ._rolling import place_object as place_object
-from ._rolling import roll as roll
 from ._rolling import solve_contact as solve_contact
 from ._rolling_batch import roll_batch as roll_batch
+from ._rolling_vmap import Compaction as Compaction
+from ._rolling_vmap import roll as roll
 from ._surfaces import Cylinder as Cylinder
 from ._surfaces import Ellipsoid as Ellipsoid
 from ._surfaces import Plane as Plane

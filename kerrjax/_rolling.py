@@ -44,7 +44,6 @@ __all__ = [
     "eq30",
     "place_object",
     "solve_contact",
-    "roll",
 ]
 
 
@@ -918,7 +917,7 @@ def _check_ts(ts):
     return ts
 
 
-def roll(
+def _roll(
     fk: Callable,
     tip: Callable,
     obj: Callable,
@@ -945,83 +944,10 @@ def roll(
     root_finder: optx.AbstractRootFinder | None = None,
     linear_solve: str = "qr",
 ) -> RollSolution:
-    """Finger-joint motion that keeps a fingertip rolling on a moving object (eq. 30).
+    """The unbatched implementation of :func:`kerrjax.roll` (same arguments; see its docstring).
 
-    Integrates ``θ̇′ = eq30(θ′, motion(t))`` with ``diffrax.diffeqsolve`` (adaptive steps).
-
-    Arguments:
-        fk: finger ``fk(theta) -> (O_t (3,), T_r (3, 3))`` (palm frame), e.g.
-            :func:`kerrjax.finger_3r`; its ``lower``/``upper`` attributes are the joint limits.
-        tip: fingertip surface in T, ``c(u) -> (3,)``, outward normal (e.g. ``Sphere(r)``).
-        obj: object surface in B, outward normal (eqs. 24/29 use its negation, the inward normal).
-        motion: prescribed object pose ``motion(t) -> (O_b (3,), B_r (3, 3))``; its velocity
-            ``(Ȯ_b, ω_b)`` comes from forward-mode autodiff in ``t`` (``ω_b = vee(Ḃ_r B_rᵀ)``).
-        y0: state ``(θ, α, β, η, ξ)`` at ``ts[0]``, shape ``(n_joints + 4,)``; must satisfy eqs.
-            23-24 (else ``result = inconsistent_start``): see :func:`place_object`,
-            :func:`solve_contact`.
-        ts: increasing save times, shape ``(T,)``, seconds; the solve runs ``ts[0] → ts[-1]``.
-        rtol, atol: tolerances of the PID step-size controller.
-        solver: a diffrax solver (default ``diffrax.Dopri8()``).
-        adjoint: a diffrax adjoint for reverse-mode gradients (default
-            ``RecursiveCheckpointAdjoint``; ``diffrax.ForwardMode()`` for ``jax.jvp``/``jacfwd``).
-        stabilise: drift stabilisation gain ``k`` (1/s). The integrated surface parameters drift
-            off the algebraic constraints 23-24 (eq. 30 only keeps their derivatives zero);
-            ``k > 0`` adds ``−k·(eq. 23 residual)`` to the eq.-22 right-hand side and ``−k·(eq. 24
-            residual)`` to eq. 29, so residuals decay like ``exp(−k t)`` instead of accumulating.
-            Zero (default) integrates the paper's equations unchanged. ``k`` of order 1-10 / s.
-        project: number of Gauss-Newton iterations that, after every step, move the state back
-            onto the contact manifold of eqs. 23-24 at the step's end time (minimum-norm
-            correction in all ``n_joints + 4`` unknowns; a step that is not small is refused).
-            ``0`` (default) is off; ``1`` holds the residual at rounding level at step ends. The
-            states saved at ``ts`` (dense-output interpolations between step ends) are projected
-            too, with ``project + 1`` iterations. Costs one Jacobian of the constraints and one
-            extra vector-field evaluation per step. Combines with ``stabilise``.
-        length_scale: length that scales the eq.-29 rows of M (see :func:`eq30`) and the eq.-24
-            residual in ``start_residual``.
-        singular_tol: stop with ``singular`` when the smallest singular value of the
-            (row-scaled) eq.-30 matrix M falls below this. At every step end it is estimated by
-            four steps of inverse iteration on ``MᵀM`` (Cholesky, in plain jnp), returning
-            ``‖M x‖`` for the approximate singular vector ``x``: an upper bound on ``σ_min(M)``,
-            sharp near a singularity, so the event never fires while ``σ_min(M) ≥ singular_tol``.
-            For fingers with more than 3 joints the measure is M's 7th singular value (one-sided
-            Jacobi at every step end), since their self-motion makes the smallest ones zero. A
-            planar finger in this spatial problem is singular by construction (it cannot move
-            its tip out of its plane), and is reported so.
-            ``sigma_min`` at the saved times is the converged value (one-sided Jacobi).
-        pole_tol: stop with ``chart_pole`` when a surface's ``(σ_min/σ_max)²`` of ``J_c`` falls
-            below this.
-        start_tol: tolerance of the start check (max of ``‖eq. 23‖/length_scale``, ``‖eq. 24‖``).
-        max_steps: solver step limit (static).
-        events: watch singularity, chart pole, joint limit, parameter domain and non-finite
-            state with diffrax events: the solve stops at the event (at the end of that step, or
-            at the exact time with ``root_finder``) with the matching ``result`` code.
-        dt0: initial step (default: chosen by the controller).
-        dtmax: largest step (default: unbounded). Events are detected at step ends, so without
-            a ``root_finder`` the solve stops at most one step after the crossing: ``dtmax``
-            bounds that overshoot.
-        n_joints: number of joints if ``fk`` has no ``n_joints`` attribute.
-        throw: raise (at run time, after the solve) if ``result`` is not successful. Under
-            ``vmap`` one failing element raises for the whole batch.
-        root_finder: an optimistix root finder (e.g. ``optx.Newton(1e-10, 1e-10)``) to locate
-            an event's time exactly; default ``None`` stops at the end of the step on which the
-            event's margin crossed zero (cheaper to compile). If the root find fails the result
-            is ``solver_failed``: seen when one step carried a contact right across a chart pole
-            (Newton from a step end past the pole); a ``dtmax`` that keeps steps short against
-            the motion avoids it (tested with ``dtmax = 0.01`` s at 2.5 rad/s).
-        linear_solve: ``"qr"`` or ``"direct"``, see :func:`eq30`.
-
-    Returns:
-        A :class:`RollSolution`. Failures end with a ``result`` code (never raise inside jit).
-
-    Batching: ``jax.vmap(roll)`` over ``y0``, the motion's parameters, or the geometry (surfaces
-    and fingers are ``equinox`` modules, so their dimensions are batchable leaves) works. Under
-    ``vmap`` each element keeps its *own* adaptive step size, but the batched loop runs until the
-    slowest element has finished, so a batch costs about ``max(steps) × batch`` work.
-
-    Raises:
-        ValueError: (at trace time) wrong shapes of ``y0``/``ts``, a surface not returning
-        ``(3,)``, ``fk``/``motion`` returning the wrong shapes.
-    """
+    ``jax.vmap`` of this function is the plain lockstep batch; ``kerrjax.roll`` adds the
+    compacting batching rule around it."""
     n = _n_joints(fk, n_joints)
     ts = _check_ts(ts)
     y0 = jnp.asarray(y0, dtype=float)

@@ -15,7 +15,7 @@ import numpy as np
 from equinox._enum import EnumerationItem
 
 from ._results import raise_if
-from ._rolling import RollResult, RollSolution, _check_ts, roll
+from ._rolling import RollResult, RollSolution, _check_ts, _roll
 from ._types import ArrayLike, Float
 
 __all__ = ["roll_batch"]
@@ -130,7 +130,7 @@ def roll_batch(
             # restart at t0: save times before it collapse onto it (their rows are discarded)
             ts_lane = t0 + sign * jnp.maximum(sign * (ts - t0), 0.0)
             opts = {**roll_options, "dt0": dt0} if restart else roll_options
-            return roll(fk, tip, obj, motion, y, ts_lane, max_steps=steps, start_tol=tol,
+            return _roll(fk, tip, obj, motion, y, ts_lane, max_steps=steps, start_tol=tol,
                         throw=False, **opts)
 
         return jax.vmap(one, in_axes=(*in_axes, 0, 0, 0, 0))

@@ -13,7 +13,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._fingers import finger_3r
-from ._rolling import RollResult, SmoothMotion, place_object, roll
+from ._rolling import RollResult, SmoothMotion, place_object
+from ._rolling_vmap import roll
 from ._surfaces import Ellipsoid, Sphere
 
 

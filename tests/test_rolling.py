@@ -302,18 +302,23 @@ def test_bad_shapes_raise():
 
 
 def test_vmap_over_starts_motions_and_geometry():
-    """roll_batch, whose first pass is ``jax.vmap(roll)`` over starts, motions and fingertip
-    radii (3 steps each), and whose second pass restarts the unfinished 2 at a time (in a
-    ``vmap`` of their own), against one ``roll`` per trajectory (one compilation for the batch:
-    the suite's time is mostly compilation)."""
+    """``jax.vmap(roll)`` over starts, motions and fingertip radii, through roll's compacting
+    batching rule (here forced on for 3 trajectories: ``roll_batch`` runs 3 steps of all, then
+    restarts the unfinished 2 at a time), against one ``roll`` per trajectory (one compilation
+    for the batch: the suite's time is mostly compilation)."""
     radii = jnp.array([0.28, 0.3, 0.33])
     cases = [_general(seed=s, tip=kj.Sphere(r)) for s, r in zip(range(3), radii, strict=True)]
     y0s = jnp.stack([c[0] for c in cases])
     motions = jax.tree.map(lambda *x: jnp.stack(x), *[c[1] for c in cases])
     ts = jnp.linspace(0.0, 1.0, T_SAVE)
-    batched = jax.jit(lambda r, m, y: kj.roll_batch(
-        FK, jax.vmap(kj.Sphere)(r), OBJ, m, y, ts, in_axes=(None, 0, None, 0), chunk=2,
-        first_steps=3, rtol=1e-9, atol=1e-11, max_steps=8192))(radii, motions, y0s)
+    compact = kj.Compaction(chunk=2, first_steps=3, min_batch=3)
+    # (the tip's radius is batched, its domain bounds are not: the rule broadcasts them)
+    batched = jax.jit(jax.vmap(lambda r, m, y: kj.roll(
+        FK, kj.Sphere(r), OBJ, m, y, ts, rtol=1e-9, atol=1e-11, max_steps=8192,
+        compaction=compact)))
+    # the rule took the compacting path: roll_batch's queue sorts (lockstep has no sort)
+    assert " sort[" in str(jax.make_jaxpr(batched)(radii, motions, y0s))
+    batched = batched(radii, motions, y0s)
     assert batched.theta.shape == (3, T_SAVE, 3) and batched.tip_uv.shape == (3, T_SAVE, 2)
     assert batched.ts.shape == (3, T_SAVE)
     assert np.all(np.asarray(batched.stats["num_steps"]) > 3)  # every one was restarted
@@ -327,6 +332,33 @@ def test_vmap_over_starts_motions_and_geometry():
         np.testing.assert_allclose(batched.sigma_min[i], one.sigma_min, rtol=1e-6)
         np.testing.assert_allclose(batched.start_residual[i], one.start_residual, atol=1e-15)
         assert float(batched.t_final[i]) == 1.0
+
+
+def test_closures_are_batched_and_differentiated():
+    """A motion that captures its parameter in a Python closure (not a pytree leaf): roll's
+    batching rule sees the captured value batched (and runs lockstep), and jax.grad through
+    roll's custom rules differentiates it (against central differences from the batch)."""
+    y0, motion = _general()
+    ts = jnp.linspace(0.0, 0.4, 3)
+    w = jnp.asarray(np.random.default_rng(3).normal(size=7))
+
+    def loss(s):
+        def moving(t):  # the object drifts along x at speed s (same pose at t = 0)
+            o, r = motion(t)
+            return o + s * t * jnp.array([1.0, 0.0, 0.0]), r
+
+        sol = kj.roll(FK, TIP, OBJ, moving, y0, ts, rtol=1e-11, atol=1e-13,
+                      compaction=kj.Compaction(min_batch=1))
+        return jnp.dot(w, sol.y_final), sol.result._value
+
+    h, s0 = 1e-4, 0.1
+    values, codes = jax.jit(jax.vmap(loss))(jnp.array([s0 - h, s0, s0 + h]))
+    assert np.all(np.asarray(codes) == kj.RollResult.successful._value)
+    (value, _), grad = jax.jit(jax.value_and_grad(loss, has_aux=True))(s0)
+    np.testing.assert_allclose(value, values[1], rtol=1e-12)
+    fd = (values[2] - values[0]) / (2 * h)
+    assert abs(float(fd)) > 1e-3
+    np.testing.assert_allclose(grad, fd, rtol=1e-6)
 
 
 def test_roll_batch_rejects_bad_input_and_differentiation():

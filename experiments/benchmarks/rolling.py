@@ -3,8 +3,10 @@
 A 3R finger with a spherical tip (r = 0.3) rolls on an ellipsoidal object (0.5, 0.4, 0.3) that
 follows random smooth motions for 1 s, from random consistent starts (``place_object``), at rtol
 = 1e-8 (atol = 1e-10). kerrjax integrates the whole batch with ``jit(vmap(roll))`` (Dopri8,
-events on), and again with ``jit(roll_batch)`` (the same, with finished trajectories compacted
-away after ``--first-steps`` steps, the rest ``--chunk`` at a time); the peer is
+events on; ``roll``'s batching rule runs a batch this large as ``roll_batch``: ``--first-steps``
+steps over the whole batch, then the unfinished trajectories ``--chunk`` at a time), and, for
+reference, the plain lockstep loop (``compaction=None``: every element steps until the slowest
+finishes); the peer is
 ``scipy.integrate.solve_ivp`` (DOP853, same tolerances) looping over a NumPy right-hand side
 with hand-derived derivatives (``tests/rolling_numpy.py``), timed on the first ``--n-scipy``
 successful trajectories. Starts are drawn away from the elbow singularity (θ₃ ∈ [0.9, 1.9] rad
@@ -15,8 +17,8 @@ Two batches are timed in one run:
 
 * ``start-screened``: the first 1,024 candidates with σ_min(M) ≥ 0.3 at the start. About 1 % of
   them still run into the elbow singularity within the second; the event stops them, but they
-  take the most steps (up to 18 against a mean of 7), and under ``vmap`` every element steps until
-  the slowest finishes, so these few set the batch time.
+  take the most steps (up to 18 against a mean of 7); in the lockstep loop every element steps
+  until the slowest finishes, so these few set its batch time.
 * ``path-screened``: candidates whose whole trajectory stays away from the singularity
   (σ_min(M) ≥ 0.2 at 21 times of a loose pre-run, rtol 1e-5, not timed), as the issue asks
   ("choose benchmark starts away from it").
@@ -27,7 +29,8 @@ Two batches are timed in one run:
 
 ``--legacy-emitters`` compiles with XLA:CPU's classic loop emitters instead of its MLIR fusion
 emitters (a per-``jit`` option a user can pass too): compile time about halves, and these
-programs ran 8 % (``vmap(roll)``) and 19 % (``roll_batch``) faster in interleaved A/B runs.
+programs ran 8 % (lockstep ``vmap(roll)``) and 19 % (``roll_batch``) faster in interleaved A/B runs
+(measured before ``roll`` compacted by default).
 """
 
 import argparse
@@ -113,8 +116,8 @@ def main(argv=None):
     p.add_argument("--rounds", type=int, default=5,
                    help="interleaved kerrjax/scipy timing rounds (median reported)")
     p.add_argument("--linear-solve", default="qr", choices=["direct", "qr"])
-    p.add_argument("--chunk", type=int, default=64, help="roll_batch: trajectories per round")
-    p.add_argument("--first-steps", type=int, default=8, help="roll_batch: steps of pass 1")
+    p.add_argument("--chunk", type=int, default=64, help="Compaction: trajectories per round")
+    p.add_argument("--first-steps", type=int, default=8, help="Compaction: steps of pass 1")
     p.add_argument("--legacy-emitters", action="store_true",
                    help="compile both with jax.jit(..., compiler_options="
                    "{'xla_cpu_use_fusion_emitters': False}) (XLA:CPU's classic loop emitters)")
@@ -134,22 +137,22 @@ def main(argv=None):
         fk, tip, obj, y0, motions = cases(a.n, path_sigma=path_sigma)
         if batch is None:  # one compiled function for both case sets (same shapes)
 
-            def one(y, m, fk=fk, tip=tip, obj=obj):
+            def one(y, m, compaction, fk=fk, tip=tip, obj=obj):
                 return kj.roll(fk, tip, obj, m, y, ts, rtol=RTOL, atol=ATOL,
-                               singular_tol=0.1, linear_solve=a.linear_solve)
+                               singular_tol=0.1, linear_solve=a.linear_solve,
+                               compaction=compaction)
 
-            batch = jax.jit(jax.vmap(one), **jit_kw)
-            compact = jax.jit(lambda y, m, fk=fk, tip=tip, obj=obj: kj.roll_batch(
-                fk, tip, obj, m, y, ts, rtol=RTOL, atol=ATOL, singular_tol=0.1,
-                linear_solve=a.linear_solve, chunk=a.chunk, first_steps=a.first_steps), **jit_kw)
+            comp = kj.Compaction(chunk=a.chunk, first_steps=a.first_steps)
+            batch = jax.jit(jax.vmap(lambda y, m, comp=comp: one(y, m, comp)), **jit_kw)
+            compact = jax.jit(jax.vmap(lambda y, m: one(y, m, None)), **jit_kw)  # lockstep
 
         print(f"\n== {label} cases ==")
         time_one(a, batch, compact, fk, tip, obj, y0, motions)
 
 
 def time_one(a, batch, compact, fk, tip, obj, y0, motions):
-    """Time kerrjax (vmap(roll) and roll_batch) and scipy in interleaved rounds (the machine's
-    speed drifts)."""
+    """Time kerrjax (vmap(roll), compacting and lockstep) and scipy in interleaved rounds (the
+    machine's speed drifts)."""
     t = time.perf_counter()
     sol = jax.block_until_ready(batch(y0, motions))
     first = time.perf_counter() - t
@@ -187,9 +190,10 @@ def time_one(a, batch, compact, fk, tip, obj, y0, motions):
         ratios_c.append((t_sc[-1] / len(idx)) / (t_c[-1] / a.n))
     per_sc = np.median(t_sc) / len(idx)
     steps, steps_c = np.asarray(sol.stats["num_steps"]), np.asarray(sol_c.stats["num_steps"])
-    for name, tt, fst, st in (("jit(vmap(roll))", t_jax, first, steps),
-                              (f"jit(roll_batch) [chunk {a.chunk}, first_steps "
-                               f"{a.first_steps}]", t_c, first_c, steps_c)):
+    for name, tt, fst, st in ((f"jit(vmap(roll)) [Compaction(chunk={a.chunk}, first_steps="
+                               f"{a.first_steps})]", t_jax, first, steps),
+                              ("jit(vmap(roll, compaction=None)) [lockstep]", t_c, first_c,
+                               steps_c)):
         comp = (f"compile ≈ {fst - np.median(tt):.1f} s" if fst > 2 * np.median(tt)
                 else "compiled above")
         print(f"kerrjax {name} [linear_solve={a.linear_solve}]: first run {fst:.1f} s "
@@ -200,21 +204,21 @@ def time_one(a, batch, compact, fk, tip, obj, y0, motions):
     print(f"scipy solve_ivp DOP853 loop over {len(idx)}: {np.median(t_sc):.2f} s "
           f"= {1e3 * per_sc:.2f} ms/trajectory (median of {a.rounds}; "
           f"{1e3 * min(t_sc) / len(idx):.1f}-{1e3 * max(t_sc) / len(idx):.1f})")
-    for name, rs in (("jit(vmap(roll))", ratios), ("roll_batch", ratios_c)):
+    for name, rs in (("jit(vmap(roll))", ratios), ("lockstep vmap", ratios_c)):
         print(f"ratio scipy / kerrjax {name} per trajectory: median of rounds "
               f"{np.median(rs):.0f}x (rounds: {', '.join(f'{x:.0f}' for x in rs)})")
     names = {int(getattr(kj.RollResult, nm)._value): nm for nm in (
         "inconsistent_start", "singular", "chart_pole", "joint_limit", "left_domain",
         "nonfinite", "max_steps_reached", "solver_failed")}
     other = {names.get(int(c), int(c)): int((codes == c).sum()) for c in np.unique(codes[~ok])}
-    print(f"successful: {int(ok.sum())}/{a.n}; stopped by events/codes: {other}; roll_batch: "
+    print(f"successful: {int(ok.sum())}/{a.n}; stopped by events/codes: {other}; lockstep: "
           f"same codes {bool(np.all(np.asarray(sol_c.result._value) == codes))}")
     both = ok & ok_c
-    print(f"max |state diff| vs scipy at t = 1 s: vmap(roll) {max(diffs):.1e}, roll_batch "
-          f"{max(diffs_c):.1e}; roll_batch vs vmap(roll) over successful "
+    print(f"max |state diff| vs scipy at t = 1 s: vmap(roll) {max(diffs):.1e}, lockstep "
+          f"{max(diffs_c):.1e}; vmap(roll) vs lockstep over successful "
           f"{np.abs(np.asarray(sol_c.y_final) - np.asarray(sol.y_final))[both].max():.1e}")
     print(f"max contact residual (eqs. 23/24) over successful: vmap(roll) {res[ok].max():.1e}, "
-          f"roll_batch {res_c[ok_c].max():.1e}")
+          f"lockstep {res_c[ok_c].max():.1e}")
 
 
 def drift():
