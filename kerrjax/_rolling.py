@@ -972,11 +972,9 @@ def _roll(
     def safe_y(y):
         return jnp.where(jnp.isfinite(y), y, 0.0)
 
-    def stacked_margins(k, fk, tip, obj, y, sigma=None):
-        # (`sigma`: the singularity measure when the caller has it already)
+    def stacked_margins(k, fk, tip, obj, y):
         theta, ut, ub = _split(y, n)
-        if sigma is None:
-            sigma = _singularity_estimate(_assemble(k, k.b_r, n, length_scale)[0])
+        sigma = _singularity_estimate(_assemble(k, k.b_r, n, length_scale)[0])
         return jnp.stack(
             [
                 sigma - singular_tol,
@@ -1047,11 +1045,11 @@ def _roll(
 
         ys = jax.vmap(proj)(ts, ys)
 
-    # diagnostics, in one batched evaluation: row 0 is the start (ts[0], y0), rows 1..T the
-    # saved times, row T+1 the final state.
+    # diagnostics at the saved times, in one batched evaluation; row 0, the first saved time, is
+    # evaluated at the start state y0 itself (the start check). The final state needs only its
+    # event margins (which event stopped the solve), not the SVD and residuals of a saved row.
     valid = jnp.all(jnp.isfinite(ys), axis=1)
-    all_t = jnp.concatenate([ts[:1], ts, t_final[None]])
-    all_y = jnp.concatenate([y0[None], jnp.where(valid[:, None], ys, y0), safe_y(y_final)[None]])
+    all_y = jnp.concatenate([y0[None], jnp.where(valid[1:, None], ys[1:], y0)])
 
     def diag(t, y):
         o_b, b_r, do_b, w_b = _pose_twist(motion, t)
@@ -1060,13 +1058,13 @@ def _roll(
         rates = _solve(k, b_r, do_b, w_b, e_c, e_n, stabilise, linear_solve)
         m, r = _assemble(k, b_r, n, length_scale)
         v = jnp.concatenate([do_b, w_b])
-        smin = _sigma_rank(m)
-        # for n > 3 the event's measure is this same Jacobi value: compute it once
-        mg = stacked_margins(k, fk, tip, obj, y, smin if n + 4 > _RANK else None)
-        return safe_norm(e_c), safe_norm(e_n), safe_norm(m @ rates - r @ v), mg, smin
+        return safe_norm(e_c), safe_norm(e_n), safe_norm(m @ rates - r @ v), _sigma_rank(m)
 
-    ec, en, r30, mg, smin = jax.vmap(diag)(all_t, all_y)
-    mg = jax.lax.stop_gradient(mg)
+    ec, en, r30, smin = jax.vmap(diag)(ts, all_y)
+    # the event margins at the start and at the final state
+    mg_start, mg_final = jax.lax.stop_gradient(
+        jax.vmap(margins, in_axes=(0, 0, None))(jnp.stack([ts[0], t_final]),
+                                                jnp.stack([y0, y_final]), args))
     start_res = jnp.maximum(ec[0] / length_scale, en[0])
 
     result = RollResult.successful
@@ -1078,20 +1076,24 @@ def _roll(
     )
     # The step size collapsed: if the vector field is non-finite just past t_final (a motion
     # that turns NaN/inf mid-run), say so; otherwise it stays `solver_failed`.
-    # (Evaluated only then; under vmap the cond becomes a select and runs for every element.)
-    def field_nonfinite_ahead():
-        probe_t = t_final + span * jnp.logspace(-10, -2, 9)
-        ok = jax.vmap(lambda t: jnp.all(jnp.isfinite(field(t, safe_y(y_final), args))))(probe_t)
-        return ~jnp.all(ok)
+    # Evaluated only then: a while loop that runs at most once, because under vmap a `cond`
+    # becomes a select that evaluates the probe for every element, while a batched loop runs
+    # only if some element needs it (and costs nothing otherwise).
+    def field_nonfinite_ahead(carry):
+        t_end, y_end = jax.lax.stop_gradient((t_final, safe_y(y_final)))
+        probe_t = t_end + span * jnp.logspace(-10, -2, 9)
+        ok = jax.vmap(lambda t: jnp.all(jnp.isfinite(field(t, y_end, args))))(probe_t)
+        return jnp.zeros((), bool), ~jnp.all(ok)
 
     dt_min = sol.result == diffrax.RESULTS.dt_min_reached
-    ahead = jax.lax.cond(dt_min, field_nonfinite_ahead, lambda: jnp.zeros((), bool))
+    _, ahead = jax.lax.while_loop(lambda c: c[0], field_nonfinite_ahead,
+                                  (dt_min, jnp.zeros((), bool)))
     result = RollResult.where(dt_min & ahead, RollResult.nonfinite, result)
     if events:
         occurred = sol.result == diffrax.RESULTS.event_occurred
         # Which margin stopped the solve: among those crossed at the final state, the most
         # specific cause wins (a chart pole also makes M singular, so `singular` comes last).
-        rel = (mg[-1] / (jnp.abs(mg[0]) + 1e-300))[jnp.array(priority)]
+        rel = (mg_final / (jnp.abs(mg_start) + 1e-300))[jnp.array(priority)]
         crossed = rel <= 1e-6  # (a root-found event sits at ~0, a step-end one below 0)
         which = jnp.where(jnp.any(crossed), jnp.argmax(crossed), jnp.argmin(rel))
         for rank, i in enumerate(priority):
@@ -1102,7 +1104,7 @@ def _roll(
         )
         # conditions already violated at the start never "cross" zero: check them explicitly
         for i in reversed(priority):
-            result = RollResult.where(mg[0, i] <= 0, getattr(RollResult, names[i]), result)
+            result = RollResult.where(mg_start[i] <= 0, getattr(RollResult, names[i]), result)
     result = RollResult.where(
         jnp.all(jnp.isfinite(y_final)) | (result != RollResult.successful),
         result,
@@ -1114,8 +1116,8 @@ def _roll(
     result = RollResult.where(jnp.isfinite(start_res), result, RollResult.nonfinite)
 
     inf = jnp.inf
-    ec, en, r30 = (jnp.where(valid, x[1:-1], inf) for x in (ec, en, r30))
-    smin = jnp.where(valid, smin[1:-1], inf)
+    ec, en, r30 = (jnp.where(valid, x, inf) for x in (ec, en, r30))
+    smin = jnp.where(valid, smin, inf)
     if throw:
         y_final = raise_if(result, y_final, result != RollResult.successful)
     return RollSolution(
