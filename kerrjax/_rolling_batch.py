@@ -1,11 +1,13 @@
 """Batched rolling with compaction: many trajectories of eq. 30 at about the cost of their steps.
 
-``jax.vmap(roll)`` runs one batched ``while`` loop: every element steps until the slowest one has
-finished, so a batch costs ``max(steps) × batch``. Step counts of random trajectories are skewed
-(the benchmark's 1,024: mean 6.6, max 18), so most of that work is spent on finished elements.
+A plain ``vmap`` of the solve runs one batched ``while`` loop: every element steps until the
+slowest one has finished, so a batch costs ``max(steps) × batch``. Step counts of random
+trajectories are skewed (the benchmark's 1,024: mean 6.6, max 18), so most of that work is spent
+on finished elements.
 :func:`roll_batch` runs the whole batch for a few steps (``first_steps``), then gathers the
 unfinished trajectories ``chunk`` at a time and integrates each to its end from where it stopped
-(a second, narrower ``vmap(roll)``), writing the results back per trajectory.
+(a second, narrower ``vmap``), writing the results back per trajectory. ``kerrjax.roll``'s
+batching rule calls it for large batches (``kerrjax.Compaction``).
 """
 
 import equinox as eqx
@@ -62,7 +64,10 @@ def roll_batch(
 ) -> RollSolution:
     """``jax.vmap(roll)`` over a batch of starts, with finished trajectories compacted away.
 
-    Same answers as ``jax.vmap(roll, in_axes=(*in_axes, 0, None))(fk, tip, obj, motion, y0, ts)``
+    ``jax.vmap(kerrjax.roll)`` runs batches of ``Compaction.min_batch`` or more through this
+    function (its batching rule); call it directly to pass ``in_axes`` explicitly. Same answers
+    as the lockstep ``jax.vmap(roll, in_axes=(*in_axes, 0, None))(fk, tip, obj, motion, y0, ts)``
+    (with ``compaction=None``)
     to the integration tolerance (an unfinished trajectory is restarted where the first pass
     stopped it, so its step sequence differs; so does the step end at which an event stops a
     trajectory, unless a ``root_finder`` locates it), 1.4-1.9x faster on the benchmark's batches,

@@ -384,6 +384,15 @@ def test_roll_batch_rejects_bad_input_and_differentiation():
         jax.grad(lambda y: kj.roll_batch(FK, TIP, OBJ, ms, y, ts).y_final.sum())(ys)
 
 
+def test_compaction_option_is_checked():
+    for bad in ({"chunk": 0}, {"first_steps": -1}, {"min_batch": 2.5}):
+        with pytest.raises(ValueError, match="Compaction"):
+            kj.Compaction(**bad)
+    y0, motion = _general()
+    with pytest.raises(TypeError, match="compaction"):
+        kj.roll(FK, TIP, OBJ, motion, y0, jnp.linspace(0.0, 0.2, 3), compaction=64)
+
+
 def _loss_parts(y0, radius, amp, motion):
     m = eqx.tree_at(lambda m: m.lin_amp, motion, amp)
     return kj.Ellipsoid(jnp.stack([radius, 0.4, 0.3])), m
