@@ -180,6 +180,7 @@ def roll(
     Raises:
         ValueError: (at trace time) wrong shapes of ``y0``/``ts``, a surface not returning
         ``(3,)``, ``fk``/``motion`` returning the wrong shapes.
+        TypeError: ``compaction`` neither a :class:`Compaction` nor ``None``.
     """
     options = dict(
         rtol=rtol, atol=atol, solver=solver, adjoint=adjoint, stabilise=stabilise,
