@@ -497,6 +497,35 @@ class _ProjectedSolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSo
         return self.solver.func(terms, t0, y0, args)
 
 
+def _initial_step(field, t0, y0, args, direction, rtol, atol, error_order):
+    """First step size by the Hairer-Norsett-Wanner heuristic (Solving ODEs I, II.4): the
+    estimate that ``diffrax.PIDController`` means to make for ``dt0=None``.
+
+    diffrax 0.7 wraps the terms (``WrapTerm``) before the controller sees them, so its own check
+    for an ``ODETerm`` fails and every solve started at ``dt = 0.01`` whatever the problem
+    (measured: all 64 benchmark trajectories), then spent a step or two growing out of it. Two
+    field evaluations; no gradient (the step sequence is not differentiated); falls back to
+    0.01 when the start is non-finite."""
+    y0, t0 = jax.lax.stop_gradient((y0, t0))
+    scale = atol + jnp.abs(y0) * rtol
+
+    def rms(x):
+        return jnp.sqrt(jnp.mean(x * x))
+
+    f0 = field(t0, y0, args)
+    d0, d1 = rms(y0 / scale), rms(f0 / scale)
+    tiny = (d0 < 1e-5) | (d1 < 1e-5)
+    h0 = jnp.where(tiny, 1e-6, 0.01 * d0 / jnp.where(tiny, 1.0, d1))
+    f1 = field(t0 + direction * h0, y0 + direction * h0 * f0, args)
+    d2 = rms((f1 - f0) / scale) / h0
+    md = jnp.maximum(d1, d2)
+    flat = md <= 1e-15
+    h1 = jnp.where(flat, jnp.maximum(1e-6, 1e-3 * h0),
+                   (0.01 / jnp.where(flat, 1.0, md)) ** (1.0 / error_order))
+    h = jax.lax.stop_gradient(jnp.minimum(100.0 * h0, h1))
+    return jnp.where(jnp.isfinite(h) & (h > 0), h, 0.01)
+
+
 def _n_joints(fk, n_joints):
     if n_joints is not None:
         return int(n_joints)
@@ -1010,8 +1039,15 @@ def _roll(
         )
 
     span = jnp.abs(ts[-1] - ts[0])
+    term = diffrax.ODETerm(field)
+    error_order = solver.error_order(term)
+    if dt0 is None and error_order is not None:
+        direction = jnp.where(ts[-1] >= ts[0], 1.0, -1.0)
+        h = _initial_step(field, ts[0], y0, args, direction, rtol, atol, error_order)
+        h = jnp.minimum(h, span) if dtmax is None else jnp.minimum(jnp.minimum(h, span), dtmax)
+        dt0 = direction * h
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(field),
+        term,
         solver,
         ts[0],
         ts[-1],

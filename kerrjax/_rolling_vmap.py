@@ -143,7 +143,8 @@ def roll(
         events: watch singularity, chart pole, joint limit, parameter domain and non-finite
             state with diffrax events: the solve stops at the event (at the end of that step, or
             at the exact time with ``root_finder``) with the matching ``result`` code.
-        dt0: initial step (default: chosen by the controller).
+        dt0: initial step (default: the Hairer-Wanner estimate from two field evaluations,
+            the one diffrax's controller intends; diffrax 0.7 itself starts at 0.01).
         dtmax: largest step (default: unbounded). Events are detected at step ends, so without
             a ``root_finder`` the solve stops at most one step after the crossing: ``dtmax``
             bounds that overshoot.
