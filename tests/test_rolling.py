@@ -126,6 +126,33 @@ def test_matches_independent_numpy_solve_ivp(forward):
     assert np.max(np.abs(ys[-1] - ys[0])) > 0.05  # it did move
 
 
+def test_first_step_is_the_hairer_wanner_estimate():
+    """dt0=None: roll's first step is the Hairer-Norsett-Wanner estimate (diffrax 0.7 itself
+    starts every solve at 0.01), against scipy's implementation of the same algorithm applied
+    to eq. 30's rates (order 7, as scipy's own DOP853 uses: exponent 1/8, Dopri8's error
+    order). (The estimate's second evaluation is off the contact manifold, where least-squares
+    rates depend on how the inconsistent system is solved, so the NumPy field of the other
+    tests would not match.)"""
+    from scipy.integrate._ivp.common import select_initial_step
+
+    from kerrjax._rolling import _pose_twist
+
+    y0, motion = _general()
+    sol = kj.roll(FK, TIP, OBJ, motion, y0, jnp.linspace(0.0, 1.0, 3), rtol=1e-8, atol=1e-10,
+                  max_steps=1, compaction=None)
+    assert int(sol.stats["num_accepted_steps"]) == 1
+
+    def rhs(t, y):
+        o_b, b_r, do_b, w_b = _pose_twist(motion, t)
+        return np.asarray(kj.eq30(FK, TIP, OBJ, jnp.asarray(y), (o_b, b_r),
+                                  jnp.concatenate([do_b, w_b])).rates)
+
+    y = np.asarray(y0)
+    h = select_initial_step(rhs, 0.0, y, 1.0, np.inf, rhs(0.0, y), 1, 7, 1e-8, 1e-10)
+    assert abs(h - 0.01) > 1e-3
+    np.testing.assert_allclose(float(sol.t_final), h, rtol=1e-6)
+
+
 @pytest.mark.xdist_group("rolling_forward")  # one worker computes the shared fixture
 def test_residual_target_without_stabilisation(forward):
     _, _, sol = forward
