@@ -506,7 +506,6 @@ def _initial_step(field, t0, y0, args, direction, rtol, atol, error_order):
     (measured: all 64 benchmark trajectories), then spent a step or two growing out of it. Two
     field evaluations; no gradient (the step sequence is not differentiated); falls back to
     0.01 when the start is non-finite."""
-    y0, t0 = jax.lax.stop_gradient((y0, t0))
     scale = atol + jnp.abs(y0) * rtol
 
     def rms(x):
@@ -1044,7 +1043,9 @@ def _roll(
     if dt0 is None and error_order is not None:
         direction = jnp.where(ts[-1] >= ts[0], 1.0, -1.0)
         h = _initial_step(field, ts[0], y0, args, direction, rtol, atol, error_order)
-        h = jnp.minimum(h, span) if dtmax is None else jnp.minimum(jnp.minimum(h, span), dtmax)
+        h = jnp.minimum(h, span)
+        if dtmax is not None:
+            h = jnp.minimum(h, dtmax)
         dt0 = direction * h
     sol = diffrax.diffeqsolve(
         term,

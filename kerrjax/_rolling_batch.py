@@ -91,7 +91,8 @@ def roll_batch(
         start_tol: the start check of eqs. 23-24 (applied to the starts, not to restarts).
         throw: raise (at run time) if any trajectory's result is not successful.
         roll_options: every other keyword of :func:`roll` (``rtol``, ``atol``, ``solver``,
-            ``singular_tol``, ``events``, ``stabilise``, ``project``, ...), except ``adjoint``.
+            ``singular_tol``, ``events``, ``stabilise``, ``project``, ...), except ``adjoint``
+            and ``compaction`` (each round is the lockstep solve).
 
     Returns:
         A :class:`RollSolution` with a leading batch axis on every field (as from ``vmap``);
