@@ -945,6 +945,237 @@ def _check_ts(ts):
     return ts
 
 
+class _Solve:
+    """One configured solve of eq. 30 (the options of :func:`roll`), shared by :func:`_roll`
+    (``diffrax.diffeqsolve``) and :func:`kerrjax.roll_refill` (its own step loop): the vector
+    field, the event margins, the step-size controller, the first step, and the diagnostics and
+    result codes computed from a finished integration (:meth:`finish`).
+
+    Plain Python holding static options and callables; the values (``args = (fk, tip, obj,
+    motion)``, ``y0``, ``ts``) are passed to every method, so one instance serves a batch."""
+
+    def __init__(
+        self,
+        fk,
+        tip,
+        obj,
+        y0,
+        *,
+        rtol,
+        atol,
+        solver,
+        stabilise,
+        project,
+        length_scale,
+        singular_tol,
+        pole_tol,
+        events,
+        dt0,
+        dtmax,
+        n_joints,
+        root_finder,
+        linear_solve,
+    ):
+        self.n = n = _n_joints(fk, n_joints)
+        _split(y0, n)
+        _check_surface(tip, "tip")
+        _check_surface(obj, "obj")
+        solver = diffrax.Dopri8() if solver is None else solver
+        if int(project) < 0:
+            raise ValueError(f"`project` must be a number of iterations >= 0, got {project}")
+        if project:
+            solver = _ProjectedSolver(solver, n, float(length_scale), int(project))
+        self.solver, self.project = solver, int(project)
+        self.rtol, self.atol, self.dt0, self.dtmax = rtol, atol, dt0, dtmax
+        self.stabilise, self.length_scale, self.linear_solve = stabilise, length_scale, linear_solve
+        self.singular_tol, self.pole_tol = singular_tol, pole_tol
+        self.events, self.root_finder = events, root_finder
+
+    def field(self, t, y, args):
+        fk, tip, obj, motion = args
+        o_b, b_r, do_b, w_b = _pose_twist(motion, t)
+        k = _kinematics(fk, tip, obj, y, o_b, b_r, self.n)
+        e_c, e_n = _errors(k, o_b)
+        return _solve(k, b_r, do_b, w_b, e_c, e_n, self.stabilise, self.linear_solve)
+
+    def margins(self, t, y, args):
+        """All event margins from one kinematics evaluation (each crosses zero at its event),
+        in the order of ``_MARGINS``."""
+        fk, tip, obj, motion = args
+        y = _finite_or_zero(y)
+        o_b, b_r = motion(t)
+        k = _kinematics(fk, tip, obj, y, jnp.asarray(o_b), jnp.asarray(b_r), self.n)
+        theta, ut, ub = _split(y, self.n)
+        sigma = _singularity_estimate(_assemble(k, k.b_r, self.n, self.length_scale)[0])
+        return jnp.stack(
+            [
+                sigma - self.singular_tol,
+                _pole_margin(k) - self.pole_tol,
+                _joint_margin(fk, theta),
+                jnp.minimum(_domain_margin(tip, ut), _domain_margin(obj, ub)),
+            ]
+        )
+
+    def event(self, direction):
+        """The diffrax event (``None`` without events). diffrax calls condition functions with
+        its internal time, ``direction × t`` (negated for a backward solve), so the margins
+        are evaluated at ``direction × time``."""
+        if not self.events:
+            return None
+
+        def c_margin(t, y, args, **kw):  # (t: diffrax's internal time; called by keyword)
+            return jnp.min(self.margins(direction * t, y, args))
+
+        def c_nonfinite(t, y, args, **kw):
+            return jnp.logical_not(jnp.all(jnp.isfinite(y)))
+
+        return diffrax.Event(
+            {"margin": c_margin, "nonfinite": c_nonfinite},
+            root_finder=self.root_finder,
+            direction={"margin": False, "nonfinite": None},
+        )
+
+    def controller(self, ts):
+        # dtmin: a vector field that turns non-finite ahead (e.g. the object motion) makes the
+        # controller reject and shrink forever; stop at a tiny step instead (and probe in
+        # `finish`).
+        span = jnp.abs(ts[-1] - ts[0])
+        return diffrax.PIDController(
+            rtol=self.rtol, atol=self.atol, dtmax=self.dtmax, dtmin=_DTMIN * span,
+            force_dtmin=False,
+        )
+
+    def first_step(self, ts, y0, args):
+        """The signed first step: ``dt0`` if given, else the Hairer-Wanner estimate."""
+        error_order = self.solver.error_order(diffrax.ODETerm(self.field))
+        if self.dt0 is not None or error_order is None:
+            return self.dt0
+        direction = jnp.where(ts[-1] >= ts[0], 1.0, -1.0)
+        h = _initial_step(self.field, ts[0], y0, args, direction, self.rtol, self.atol,
+                          error_order)
+        h = jnp.minimum(h, jnp.abs(ts[-1] - ts[0]))
+        if self.dtmax is not None:
+            h = jnp.minimum(h, self.dtmax)
+        return direction * h
+
+    def finish(self, args, y0, ts, ys, t_final, y_final, result, event_mask, stats, start_tol):
+        """The :class:`RollSolution` of a finished integration: ``ys`` (T, m) the states saved at
+        ``ts`` (``inf`` rows after a stop), ``(t_final, y_final)`` where it stopped, ``result``
+        a ``diffrax.RESULTS`` item, ``event_mask`` diffrax's ``{"margin", "nonfinite"}`` flags
+        (``None`` without events)."""
+        n, fk, motion = self.n, args[0], args[3]
+        span = jnp.abs(ts[-1] - ts[0])
+        if self.project:
+            # Saved times between step ends are dense-output values of unprojected steps, off
+            # the manifold by an interpolation error rather than one step's drift: project them
+            # with one more iteration (rows past an early stop are inf and are left alone).
+            def proj(t, y):
+                o_b, b_r = motion(t)
+                ok = jnp.all(jnp.isfinite(y))
+                yp = _project(fk, args[1], args[2], o_b, b_r, jnp.where(ok, y, 0.0), n,
+                              self.length_scale, self.project + 1)
+                return jnp.where(ok, yp, y)
+
+            ys = jax.vmap(proj)(ts, ys)
+
+        # diagnostics at the saved times, in one batched evaluation; row 0, the first saved
+        # time, is evaluated at the start state y0 itself (the start check). The final state
+        # needs only its event margins (which event stopped the solve), not the SVD and
+        # residuals of a saved row.
+        valid = jnp.all(jnp.isfinite(ys), axis=1)
+        all_y = jnp.concatenate([y0[None], jnp.where(valid[1:, None], ys[1:], y0)])
+
+        def diag(t, y):
+            o_b, b_r, do_b, w_b = _pose_twist(motion, t)
+            k = _kinematics(fk, args[1], args[2], y, o_b, b_r, n)
+            e_c, e_n = _errors(k, o_b)
+            rates = _solve(k, b_r, do_b, w_b, e_c, e_n, self.stabilise, self.linear_solve)
+            m, r = _assemble(k, b_r, n, self.length_scale)
+            v = jnp.concatenate([do_b, w_b])
+            return safe_norm(e_c), safe_norm(e_n), safe_norm(m @ rates - r @ v), _sigma_rank(m)
+
+        ec, en, r30, smin = jax.vmap(diag)(ts, all_y)
+        # the event margins at the start and at the final state
+        mg_start, mg_final = jax.lax.stop_gradient(
+            jax.vmap(self.margins, in_axes=(0, 0, None))(jnp.stack([ts[0], t_final]),
+                                                         jnp.stack([y0, y_final]), args))
+        start_res = jnp.maximum(ec[0] / self.length_scale, en[0])
+
+        out = RollResult.successful
+        out = RollResult.where(
+            result == diffrax.RESULTS.successful, out, RollResult.solver_failed
+        )
+        out = RollResult.where(
+            result == diffrax.RESULTS.max_steps_reached, RollResult.max_steps_reached, out
+        )
+
+        # The step size collapsed: if the vector field is non-finite just past t_final (a
+        # motion that turns NaN/inf mid-run), say so; otherwise it stays `solver_failed`.
+        # Evaluated only then: a while loop that runs at most once, because under vmap a `cond`
+        # becomes a select that evaluates the probe for every element, while a batched loop
+        # runs only if some element needs it (and costs nothing otherwise).
+        def field_nonfinite_ahead(carry):
+            t_end, y_end = jax.lax.stop_gradient((t_final, _finite_or_zero(y_final)))
+            probe_t = t_end + span * jnp.logspace(-10, -2, 9)
+            ok = jax.vmap(lambda t: jnp.all(jnp.isfinite(self.field(t, y_end, args))))(probe_t)
+            return jnp.zeros((), bool), ~jnp.all(ok)
+
+        dt_min = result == diffrax.RESULTS.dt_min_reached
+        _, ahead = jax.lax.while_loop(lambda c: c[0], field_nonfinite_ahead,
+                                      (dt_min, jnp.zeros((), bool)))
+        out = RollResult.where(dt_min & ahead, RollResult.nonfinite, out)
+        if self.events:
+            occurred = result == diffrax.RESULTS.event_occurred
+            # Which margin stopped the solve: among those crossed at the final state, the most
+            # specific cause wins (a chart pole also makes M singular, so `singular` comes
+            # last).
+            rel = (mg_final / (jnp.abs(mg_start) + 1e-300))[jnp.array(_PRIORITY)]
+            crossed = rel <= 1e-6  # (a root-found event sits at ~0, a step-end one below 0)
+            which = jnp.where(jnp.any(crossed), jnp.argmax(crossed), jnp.argmin(rel))
+            for rank, i in enumerate(_PRIORITY):
+                hit = occurred & event_mask["margin"] & (which == rank)
+                out = RollResult.where(hit, getattr(RollResult, _MARGINS[i]), out)
+            out = RollResult.where(
+                occurred & event_mask["nonfinite"], RollResult.nonfinite, out
+            )
+            # conditions already violated at the start never "cross" zero: check them
+            for i in reversed(_PRIORITY):
+                out = RollResult.where(mg_start[i] <= 0, getattr(RollResult, _MARGINS[i]), out)
+        out = RollResult.where(
+            jnp.all(jnp.isfinite(y_final)) | (out != RollResult.successful),
+            out,
+            RollResult.nonfinite,
+        )
+        out = RollResult.where(~(start_res <= start_tol), RollResult.inconsistent_start, out)
+        out = RollResult.where(jnp.isfinite(start_res), out, RollResult.nonfinite)
+
+        inf = jnp.inf
+        ec, en, r30, smin = (jnp.where(valid, x, inf) for x in (ec, en, r30, smin))
+        return RollSolution(
+            ts=ts,
+            theta=ys[:, :n],
+            tip_uv=ys[:, n : n + 2],
+            obj_uv=ys[:, n + 2 :],
+            contact_residual=ec,
+            normal_residual=en,
+            eq30_residual=r30,
+            sigma_min=smin,
+            t_final=t_final,
+            y_final=y_final,
+            start_residual=start_res,
+            result=out,
+            stats=stats,
+        )
+
+
+_MARGINS = ("singular", "chart_pole", "joint_limit", "left_domain")
+_PRIORITY = (1, 3, 2, 0)  # chart_pole, left_domain, joint_limit, singular
+
+
+def _finite_or_zero(y):
+    return jnp.where(jnp.isfinite(y), y, 0.0)
+
+
 def _roll(
     fk: Callable,
     tip: Callable,
@@ -976,199 +1207,32 @@ def _roll(
 
     ``jax.vmap`` of this function is the plain lockstep batch; ``kerrjax.roll`` adds the
     compacting batching rule around it."""
-    n = _n_joints(fk, n_joints)
     ts = _check_ts(ts)
     y0 = jnp.asarray(y0, dtype=float)
-    _split(y0, n)
-    _check_surface(tip, "tip")
-    _check_surface(obj, "obj")
-    solver = diffrax.Dopri8() if solver is None else solver
-    if int(project) < 0:
-        raise ValueError(f"`project` must be a number of iterations >= 0, got {project}")
-    if project:
-        solver = _ProjectedSolver(solver, n, float(length_scale), int(project))
-    adjoint = diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
+    p = _Solve(fk, tip, obj, y0, rtol=rtol, atol=atol, solver=solver, stabilise=stabilise,
+               project=project, length_scale=length_scale, singular_tol=singular_tol,
+               pole_tol=pole_tol, events=events, dt0=dt0, dtmax=dtmax, n_joints=n_joints,
+               root_finder=root_finder, linear_solve=linear_solve)
     args = (fk, tip, obj, motion)
-
-    def field(t, y, args):
-        fk, tip, obj, motion = args
-        o_b, b_r, do_b, w_b = _pose_twist(motion, t)
-        k = _kinematics(fk, tip, obj, y, o_b, b_r, n)
-        e_c, e_n = _errors(k, o_b)
-        return _solve(k, b_r, do_b, w_b, e_c, e_n, stabilise, linear_solve)
-
-    def safe_y(y):
-        return jnp.where(jnp.isfinite(y), y, 0.0)
-
-    def stacked_margins(k, fk, tip, obj, y):
-        theta, ut, ub = _split(y, n)
-        sigma = _singularity_estimate(_assemble(k, k.b_r, n, length_scale)[0])
-        return jnp.stack(
-            [
-                sigma - singular_tol,
-                _pole_margin(k) - pole_tol,
-                _joint_margin(fk, theta),
-                jnp.minimum(_domain_margin(tip, ut), _domain_margin(obj, ub)),
-            ]
-        )
-
-    def margins(t, y, args):
-        # all event margins from one kinematics evaluation (each crosses zero at its event)
-        fk, tip, obj, motion = args
-        y = safe_y(y)
-        o_b, b_r = motion(t)
-        k = _kinematics(fk, tip, obj, y, jnp.asarray(o_b), jnp.asarray(b_r), n)
-        return stacked_margins(k, fk, tip, obj, y)
-
-    names = ("singular", "chart_pole", "joint_limit", "left_domain")
-    priority = (1, 3, 2, 0)  # chart_pole, left_domain, joint_limit, singular
-
-    def c_margin(t, y, args, **kw):
-        return jnp.min(margins(t, y, args))
-
-    def c_nonfinite(t, y, args, **kw):
-        return jnp.logical_not(jnp.all(jnp.isfinite(y)))
-
-    event = None
-    if events:
-        event = diffrax.Event(
-            {"margin": c_margin, "nonfinite": c_nonfinite},
-            root_finder=root_finder,
-            direction={"margin": False, "nonfinite": None},
-        )
-
-    span = jnp.abs(ts[-1] - ts[0])
-    term = diffrax.ODETerm(field)
-    error_order = solver.error_order(term)
-    if dt0 is None and error_order is not None:
-        direction = jnp.where(ts[-1] >= ts[0], 1.0, -1.0)
-        h = _initial_step(field, ts[0], y0, args, direction, rtol, atol, error_order)
-        h = jnp.minimum(h, span)
-        if dtmax is not None:
-            h = jnp.minimum(h, dtmax)
-        dt0 = direction * h
+    direction = jnp.where(ts[-1] >= ts[0], 1.0, -1.0)
     sol = diffrax.diffeqsolve(
-        term,
-        solver,
+        diffrax.ODETerm(p.field),
+        p.solver,
         ts[0],
         ts[-1],
-        dt0,
+        p.first_step(ts, y0, args),
         y0,
         args,
         saveat=diffrax.SaveAt(subs=[diffrax.SubSaveAt(ts=ts), diffrax.SubSaveAt(t1=True)]),
-        # dtmin: a vector field that turns non-finite ahead (e.g. the object motion) makes the
-        # controller reject and shrink forever; stop at a tiny step instead (and probe below).
-        stepsize_controller=diffrax.PIDController(
-            rtol=rtol, atol=atol, dtmax=dtmax, dtmin=_DTMIN * span, force_dtmin=False
-        ),
-        adjoint=adjoint,
-        event=event,
+        stepsize_controller=p.controller(ts),
+        adjoint=diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint,
+        event=p.event(direction),
         max_steps=max_steps,
         throw=False,
     )
-    ys = sol.ys[0]
-    t_final = sol.ts[1][-1]
-    y_final = sol.ys[1][-1]
-    if project:
-        # Saved times between step ends are dense-output values of unprojected steps, off the
-        # manifold by an interpolation error rather than one step's drift: project them with
-        # one more iteration (rows past an early stop are inf and are left alone).
-        def proj(t, y):
-            o_b, b_r = motion(t)
-            ok = jnp.all(jnp.isfinite(y))
-            yp = _project(fk, tip, obj, o_b, b_r, jnp.where(ok, y, 0.0), n, length_scale,
-                          project + 1)
-            return jnp.where(ok, yp, y)
-
-        ys = jax.vmap(proj)(ts, ys)
-
-    # diagnostics at the saved times, in one batched evaluation; row 0, the first saved time, is
-    # evaluated at the start state y0 itself (the start check). The final state needs only its
-    # event margins (which event stopped the solve), not the SVD and residuals of a saved row.
-    valid = jnp.all(jnp.isfinite(ys), axis=1)
-    all_y = jnp.concatenate([y0[None], jnp.where(valid[1:, None], ys[1:], y0)])
-
-    def diag(t, y):
-        o_b, b_r, do_b, w_b = _pose_twist(motion, t)
-        k = _kinematics(fk, tip, obj, y, o_b, b_r, n)
-        e_c, e_n = _errors(k, o_b)
-        rates = _solve(k, b_r, do_b, w_b, e_c, e_n, stabilise, linear_solve)
-        m, r = _assemble(k, b_r, n, length_scale)
-        v = jnp.concatenate([do_b, w_b])
-        return safe_norm(e_c), safe_norm(e_n), safe_norm(m @ rates - r @ v), _sigma_rank(m)
-
-    ec, en, r30, smin = jax.vmap(diag)(ts, all_y)
-    # the event margins at the start and at the final state
-    mg_start, mg_final = jax.lax.stop_gradient(
-        jax.vmap(margins, in_axes=(0, 0, None))(jnp.stack([ts[0], t_final]),
-                                                jnp.stack([y0, y_final]), args))
-    start_res = jnp.maximum(ec[0] / length_scale, en[0])
-
-    result = RollResult.successful
-    result = RollResult.where(
-        sol.result == diffrax.RESULTS.successful, result, RollResult.solver_failed
-    )
-    result = RollResult.where(
-        sol.result == diffrax.RESULTS.max_steps_reached, RollResult.max_steps_reached, result
-    )
-    # The step size collapsed: if the vector field is non-finite just past t_final (a motion
-    # that turns NaN/inf mid-run), say so; otherwise it stays `solver_failed`.
-    # Evaluated only then: a while loop that runs at most once, because under vmap a `cond`
-    # becomes a select that evaluates the probe for every element, while a batched loop runs
-    # only if some element needs it (and costs nothing otherwise).
-    def field_nonfinite_ahead(carry):
-        t_end, y_end = jax.lax.stop_gradient((t_final, safe_y(y_final)))
-        probe_t = t_end + span * jnp.logspace(-10, -2, 9)
-        ok = jax.vmap(lambda t: jnp.all(jnp.isfinite(field(t, y_end, args))))(probe_t)
-        return jnp.zeros((), bool), ~jnp.all(ok)
-
-    dt_min = sol.result == diffrax.RESULTS.dt_min_reached
-    _, ahead = jax.lax.while_loop(lambda c: c[0], field_nonfinite_ahead,
-                                  (dt_min, jnp.zeros((), bool)))
-    result = RollResult.where(dt_min & ahead, RollResult.nonfinite, result)
-    if events:
-        occurred = sol.result == diffrax.RESULTS.event_occurred
-        # Which margin stopped the solve: among those crossed at the final state, the most
-        # specific cause wins (a chart pole also makes M singular, so `singular` comes last).
-        rel = (mg_final / (jnp.abs(mg_start) + 1e-300))[jnp.array(priority)]
-        crossed = rel <= 1e-6  # (a root-found event sits at ~0, a step-end one below 0)
-        which = jnp.where(jnp.any(crossed), jnp.argmax(crossed), jnp.argmin(rel))
-        for rank, i in enumerate(priority):
-            hit = occurred & sol.event_mask["margin"] & (which == rank)
-            result = RollResult.where(hit, getattr(RollResult, names[i]), result)
-        result = RollResult.where(
-            occurred & sol.event_mask["nonfinite"], RollResult.nonfinite, result
-        )
-        # conditions already violated at the start never "cross" zero: check them explicitly
-        for i in reversed(priority):
-            result = RollResult.where(mg_start[i] <= 0, getattr(RollResult, names[i]), result)
-    result = RollResult.where(
-        jnp.all(jnp.isfinite(y_final)) | (result != RollResult.successful),
-        result,
-        RollResult.nonfinite,
-    )
-    result = RollResult.where(
-        ~(start_res <= start_tol), RollResult.inconsistent_start, result
-    )
-    result = RollResult.where(jnp.isfinite(start_res), result, RollResult.nonfinite)
-
-    inf = jnp.inf
-    ec, en, r30 = (jnp.where(valid, x, inf) for x in (ec, en, r30))
-    smin = jnp.where(valid, smin, inf)
+    out = p.finish(args, y0, ts, sol.ys[0], sol.ts[1][-1], sol.ys[1][-1], sol.result,
+                   sol.event_mask, sol.stats, start_tol)
     if throw:
-        y_final = raise_if(result, y_final, result != RollResult.successful)
-    return RollSolution(
-        ts=ts,
-        theta=ys[:, :n],
-        tip_uv=ys[:, n : n + 2],
-        obj_uv=ys[:, n + 2 :],
-        contact_residual=ec,
-        normal_residual=en,
-        eq30_residual=r30,
-        sigma_min=smin,
-        t_final=t_final,
-        y_final=y_final,
-        start_residual=start_res,
-        result=result,
-        stats=sol.stats,
-    )
+        out = eqx.tree_at(lambda s: s.y_final, out,
+                          raise_if(out.result, out.y_final, out.result != RollResult.successful))
+    return out

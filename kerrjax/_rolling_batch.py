@@ -1,23 +1,35 @@
-"""Batched rolling with compaction: many trajectories of eq. 30 at about the cost of their steps.
+"""Batched rolling: many trajectories of eq. 30 at about the cost of their own steps.
 
-A plain ``vmap`` of the solve runs one batched ``while`` loop: every element steps until the
-slowest one has finished, so a batch costs ``max(steps) × batch``. Step counts of random
-trajectories are skewed (the benchmark's 1,024: mean 6.6, max 18), so most of that work is spent
-on finished elements.
-:func:`roll_batch` runs the whole batch for a few steps (``first_steps``), then gathers the
-unfinished trajectories ``chunk`` at a time and integrates each to its end from where it stopped
-(a second, narrower ``vmap``), writing the results back per trajectory. ``kerrjax.roll``'s
-batching rule calls it for large batches (``kerrjax.Compaction``).
+A plain ``vmap`` of the solve is one batched ``while`` loop in which every element steps until
+the slowest one has finished: a batch costs ``max(steps) × batch``, and step counts of random
+trajectories are skewed (the benchmark's 1,024 at rtol 1e-8: mean 5.8, max 12). :func:`roll_batch`
+runs the same loop on *lanes* that narrow as trajectories finish: all B trajectories step
+together until no more than ``widths[0]`` are unfinished; those are gathered into
+``widths[0]`` lanes and step on until no more than ``widths[1]`` are left; and so on, the last
+lanes running to the end. Finished trajectories are written out as they end, so a narrow level
+costs only its own width.
+
+The step loop is written here (diffrax's ``diffeqsolve`` runs one fixed batch from start to
+end), from diffrax's own parts: the solver's ``init``/``step`` and dense interpolation, the
+``PIDController``'s ``init``/``adapt_step_size``. It follows ``diffeqsolve``'s loop step for step
+(time normalised to increase, the clip to ``t1``, saving at ``ts`` by interpolation, event
+conditions after every step, ``max_steps``), so every trajectory takes the steps it takes in
+``roll`` and agrees with it to rounding (tested). What it does not have: adjoints (it is the
+forward pass only) and locating an event's time by root finding (``roll``'s ``root_finder``);
+``kerrjax.roll``'s batching rule runs those batches lockstep.
 """
+
+import inspect
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from diffrax import RESULTS, ODETerm
 from equinox._enum import EnumerationItem
 
 from ._results import raise_if
-from ._rolling import RollResult, RollSolution, _check_ts, _roll
+from ._rolling import RollResult, RollSolution, _check_ts, _roll, _Solve
 from ._types import ArrayLike, Float
 
 __all__ = ["roll_batch"]
@@ -41,9 +53,40 @@ def _no_derivative(x):
 @_no_derivative.defjvp
 def _no_derivative_jvp(primals, tangents):
     raise TypeError(
-        "roll_batch is not differentiable (its queue of rounds is a while loop); for gradients "
-        "use jax.vmap(kerrjax.roll), whose reverse mode is diffrax's adjoint"
+        "roll_batch is not differentiable (its step loop is its own, with no adjoint); for "
+        "gradients use jax.vmap(kerrjax.roll), whose reverse mode is diffrax's adjoint"
     )
+
+
+class _Lane(eqx.Module):
+    """One lane of :func:`roll_batch`'s loop: trajectory ``idx`` and diffeqsolve's loop state
+    for it (internal time ``τ = direction × t``)."""
+
+    idx: jax.Array  # the trajectory in this lane
+    active: jax.Array  # its trajectory has not ended yet
+    tprev: jax.Array
+    tnext: jax.Array
+    y: jax.Array
+    solver_state: object
+    controller_state: object
+    margin: jax.Array  # last value of the margin event's condition
+    mask: dict  # diffrax's event mask {"margin", "nonfinite"}
+    result: jax.Array  # diffrax.RESULTS value
+    num_steps: jax.Array
+    num_accepted_steps: jax.Array
+    num_rejected_steps: jax.Array
+    save_index: jax.Array  # next entry of ts to save
+
+
+def _widths(B, fractions, min_width):
+    """The lane widths of the levels after the first (static): ``ceil(f · B)`` for each
+    fraction, decreasing, at least ``min_width``."""
+    out = []
+    for f in fractions:
+        w = max(int(np.ceil(f * B)), int(min_width))
+        if w < (out[-1] if out else B):
+            out.append(w)
+    return tuple(out)
 
 
 def roll_batch(
@@ -55,23 +98,20 @@ def roll_batch(
     ts: Float[ArrayLike, " T"],
     *,
     in_axes=(None, None, None, 0),
-    chunk: int = 64,
-    first_steps: int = 8,
+    fractions: tuple = (1 / 2, 1 / 8, 1 / 32),
+    min_width: int = 8,
     max_steps: int = 4096,
     start_tol: float = 1e-8,
     throw: bool = False,
     **roll_options,
 ) -> RollSolution:
-    """``jax.vmap(roll)`` over a batch of starts, with finished trajectories compacted away.
+    """``jax.vmap(roll)`` over a batch of starts, on lanes that narrow as trajectories finish.
 
     ``jax.vmap(kerrjax.roll)`` runs batches of ``Compaction.min_batch`` or more through this
-    function (its batching rule); call it directly to pass ``in_axes`` explicitly. Same answers
-    as the lockstep ``jax.vmap(roll, in_axes=(*in_axes, 0, None))(fk, tip, obj, motion, y0, ts)``
-    (with ``compaction=None``)
-    to the integration tolerance (an unfinished trajectory is restarted where the first pass
-    stopped it, so its step sequence differs; so does the step end at which an event stops a
-    trajectory, unless a ``root_finder`` locates it), 1.4-1.9x faster on the benchmark's batches,
-    whose step counts vary. Wrap it in ``jax.jit``; it compiles two ``vmap(roll)``s.
+    function (its batching rule); call it directly to pass ``in_axes`` explicitly. Every
+    trajectory takes the steps it takes in ``roll``, so the answers are the lockstep
+    ``jax.vmap(roll, in_axes=(*in_axes, 0, None))(fk, tip, obj, motion, y0, ts)``'s to rounding,
+    with the same ``stats``. Wrap it in ``jax.jit``.
 
     Arguments:
         fk, tip, obj, motion: as in :func:`kerrjax.roll`; batched where ``in_axes`` says 0 (a
@@ -80,34 +120,33 @@ def roll_batch(
         y0: (B, n_joints + 4) starts, each satisfying eqs. 23-24 (as in :func:`roll`).
         ts: (T,) save times, shared by the batch.
         in_axes: ``0`` or ``None`` for each of ``(fk, tip, obj, motion)``.
-        chunk: trajectories per round of the second pass (static; clipped to B). Small chunks
-            waste fewer steps on finished trajectories, large ones amortise per-operation
-            overhead; 32-64 was fastest for the benchmark's 1,024 on a 2-core CPU.
-        first_steps: solver steps of the first pass over the whole batch (static). About the
-            typical step count of a trajectory: fewer restart most trajectories (a restart
-            chooses its first step afresh, which costs steps), more leave the batch waiting.
-        max_steps: the step budget of each trajectory over both passes; a trajectory that
-            exhausts it ends with ``max_steps_reached``.
-        start_tol: the start check of eqs. 23-24 (applied to the starts, not to restarts).
+        fractions: the levels (static): when no more than ``ceil(f · B)`` trajectories are
+            unfinished, they move to that many lanes, for each ``f`` in turn. Each level is one
+            more compiled loop. The default (1/2, 1/8, 1/32) was the fastest of those tried for
+            the benchmark's 1,024 on a 2-core CPU.
+        min_width: the narrowest level (static; narrower lanes cost more per trajectory).
+        max_steps: the step budget of each trajectory (``max_steps_reached`` past it).
+        start_tol: the start check of eqs. 23-24.
         throw: raise (at run time) if any trajectory's result is not successful.
         roll_options: every other keyword of :func:`roll` (``rtol``, ``atol``, ``solver``,
-            ``singular_tol``, ``events``, ``stabilise``, ``project``, ...), except ``adjoint``
-            and ``compaction`` (each round is the lockstep solve).
+            ``singular_tol``, ``events``, ``stabilise``, ``project``, ``dt0``, ``dtmax``, ...)
+            except ``adjoint``, ``compaction`` and ``root_finder``.
 
     Returns:
-        A :class:`RollSolution` with a leading batch axis on every field (as from ``vmap``);
-        ``stats`` sums each trajectory's steps over its rounds.
+        A :class:`RollSolution` with a leading batch axis on every field (as from ``vmap``).
 
     Not differentiable: under ``jax.grad``/``jax.jvp`` it raises a ``TypeError``; use
     ``jax.vmap(roll)`` for gradients.
 
     Raises:
         ValueError: (at trace time) wrong ``y0``/``ts``/``in_axes`` shapes, batched leaves whose
-        leading axis is not B, a non-positive ``chunk``/``first_steps``, ``max_steps <=
-        first_steps``, an ``adjoint`` option.
+        leading axis is not B, fractions outside (0, 1), an ``adjoint``, ``compaction`` or
+        ``root_finder`` option.
     """
-    if "adjoint" in roll_options:
-        raise ValueError("roll_batch is not differentiable: `adjoint` is not an option")
+    for bad in ("adjoint", "root_finder", "compaction"):
+        if roll_options.get(bad) is not None:
+            raise ValueError(f"roll_batch: `{bad}` is not an option (see its docstring)")
+    roll_options = {k: v for k, v in roll_options.items() if k not in ("adjoint", "compaction")}
     y0 = jnp.asarray(y0, dtype=float)
     if y0.ndim != 2:
         raise ValueError(f"`y0` must have shape (B, n_joints + 4), got {y0.shape}")
@@ -120,98 +159,164 @@ def roll_batch(
     for name, arg, ax in zip(("fk", "tip", "obj", "motion"), (fk, tip, obj, motion), in_axes):
         if ax == 0 and _leading(arg, name) not in (None, B):
             raise ValueError(f"`{name}`: batched leaves must have leading axis B = {B} (y0)")
-    for name, v in (("chunk", chunk), ("first_steps", first_steps)):
-        if int(v) < 1:
-            raise ValueError(f"`{name}` must be a positive integer, got {v}")
-    if int(max_steps) <= int(first_steps):
-        raise ValueError(f"`max_steps` ({max_steps}) must exceed `first_steps` ({first_steps})")
-    C = min(int(chunk), B)
-    K = int(first_steps)
+    if not all(isinstance(f, (int, float)) and 0 < f < 1 for f in fractions):
+        raise ValueError(f"`fractions` must be numbers in (0, 1), got {fractions!r}")
+    widths = _widths(B, fractions, min_width)
     guard = lambda v: _no_derivative(v) if eqx.is_inexact_array(v) else v  # noqa: E731
     fk, tip, obj, motion, y0, ts = jax.tree.map(guard, (fk, tip, obj, motion, y0, ts))
-    sign = jnp.where(ts[-1] >= ts[0], 1.0, -1.0)
-
-    def batched(steps, restart):
-        def one(fk, tip, obj, motion, y, t0, tol, dt0):
-            # restart at t0: save times before it collapse onto it (their rows are discarded)
-            ts_lane = t0 + sign * jnp.maximum(sign * (ts - t0), 0.0)
-            opts = {**roll_options, "dt0": dt0} if restart else roll_options
-            return _roll(fk, tip, obj, motion, y, ts_lane, max_steps=steps, start_tol=tol,
-                        throw=False, **opts)
-
-        return jax.vmap(one, in_axes=(*in_axes, 0, 0, 0, 0))
-
-    args = (fk, tip, obj, motion)
+    batched_args = (fk, tip, obj, motion)
 
     def take(idx):
-        return [jax.tree.map(lambda v: v[idx], a) if ax == 0 else a
-                for a, ax in zip(args, in_axes)]
+        return tuple(jax.tree.map(lambda v: v[idx], a) if ax == 0 else a
+                     for a, ax in zip(batched_args, in_axes))
 
-    rows = ("theta", "tip_uv", "obj_uv", "contact_residual", "normal_residual",
-            "eq30_residual", "sigma_min")
-    # the accumulated solution, for all B trajectories (rows of unreached times stay inf)
-    proto = jax.eval_shape(batched(1, False), *take(jnp.zeros((C,), jnp.int32)), y0[:C],
-                           jnp.zeros((C,)), jnp.zeros((C,)), jnp.zeros((C,)))
-    acc = {k: jnp.full((B, *getattr(proto, k).shape[1:]), jnp.inf) for k in rows}
-    acc.update(
-        t_final=jnp.full((B,), ts[0]),
-        y_final=y0,
-        start_residual=jnp.full((B,), jnp.inf),
-        code=jnp.zeros((B,), jnp.int32),
-        fresh=jnp.ones((B,), bool),
-        active=jnp.ones((B,), bool),
-        **{k: jnp.zeros((B,), proto.stats[k].dtype) for k in _STATS},
+    first = take(0)  # one trajectory's arguments, for the checks of the options
+    p = _Solve(first[0], first[1], first[2], y0[0], root_finder=None,
+               **{**_DEFAULTS, **roll_options})
+
+    # diffeqsolve's normalised time: tau = direction * t increases from t0 to t1
+    direction = jnp.where(ts[-1] >= ts[0], 1.0, -1.0)
+    taus = direction * ts
+    t0, t1 = taus[0], taus[-1]
+    t1_floor = jax.lax.fori_loop(0, 100, lambda _, x: jnp.nextafter(x, -jnp.inf), t1)
+    term = ODETerm(lambda tau, y, args: direction * p.field(direction * tau, y, args))
+    solver, controller = p.solver, p.controller(ts)
+    error_order = solver.error_order(term)
+    event = p.events
+    ok = RESULTS.successful._value
+
+    def margin(tau, y, args):
+        return jnp.min(p.margins(direction * tau, y, args))
+
+    def nonfinite(y):
+        return ~jnp.all(jnp.isfinite(y))
+
+    def start(idx):
+        """Trajectory ``idx``'s lane at its start, as diffeqsolve initialises its loop."""
+        args, y = take(idx), y0[idx]
+        dt0 = p.first_step(ts, y, args)
+        dt0 = None if dt0 is None else direction * dt0
+        tnext, cstate = controller.init(term, t0, t1, y, dt0, args, solver.func, error_order)
+        tnext = jnp.minimum(tnext, t1)
+        false = jnp.zeros((), bool)
+        mask = {"margin": false, "nonfinite": nonfinite(y) if event else false}
+        result = jnp.where(mask["nonfinite"], RESULTS.event_occurred._value, ok)
+        zero = jnp.zeros((), jnp.int32)
+        return _Lane(
+            idx=jnp.asarray(idx, jnp.int32), active=jnp.ones((), bool), tprev=t0, tnext=tnext,
+            y=y, solver_state=solver.init(term, t0, tnext, y, args), controller_state=cstate,
+            margin=margin(t0, y, args) if event else jnp.zeros(()), mask=mask,
+            result=result.astype(jnp.int32), num_steps=zero, num_accepted_steps=zero,
+            num_rejected_steps=zero, save_index=zero,
+        )
+
+    def going(lane):  # diffeqsolve's loop condition
+        return (lane.tprev < t1) & (lane.result == ok) & (lane.num_steps < max_steps)
+
+    def step(lane):
+        """diffeqsolve's loop body for this lane; also the rows it saves at ``ts``."""
+        args = take(lane.idx)
+        # (made_jump: always False, as the PID controller without jump_ts returns it; the
+        # projecting solver ignores it)
+        y1, y_error, dense_info, sstate, sresult = solver.step(
+            term, lane.tprev, lane.tnext, lane.y, args, lane.solver_state, False)
+        y_error = jnp.where(jnp.isnan(y_error), jnp.inf, y_error)
+        keep, tprev, tnext, _, cstate, cresult = controller.adapt_step_size(
+            lane.tprev, lane.tnext, lane.y, y1, args, y_error, error_order,
+            lane.controller_state)
+        tprev = jnp.minimum(tprev, t1)
+        tnext = jnp.where(tnext > t1_floor, jnp.where(keep, t1, tprev + 0.5 * (t1 - tprev)),
+                          tnext)
+        y = jnp.where(keep, y1, lane.y)
+        sstate = jax.tree.map(lambda a, b: jnp.where(keep, a, b), sstate, lane.solver_state)
+        result = jnp.where(lane.result == ok, jnp.where(keep, sresult._value, ok), lane.result)
+        result = jnp.where(result == ok, cresult._value, result)
+
+        # ts in this step (from save_index on, up to its end), by dense interpolation
+        interp = solver.interpolation_cls(t0=lane.tprev, t1=lane.tnext, **dense_info)
+        j = jnp.arange(taus.shape[0])
+        save = keep & (j >= lane.save_index) & (taus <= lane.tnext)
+        rows = jax.vmap(interp.evaluate)(taus)
+
+        mask, mg = lane.mask, lane.margin
+        if event:
+            # (at the candidate step end: the new state where the step is kept, else the
+            # margin stays)
+            mg = jnp.where(keep, margin(lane.tnext, y1, args), lane.margin)
+            m_hit = (jnp.sign(lane.margin) > 0) & (jnp.sign(mg) <= 0)
+            nf_hit = nonfinite(y) & ~m_hit
+            mask = {"margin": m_hit, "nonfinite": nf_hit}
+            result = jnp.where(m_hit | nf_hit, RESULTS.event_occurred._value, result)
+        new = eqx.tree_at(
+            lambda s: (s.tprev, s.tnext, s.y, s.solver_state, s.controller_state, s.margin,
+                       s.mask, s.result, s.num_steps, s.num_accepted_steps,
+                       s.num_rejected_steps, s.save_index),
+            lane,
+            (tprev, tnext, y, sstate, cstate, mg, mask, result.astype(jnp.int32),
+             lane.num_steps + 1, lane.num_accepted_steps + keep,
+             lane.num_rejected_steps + ~keep,
+             (lane.save_index + jnp.sum(save)).astype(jnp.int32)),
+        )
+        return new, rows, save
+
+    def where(c, a, b):
+        return jax.tree.map(lambda u, v: jnp.where(c.reshape(c.shape + (1,) * (u.ndim - 1)),
+                                                   u, v), a, b)
+
+    def iterate(carry):
+        lanes, out = carry
+        live = lanes.active & jax.vmap(going)(lanes)
+        stepped, rows, save = jax.vmap(step)(lanes)
+        lanes = where(live, stepped, lanes)
+        save &= live[:, None]
+        idx = jnp.where(lanes.active, lanes.idx, B)  # (B: out of range, dropped)
+        out["ys"] = out["ys"].at[idx].set(
+            jnp.where(save[..., None], rows, out["ys"].at[idx].get(mode="clip")), mode="drop")
+        # trajectories that have ended: write them out, free their lanes
+        ended = lanes.active & ~jax.vmap(going)(lanes)
+        done = jnp.where(ended, lanes.idx, B)
+        res = jnp.where((lanes.tprev < t1) & (lanes.result == ok),
+                        RESULTS.max_steps_reached._value, lanes.result)
+        for key, val in (("t_final", direction * lanes.tprev), ("y_final", lanes.y),
+                         ("result", res), ("margin", lanes.mask["margin"]),
+                         ("nonfinite", lanes.mask["nonfinite"]),
+                         *((k, getattr(lanes, k)) for k in _STATS)):
+            out[key] = out[key].at[done].set(val.astype(out[key].dtype), mode="drop")
+        return eqx.tree_at(lambda s: s.active, lanes, lanes.active & ~ended), out
+
+    m = y0.shape[1]
+    out = dict(
+        ys=jnp.full((B, ts.shape[0], m), jnp.inf),
+        t_final=jnp.zeros((B,)), y_final=jnp.zeros((B, m)),
+        result=jnp.zeros((B,), jnp.int32), margin=jnp.zeros((B,), bool),
+        nonfinite=jnp.zeros((B,), bool),
+        **{k: jnp.zeros((B,), jnp.int32) for k in _STATS},
     )
+    lanes = jax.vmap(start)(jnp.arange(B))  # level 0: every trajectory in its own lane
+    for w in (*widths, 0):
+        lanes, out = jax.lax.while_loop(lambda c, w=w: jnp.sum(c[0].active) > w, iterate,
+                                        (lanes, out))
+        if w:  # the (at most w) unfinished ones move to w lanes
+            order = jnp.argsort(~lanes.active, stable=True)[:w]
+            lanes = jax.tree.map(lambda v, order=order: v[order], lanes)
 
-    def advance(acc, idx, solve):
-        """Run ``solve`` on the trajectories ``idx`` from where they stopped; merge."""
-        live, fresh = acc["active"][idx], acc["fresh"][idx]
-        # a finished trajectory drawn into the round restarts at the end: a zero-length solve
-        t0 = jnp.where(live, acc["t_final"][idx], ts[-1])
-        # a restart's first step: the mean accepted step so far (instead of the controller's
-        # initial guess, which costs evaluations and usually starts small)
-        done_t = acc["t_final"][idx] - ts[0]
-        n_acc = acc["num_accepted_steps"][idx]
-        dt0 = jnp.where(live & (n_acc > 0), done_t / jnp.maximum(n_acc, 1), 1e-3 * (ts[-1] - ts[0]))
-        sol = solve(*take(idx), acc["y_final"][idx], t0, jnp.where(fresh, start_tol, jnp.inf),
-                    dt0)
+    # diagnostics and result codes of every trajectory, at full width (as roll's own)
+    def finish(idx, ys, t_final, y_final, result, margin_hit, nonfinite_hit, stats):
+        mask = {"margin": margin_hit, "nonfinite": nonfinite_hit} if event else None
+        return p.finish(take(idx), y0[idx], ts, ys, t_final, y_final,
+                        EnumerationItem(result, RESULTS), mask, stats, start_tol)
 
-        def put(key, new, mask):
-            old = acc[key][idx]
-            mask = mask.reshape(mask.shape + (1,) * (new.ndim - mask.ndim))
-            return acc[key].at[idx].set(jnp.where(mask, new, old))
-
-        # saved rows this round produced: times after its restart (all rows on a first round)
-        row = live[:, None] & ((sign * (ts[None, :] - t0[:, None]) > 0) | fresh[:, None])
-        out = {k: put(k, getattr(sol, k), row) for k in rows}
-        for k in ("t_final", "y_final"):
-            out[k] = put(k, getattr(sol, k), live)
-        out["code"] = put("code", sol.result._value, live)
-        out["start_residual"] = put("start_residual", sol.start_residual, live & fresh)
-        for k in _STATS:
-            out[k] = acc[k].at[idx].add(jnp.where(live, sol.stats[k], 0))
-        more = (sol.result._value == RollResult.max_steps_reached._value)
-        more &= out["num_steps"][idx] < max_steps
-        out["fresh"] = acc["fresh"].at[idx].set(fresh & ~live)
-        out["active"] = acc["active"].at[idx].set(jnp.where(live, more, acc["active"][idx]))
-        return out
-
-    # Pass 1: the whole batch, `first_steps` steps. Pass 2: the unfinished rest, `chunk` at a
-    # time (the next `chunk` in index order), each to the end of its step budget.
-    acc = advance(acc, jnp.arange(B), batched(K, False))
-    rest = batched(int(max_steps) - K, True)
-
-    def round_(acc):
-        return advance(acc, jnp.argsort(~acc["active"], stable=True)[:C], rest)
-
-    acc = jax.lax.while_loop(lambda acc: jnp.any(acc["active"]), round_, acc)
-    result = EnumerationItem(acc["code"], RollResult)
-    sol = RollSolution(
-        ts=jnp.broadcast_to(ts, (B, ts.shape[0])),
-        **{k: acc[k] for k in (*rows, "t_final", "y_final", "start_residual")},
-        result=result,
-        stats={**{k: acc[k] for k in _STATS}, "max_steps": max_steps},
-    )
+    sol = jax.vmap(finish)(jnp.arange(B), out["ys"], out["t_final"], out["y_final"],
+                           out["result"], out["margin"], out["nonfinite"],
+                           {k: out[k] for k in _STATS})
+    sol = eqx.tree_at(lambda s: s.stats, sol, {**sol.stats, "max_steps": max_steps})
     if throw:
-        sol = raise_if(result, sol, result != RollResult.successful)
+        sol = eqx.tree_at(lambda s: s.y_final, sol, raise_if(
+            sol.result, sol.y_final, sol.result != RollResult.successful))
     return sol
+
+
+# roll's defaults for the options that configure one solve (`_Solve`)
+_DEFAULTS = {k: v.default for k, v in inspect.signature(_roll).parameters.items()
+             if k in inspect.signature(_Solve.__init__).parameters and k != "root_finder"
+             and v.default is not inspect.Parameter.empty}

@@ -2,11 +2,11 @@
 
 ``jax.vmap`` of a diffrax solve is one batched ``while`` loop: every element steps until the
 slowest has finished. Step counts of random trajectories are skewed (the benchmark's 1,024 at
-rtol 1e-8: mean 6.5, max 14), so most of that work is spent on finished elements. ``roll``
+rtol 1e-8: mean 5.8, max 12), so much of that work is spent on finished elements. ``roll``
 therefore carries a ``jax.custom_batching.custom_vmap`` rule: a large enough batch runs as
-:func:`kerrjax.roll_batch` (a few steps over the whole batch, then the unfinished trajectories
-``chunk`` at a time), a small one, or one whose save times are batched, as the plain lockstep
-loop.
+:func:`kerrjax.roll_batch` (the same steps, on lanes that narrow as trajectories finish); a
+small one, one whose save times are batched, or one with a ``root_finder`` runs the plain
+lockstep loop.
 
 ``custom_vmap`` has no reverse mode, so the batched function sits inside a ``custom_vjp`` (or,
 for diffrax's forward-mode adjoints, a ``custom_jvp``) whose rule is the plain solve's own
@@ -38,28 +38,35 @@ class Compaction(eqx.Module):
     """How ``jax.vmap(kerrjax.roll)`` batches trajectories (the ``compaction`` option of
     :func:`kerrjax.roll`; ``None`` there means the plain lockstep loop).
 
-    A batch of at least ``min_batch`` trajectories, with shared save times ``ts``, runs as
-    :func:`kerrjax.roll_batch` with this ``chunk`` and ``first_steps``: ``first_steps`` solver
-    steps over the whole batch, then the unfinished trajectories ``chunk`` at a time, each
-    restarted where it stopped. Smaller batches, batched ``ts``, values captured in batched
-    closures, and ``max_steps <= first_steps`` run the lockstep loop.
+    A batch of at least ``min_batch`` trajectories with shared save times ``ts`` runs as
+    :func:`kerrjax.roll_batch` with these ``fractions`` and ``min_width``: all trajectories
+    step together until at most ``ceil(fractions[0] · B)`` are unfinished, those continue on
+    that many lanes until at most ``ceil(fractions[1] · B)`` are left, and so on. Every
+    trajectory takes the same steps as in the lockstep loop. Smaller batches, batched ``ts``,
+    values captured in batched closures, and a ``root_finder`` run the lockstep loop.
 
     Attributes:
-        chunk: trajectories per round of the second pass (32-64 were fastest on a 2-core CPU).
-        first_steps: steps of the first pass; about a typical trajectory's step count.
+        fractions: the levels, as fractions of the batch (each level is one more compiled
+            loop; (1/2, 1/8, 1/32) was fastest on the benchmark's 1,024 on a 2-core CPU).
+        min_width: the narrowest level.
         min_batch: smallest batch that is compacted (below it, lockstep costs less to compile
             and about the same to run).
     """
 
-    chunk: int = eqx.field(static=True, default=64)
-    first_steps: int = eqx.field(static=True, default=8)
+    fractions: tuple = eqx.field(static=True, default=(1 / 2, 1 / 8, 1 / 32))
+    min_width: int = eqx.field(static=True, default=8)
     min_batch: int = eqx.field(static=True, default=128)
 
     def __check_init__(self):
-        for name in ("chunk", "first_steps", "min_batch"):
+        for name in ("min_width", "min_batch"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"Compaction: `{name}` must be a positive integer, got {v!r}")
+        f = self.fractions
+        if not (isinstance(f, tuple) and all(isinstance(x, (int, float)) and 0 < x < 1
+                                             for x in f)):
+            raise ValueError(f"Compaction: `fractions` must be a tuple of numbers in (0, 1), "
+                             f"got {f!r}")
 
 
 _FORWARD_ADJOINTS = (diffrax.ForwardMode, diffrax.DirectAdjoint)
@@ -169,14 +176,13 @@ def roll(
     element keeps its *own* adaptive step size. A plain batched loop would run until the slowest
     element has finished (a batch would cost ``max(steps) × batch``); with the default
     ``compaction``, a batch of at least ``compaction.min_batch`` runs as
-    :func:`kerrjax.roll_batch` instead: ``first_steps`` steps over the whole batch, then only the
-    unfinished trajectories, ``chunk`` at a time. A trajectory that is restarted so takes a
-    different step sequence: its states agree with the lockstep loop's to the integration
-    tolerance, and a step-end event (no ``root_finder``) may stop it up to one step earlier or
-    later. ``compaction=None`` gives the lockstep loop, whose element ``i`` is ``roll`` of
-    element ``i`` to rounding. Smaller batches, batched ``ts`` and batched closures always run
-    lockstep. Gradients (``jax.grad``/``jax.jvp`` under ``vmap``) always differentiate the
-    lockstep loop with the chosen ``adjoint``.
+    :func:`kerrjax.roll_batch` instead: the same steps of every trajectory, on lanes that
+    narrow as trajectories finish, so a batch costs about the sum of its trajectories' steps
+    (plus a narrow tail). Either way element ``i`` is ``roll`` of element ``i`` to rounding,
+    with the same step counts. ``compaction=None`` gives the lockstep loop. Smaller batches,
+    batched ``ts``, batched closures and a ``root_finder`` always run lockstep. Gradients
+    (``jax.grad``/``jax.jvp`` under ``vmap``) always differentiate the lockstep loop with the
+    chosen ``adjoint``.
 
     Raises:
         ValueError: (at trace time) wrong shapes of ``y0``/``ts``, a surface not returning
@@ -228,7 +234,7 @@ def roll(
             any(jax.tree.leaves(h_b))
             or any(jax.tree.leaves(d_b[5]))
             or axis_size < compaction.min_batch
-            or int(max_steps) <= compaction.first_steps
+            or root_finder is not None
         ):
             axes = jax.tree.map(lambda b: 0 if b else None, in_batched)
             return jax.vmap(run, in_axes=tuple(axes))(hoisted, dyn), out_batched
@@ -244,8 +250,8 @@ def roll(
         fk_, tip_, obj_, motion_, y0_, ts_ = eqx.combine((*parts, dyn[5]), static)
         sol = roll_batch(
             fk_, tip_, obj_, motion_, y0_, ts_, in_axes=tuple(in_axes[:4]),
-            chunk=compaction.chunk, first_steps=compaction.first_steps,
-            **{k: v for k, v in options.items() if k != "adjoint"},
+            fractions=compaction.fractions, min_width=compaction.min_width,
+            **{k: v for k, v in options.items() if k not in ("adjoint", "root_finder")},
         )
         out = eqx.partition(sol, eqx.is_array)[0]
         return jax.tree.map(lambda o, s: o.astype(s.dtype), out, out_shape), out_batched

@@ -330,33 +330,38 @@ def test_bad_shapes_raise():
 
 def test_vmap_over_starts_motions_and_geometry():
     """``jax.vmap(roll)`` over starts, motions and fingertip radii, through roll's compacting
-    batching rule (here forced on for 3 trajectories: ``roll_batch`` runs 3 steps of all, then
-    restarts the unfinished 2 at a time), against one ``roll`` per trajectory (one compilation
-    for the batch: the suite's time is mostly compilation)."""
+    batching rule (here forced on for 3 trajectories: ``roll_batch`` steps all 3 until at most
+    2 are unfinished, then those on 2 lanes), against one ``roll`` per trajectory: the same
+    steps, the same states to rounding (one compilation for the batch: the suite's time is
+    mostly compilation)."""
     radii = jnp.array([0.28, 0.3, 0.33])
     cases = [_general(seed=s, tip=kj.Sphere(r)) for s, r in zip(range(3), radii, strict=True)]
     y0s = jnp.stack([c[0] for c in cases])
     motions = jax.tree.map(lambda *x: jnp.stack(x), *[c[1] for c in cases])
     ts = jnp.linspace(0.0, 1.0, T_SAVE)
-    compact = kj.Compaction(chunk=2, first_steps=3, min_batch=3)
+    compact = kj.Compaction(fractions=(0.5,), min_width=1, min_batch=3)
     # (the tip's radius is batched, its domain bounds are not: the rule broadcasts them)
     batched = jax.jit(jax.vmap(lambda r, m, y: kj.roll(
         FK, kj.Sphere(r), OBJ, m, y, ts, rtol=1e-9, atol=1e-11, max_steps=8192,
         compaction=compact)))
-    # the rule took the compacting path: roll_batch's queue sorts (lockstep has no sort)
+    # the rule took the compacting path: roll_batch sorts the unfinished into the narrower
+    # lanes (lockstep has no sort)
     assert " sort[" in str(jax.make_jaxpr(batched)(radii, motions, y0s))
     batched = batched(radii, motions, y0s)
     assert batched.theta.shape == (3, T_SAVE, 3) and batched.tip_uv.shape == (3, T_SAVE, 2)
     assert batched.ts.shape == (3, T_SAVE)
-    assert np.all(np.asarray(batched.stats["num_steps"]) > 3)  # every one was restarted
+    steps = np.asarray(batched.stats["num_steps"])
+    assert len(set(steps.tolist())) > 1  # (so the narrower level ran)
     for i in range(3):
         one = run(FK, kj.Sphere(radii[i]), OBJ, cases[i][1], y0s[i], 1.0, 1e-9)
         assert batched.result._value[i] == one.result._value == kj.RollResult.successful._value
+        for k in ("num_steps", "num_accepted_steps", "num_rejected_steps"):
+            assert int(batched.stats[k][i]) == int(one.stats[k])
         for k in ("theta", "tip_uv", "obj_uv", "y_final"):
-            np.testing.assert_allclose(getattr(batched, k)[i], getattr(one, k), atol=1e-8)
+            np.testing.assert_allclose(getattr(batched, k)[i], getattr(one, k), atol=1e-12)
         for k in ("contact_residual", "normal_residual", "eq30_residual"):
             assert float(jnp.max(getattr(batched, k)[i])) < 1e-8
-        np.testing.assert_allclose(batched.sigma_min[i], one.sigma_min, rtol=1e-6)
+        np.testing.assert_allclose(batched.sigma_min[i], one.sigma_min, rtol=1e-10)
         np.testing.assert_allclose(batched.start_residual[i], one.start_residual, atol=1e-15)
         assert float(batched.t_final[i]) == 1.0
 
@@ -388,6 +393,58 @@ def test_closures_are_batched_and_differentiated():
     np.testing.assert_allclose(grad, fd, rtol=1e-6)
 
 
+def test_roll_batch_equals_lockstep_with_events_codes_and_reversed_time():
+    """roll_batch against the lockstep ``vmap(roll, compaction=None)`` on a batch that runs
+    backward in time (ts from 0 to -0.6) and ends in every way: two successful, a joint limit
+    (per-trajectory limits: fk batched), an inconsistent start, a motion that is NaN. Same
+    codes, step counts, event times, and states to rounding; levels of 3 and then 1 lanes."""
+    cases = [_general(seed=s) for s in range(5)]
+    y0s = jnp.stack([c[0] for c in cases]).at[2, 0].add(1e-3)  # inconsistent start
+    motions = jax.tree.map(lambda *x: jnp.stack(x), *[c[1] for c in cases])
+    motions = eqx.tree_at(lambda m: m.lin_amp, motions, motions.lin_amp.at[3, 0, 0].set(jnp.nan))
+    inf = jnp.full(3, jnp.inf)
+    lower = jnp.stack([-inf, TH_G - 0.02, -inf, -inf, -inf])
+    upper = jnp.stack([inf, TH_G + 0.02, inf, inf, inf])
+    fks = eqx.tree_at(lambda f: (f.lower, f.upper), jax.vmap(lambda _: FK)(jnp.arange(5)),
+                      (lower, upper), is_leaf=lambda x: x is None)
+    ts = jnp.linspace(0.0, -0.6, 4)
+    opts = dict(rtol=1e-9, atol=1e-11)
+    lock = jax.jit(jax.vmap(lambda f, m, y: kj.roll(f, TIP, OBJ, m, y, ts, compaction=None,
+                                                    **opts)))(fks, motions, y0s)
+    got = jax.jit(lambda f, m, y: kj.roll_batch(f, TIP, OBJ, m, y, ts, in_axes=(0, None, None, 0),
+                                                fractions=(0.6, 0.2), min_width=1,
+                                                **opts))(fks, motions, y0s)
+    R = kj.RollResult
+    expect = [R.successful, R.joint_limit, R.inconsistent_start, R.nonfinite, R.successful]
+    assert [int(c) for c in np.asarray(got.result._value)] == [int(e._value) for e in expect]
+    np.testing.assert_array_equal(got.result._value, lock.result._value)
+    for k in ("num_steps", "num_accepted_steps", "num_rejected_steps"):
+        np.testing.assert_array_equal(got.stats[k], lock.stats[k])
+    assert -0.6 < float(got.t_final[1]) < 0.0  # stopped by the event, at lockstep's time
+    for k in ("theta", "tip_uv", "obj_uv", "y_final", "t_final", "contact_residual",
+              "normal_residual", "eq30_residual", "sigma_min", "start_residual"):
+        a, b = np.asarray(getattr(got, k)), np.asarray(getattr(lock, k))
+        np.testing.assert_array_equal(np.isfinite(a), np.isfinite(b), err_msg=k)
+        np.testing.assert_allclose(a[np.isfinite(a)], b[np.isfinite(b)], rtol=1e-10,
+                                   atol=1e-13, err_msg=k)
+
+
+def test_backward_solves_evaluate_event_margins_at_the_true_time():
+    """diffrax calls event conditions with its normalised time (``-t`` for a backward solve):
+    roll's margin condition undoes that, so it is the margin at the true time ``t``."""
+    from kerrjax._rolling import _Solve
+
+    y0, motion = _general()
+    p = _Solve(FK, TIP, OBJ, y0, rtol=1e-8, atol=1e-10, solver=None, stabilise=0.0, project=0,
+               length_scale=1.0, singular_tol=1e-3, pole_tol=1e-4, events=True, dt0=None,
+               dtmax=None, n_joints=None, root_finder=None, linear_solve="qr")
+    args = (FK, TIP, OBJ, motion)
+    cond = p.event(-1.0).cond_fn["margin"]
+    want = float(jnp.min(p.margins(-0.5, y0, args)))
+    assert float(cond(t=0.5, y=y0, args=args)) == want
+    assert want != float(jnp.min(p.margins(0.5, y0, args)))  # (the test can tell them apart)
+
+
 def test_roll_batch_rejects_bad_input_and_differentiation():
     y0, motion = _general()
     ys = jnp.stack([y0, y0])
@@ -399,20 +456,20 @@ def test_roll_batch_rejects_bad_input_and_differentiation():
         kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, in_axes=(None, None, 1, 0))
     with pytest.raises(ValueError, match="motion"):
         kj.roll_batch(FK, TIP, OBJ, motion, ys, ts)  # unbatched motion marked batched
-    with pytest.raises(ValueError, match="max_steps"):
-        kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, first_steps=8, max_steps=8)
-    with pytest.raises(ValueError, match="chunk"):
-        kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, chunk=0)
+    with pytest.raises(ValueError, match="fractions"):
+        kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, fractions=(0.5, 1.5))
     with pytest.raises(ValueError, match="strictly monotonic"):
         kj.roll_batch(FK, TIP, OBJ, ms, ys, jnp.array([0.0, 0.2, 0.2]))
-    with pytest.raises(ValueError, match="adjoint"):
-        kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, adjoint=diffrax.ForwardMode())
+    for bad in ({"adjoint": diffrax.ForwardMode()}, {"root_finder": optx.Newton(1e-9, 1e-9)}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, **bad)
     with pytest.raises(TypeError, match="not differentiable"):
         jax.grad(lambda y: kj.roll_batch(FK, TIP, OBJ, ms, y, ts).y_final.sum())(ys)
 
 
 def test_compaction_option_is_checked():
-    for bad in ({"chunk": 0}, {"first_steps": -1}, {"min_batch": 2.5}):
+    for bad in ({"min_width": 0}, {"fractions": (0.5, 0.0)}, {"fractions": [0.5]},
+                {"min_batch": 2.5}):
         with pytest.raises(ValueError, match="Compaction"):
             kj.Compaction(**bad)
     y0, motion = _general()

@@ -3,8 +3,8 @@
 A 3R finger with a spherical tip (r = 0.3) rolls on an ellipsoidal object (0.5, 0.4, 0.3) that
 follows random smooth motions for 1 s, from random consistent starts (``place_object``), at rtol
 = 1e-8 (atol = 1e-10). kerrjax integrates the whole batch with ``jit(vmap(roll))`` (Dopri8,
-events on; ``roll``'s batching rule runs a batch this large as ``roll_batch``: ``--first-steps``
-steps over the whole batch, then the unfinished trajectories ``--chunk`` at a time), and, for
+events on; ``roll``'s batching rule runs a batch this large as ``roll_batch``: the same steps,
+on lanes that narrow as trajectories finish, at the ``--fractions`` of the batch), and, for
 reference, the plain lockstep loop (``compaction=None``: every element steps until the slowest
 finishes); the peer is
 ``scipy.integrate.solve_ivp`` (DOP853, same tolerances) looping over a NumPy right-hand side
@@ -24,7 +24,7 @@ Two batches are timed in one run:
   ("choose benchmark starts away from it").
 
     python experiments/benchmarks/rolling.py [--n 1024] [--n-scipy 32] [--rounds 5]
-                                             [--linear-solve qr] [--chunk 64] [--first-steps 8]
+                                             [--linear-solve qr] [--fractions 0.5,0.125,0.03125]
                                              [--legacy-emitters]
 
 ``--legacy-emitters`` compiles with XLA:CPU's classic loop emitters instead of its MLIR fusion
@@ -116,8 +116,8 @@ def main(argv=None):
     p.add_argument("--rounds", type=int, default=5,
                    help="interleaved kerrjax/scipy timing rounds (median reported)")
     p.add_argument("--linear-solve", default="qr", choices=["direct", "qr"])
-    p.add_argument("--chunk", type=int, default=64, help="Compaction: trajectories per round")
-    p.add_argument("--first-steps", type=int, default=8, help="Compaction: steps of pass 1")
+    p.add_argument("--fractions", default="0.5,0.125,0.03125",
+                   help="Compaction: the levels, as fractions of the batch")
     p.add_argument("--legacy-emitters", action="store_true",
                    help="compile both with jax.jit(..., compiler_options="
                    "{'xla_cpu_use_fusion_emitters': False}) (XLA:CPU's classic loop emitters)")
@@ -142,7 +142,7 @@ def main(argv=None):
                                singular_tol=0.1, linear_solve=a.linear_solve,
                                compaction=compaction)
 
-            comp = kj.Compaction(chunk=a.chunk, first_steps=a.first_steps)
+            comp = kj.Compaction(fractions=tuple(float(f) for f in a.fractions.split(",")))
             batch = jax.jit(jax.vmap(lambda y, m, comp=comp: one(y, m, comp)), **jit_kw)
             compact = jax.jit(jax.vmap(lambda y, m: one(y, m, None)), **jit_kw)  # lockstep
 
@@ -190,8 +190,8 @@ def time_one(a, batch, compact, fk, tip, obj, y0, motions):
         ratios_c.append((t_sc[-1] / len(idx)) / (t_c[-1] / a.n))
     per_sc = np.median(t_sc) / len(idx)
     steps, steps_c = np.asarray(sol.stats["num_steps"]), np.asarray(sol_c.stats["num_steps"])
-    for name, tt, fst, st in ((f"jit(vmap(roll)) [Compaction(chunk={a.chunk}, first_steps="
-                               f"{a.first_steps})]", t_jax, first, steps),
+    for name, tt, fst, st in ((f"jit(vmap(roll)) [Compaction(fractions=({a.fractions}))]",
+                               t_jax, first, steps),
                               ("jit(vmap(roll, compaction=None)) [lockstep]", t_c, first_c,
                                steps_c)):
         comp = (f"compile ≈ {fst - np.median(tt):.1f} s" if fst > 2 * np.median(tt)
@@ -212,7 +212,8 @@ def time_one(a, batch, compact, fk, tip, obj, y0, motions):
         "nonfinite", "max_steps_reached", "solver_failed")}
     other = {names.get(int(c), int(c)): int((codes == c).sum()) for c in np.unique(codes[~ok])}
     print(f"successful: {int(ok.sum())}/{a.n}; stopped by events/codes: {other}; lockstep: "
-          f"same codes {bool(np.all(np.asarray(sol_c.result._value) == codes))}")
+          f"same codes {bool(np.all(np.asarray(sol_c.result._value) == codes))}, same step "
+          f"counts {bool(np.array_equal(steps, steps_c))}")
     both = ok & ok_c
     print(f"max |state diff| vs scipy at t = 1 s: vmap(roll) {max(diffs):.1e}, lockstep "
           f"{max(diffs_c):.1e}; vmap(roll) vs lockstep over successful "
