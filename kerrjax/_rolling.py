@@ -459,6 +459,7 @@ class _ProjectedSolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSo
     n: int = eqx.field(static=True)
     length_scale: float = eqx.field(static=True)
     iterations: int = eqx.field(static=True)
+    direction: Array  # +1 or -1: step times are diffrax's normalised ones, direction × t
 
     @property
     def term_structure(self):
@@ -489,7 +490,7 @@ class _ProjectedSolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSo
             terms, t0, t1, y0, args, solver_state, True
         )
         fk, tip, obj, motion = args
-        o_b, b_r = motion(t1)
+        o_b, b_r = motion(self.direction * t1)
         y1 = _project(fk, tip, obj, o_b, b_r, y1, self.n, self.length_scale, self.iterations)
         return y1, y_error, dense_info, solver_state, result
 
@@ -960,6 +961,7 @@ class _Solve:
         tip,
         obj,
         y0,
+        ts,
         *,
         rtol,
         atol,
@@ -978,13 +980,17 @@ class _Solve:
     ):
         self.n = n = _n_joints(fk, n_joints)
         _split(y0, n)
+        # diffrax integrates in normalised time direction × t (increasing): event conditions
+        # and solver steps see that time
+        self.direction = jnp.where(ts[-1] >= ts[0], 1.0, -1.0)
         _check_surface(tip, "tip")
         _check_surface(obj, "obj")
         solver = diffrax.Dopri8() if solver is None else solver
         if int(project) < 0:
             raise ValueError(f"`project` must be a number of iterations >= 0, got {project}")
         if project:
-            solver = _ProjectedSolver(solver, n, float(length_scale), int(project))
+            solver = _ProjectedSolver(solver, n, float(length_scale), int(project),
+                                      self.direction)
         self.solver, self.project = solver, int(project)
         self.rtol, self.atol, self.dt0, self.dtmax = rtol, atol, dt0, dtmax
         self.stabilise, self.length_scale, self.linear_solve = stabilise, length_scale, linear_solve
@@ -1016,12 +1022,13 @@ class _Solve:
             ]
         )
 
-    def event(self, direction):
+    def event(self):
         """The diffrax event (``None`` without events). diffrax calls condition functions with
-        its internal time, ``direction × t`` (negated for a backward solve), so the margins
-        are evaluated at ``direction × time``."""
+        its normalised time, ``direction × t`` (negated for a backward solve), so the margins
+        are evaluated at ``direction ×`` that time."""
         if not self.events:
             return None
+        direction = self.direction
 
         def c_margin(t, y, args, **kw):  # (t: diffrax's internal time; called by keyword)
             return jnp.min(self.margins(direction * t, y, args))
@@ -1050,7 +1057,7 @@ class _Solve:
         error_order = self.solver.error_order(diffrax.ODETerm(self.field))
         if self.dt0 is not None or error_order is None:
             return self.dt0
-        direction = jnp.where(ts[-1] >= ts[0], 1.0, -1.0)
+        direction = self.direction
         h = _initial_step(self.field, ts[0], y0, args, direction, self.rtol, self.atol,
                           error_order)
         h = jnp.minimum(h, jnp.abs(ts[-1] - ts[0]))
@@ -1209,12 +1216,11 @@ def _roll(
     compacting batching rule around it."""
     ts = _check_ts(ts)
     y0 = jnp.asarray(y0, dtype=float)
-    p = _Solve(fk, tip, obj, y0, rtol=rtol, atol=atol, solver=solver, stabilise=stabilise,
+    p = _Solve(fk, tip, obj, y0, ts, rtol=rtol, atol=atol, solver=solver, stabilise=stabilise,
                project=project, length_scale=length_scale, singular_tol=singular_tol,
                pole_tol=pole_tol, events=events, dt0=dt0, dtmax=dtmax, n_joints=n_joints,
                root_finder=root_finder, linear_solve=linear_solve)
     args = (fk, tip, obj, motion)
-    direction = jnp.where(ts[-1] >= ts[0], 1.0, -1.0)
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(p.field),
         p.solver,
@@ -1226,7 +1232,7 @@ def _roll(
         saveat=diffrax.SaveAt(subs=[diffrax.SubSaveAt(ts=ts), diffrax.SubSaveAt(t1=True)]),
         stepsize_controller=p.controller(ts),
         adjoint=diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint,
-        event=p.event(direction),
+        event=p.event(),
         max_steps=max_steps,
         throw=False,
     )

@@ -171,11 +171,11 @@ def roll_batch(
                      for a, ax in zip(batched_args, in_axes))
 
     first = take(0)  # one trajectory's arguments, for the checks of the options
-    p = _Solve(first[0], first[1], first[2], y0[0], root_finder=None,
+    p = _Solve(first[0], first[1], first[2], y0[0], ts, root_finder=None,
                **{**_DEFAULTS, **roll_options})
 
     # diffeqsolve's normalised time: tau = direction * t increases from t0 to t1
-    direction = jnp.where(ts[-1] >= ts[0], 1.0, -1.0)
+    direction = p.direction
     taus = direction * ts
     t0, t1 = taus[0], taus[-1]
     t1_floor = jax.lax.fori_loop(0, 100, lambda _, x: jnp.nextafter(x, -jnp.inf), t1)

@@ -429,20 +429,28 @@ def test_roll_batch_equals_lockstep_with_events_codes_and_reversed_time():
                                    atol=1e-13, err_msg=k)
 
 
-def test_backward_solves_evaluate_event_margins_at_the_true_time():
-    """diffrax calls event conditions with its normalised time (``-t`` for a backward solve):
-    roll's margin condition undoes that, so it is the margin at the true time ``t``."""
+def test_backward_solves_see_the_true_time():
+    """diffrax steps and calls event conditions in its normalised time (``-t`` for a backward
+    solve): roll's margin condition and its projecting solver map it back. A backward solve
+    with ``project=1`` stays on the contact manifold at the true times (projecting at ``-t``
+    would not), and the margin condition is the margin at the true time."""
     from kerrjax._rolling import _Solve
 
     y0, motion = _general()
-    p = _Solve(FK, TIP, OBJ, y0, rtol=1e-8, atol=1e-10, solver=None, stabilise=0.0, project=0,
-               length_scale=1.0, singular_tol=1e-3, pole_tol=1e-4, events=True, dt0=None,
-               dtmax=None, n_joints=None, root_finder=None, linear_solve="qr")
+    ts = jnp.linspace(0.0, -0.3, 3)
+    sol = jax.jit(lambda y: kj.roll(FK, TIP, OBJ, motion, y, ts, project=1))(y0)
+    assert sol.result == kj.RollResult.successful
+    # (the saved rows are projected again at the end, at the true times; y_final is not)
+    e_c, e_n = kj.contact_residuals(FK, TIP, OBJ, sol.y_final, motion(ts[-1]))
+    assert max(float(jnp.max(jnp.abs(e_c))), float(jnp.max(jnp.abs(e_n)))) < 1e-12
+    p = _Solve(FK, TIP, OBJ, y0, ts, rtol=1e-8, atol=1e-10, solver=None, stabilise=0.0,
+               project=0, length_scale=1.0, singular_tol=1e-3, pole_tol=1e-4, events=True,
+               dt0=None, dtmax=None, n_joints=None, root_finder=None, linear_solve="qr")
     args = (FK, TIP, OBJ, motion)
-    cond = p.event(-1.0).cond_fn["margin"]
-    want = float(jnp.min(p.margins(-0.5, y0, args)))
-    assert float(cond(t=0.5, y=y0, args=args)) == want
-    assert want != float(jnp.min(p.margins(0.5, y0, args)))  # (the test can tell them apart)
+    cond = p.event().cond_fn["margin"]
+    want = float(jnp.min(p.margins(-0.2, y0, args)))
+    assert float(cond(t=0.2, y=y0, args=args)) == want
+    assert want != float(jnp.min(p.margins(0.2, y0, args)))  # (the test can tell them apart)
 
 
 def test_roll_batch_rejects_bad_input_and_differentiation():
