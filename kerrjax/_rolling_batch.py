@@ -98,7 +98,7 @@ def roll_batch(
     ts: Float[ArrayLike, " T"],
     *,
     in_axes=(None, None, None, 0),
-    fractions: tuple = (1 / 2, 1 / 8, 1 / 32),
+    fractions: tuple = (0.6, 0.15, 0.04),
     min_width: int = 8,
     max_steps: int = 4096,
     start_tol: float = 1e-8,
@@ -122,7 +122,7 @@ def roll_batch(
         in_axes: ``0`` or ``None`` for each of ``(fk, tip, obj, motion)``.
         fractions: the levels (static): when no more than ``ceil(f · B)`` trajectories are
             unfinished, they move to that many lanes, for each ``f`` in turn. Each level is one
-            more compiled loop. The default (1/2, 1/8, 1/32) was the fastest of those tried for
+            more compiled loop. The default (0.6, 0.15, 0.04) was the fastest of those tried for
             the benchmark's 1,024 on a 2-core CPU.
         min_width: the narrowest level (static; narrower lanes cost more per trajectory).
         max_steps: the step budget of each trajectory (``max_steps_reached`` past it).

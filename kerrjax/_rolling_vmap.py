@@ -47,13 +47,14 @@ class Compaction(eqx.Module):
 
     Attributes:
         fractions: the levels, as fractions of the batch (each level is one more compiled
-            loop; (1/2, 1/8, 1/32) was fastest on the benchmark's 1,024 on a 2-core CPU).
+            loop; (0.6, 0.15, 0.04) was the fastest tried on the benchmark's 1,024 on a 2-core
+            CPU: 1.06-1.11x faster than (1/2, 1/8, 1/32)).
         min_width: the narrowest level.
         min_batch: smallest batch that is compacted (below it, lockstep costs less to compile
             and about the same to run).
     """
 
-    fractions: tuple = eqx.field(static=True, default=(1 / 2, 1 / 8, 1 / 32))
+    fractions: tuple = eqx.field(static=True, default=(0.6, 0.15, 0.04))
     min_width: int = eqx.field(static=True, default=8)
     min_batch: int = eqx.field(static=True, default=128)
 

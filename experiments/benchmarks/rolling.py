@@ -24,7 +24,7 @@ Two batches are timed in one run:
   ("choose benchmark starts away from it").
 
     python experiments/benchmarks/rolling.py [--n 1024] [--n-scipy 32] [--rounds 5]
-                                             [--linear-solve qr] [--fractions 0.5,0.125,0.03125]
+                                             [--linear-solve qr] [--fractions 0.6,0.15,0.04]
                                              [--legacy-emitters]
 
 ``--legacy-emitters`` compiles with XLA:CPU's classic loop emitters instead of its MLIR fusion
@@ -116,7 +116,7 @@ def main(argv=None):
     p.add_argument("--rounds", type=int, default=5,
                    help="interleaved kerrjax/scipy timing rounds (median reported)")
     p.add_argument("--linear-solve", default="qr", choices=["direct", "qr"])
-    p.add_argument("--fractions", default="0.5,0.125,0.03125",
+    p.add_argument("--fractions", default="0.6,0.15,0.04",
                    help="Compaction: the levels, as fractions of the batch")
     p.add_argument("--legacy-emitters", action="store_true",
                    help="compile both with jax.jit(..., compiler_options="
