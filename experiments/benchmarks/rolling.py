@@ -204,9 +204,13 @@ def time_one(a, batch, compact, fk, tip, obj, y0, motions):
     print(f"scipy solve_ivp DOP853 loop over {len(idx)}: {np.median(t_sc):.2f} s "
           f"= {1e3 * per_sc:.2f} ms/trajectory (median of {a.rounds}; "
           f"{1e3 * min(t_sc) / len(idx):.1f}-{1e3 * max(t_sc) / len(idx):.1f})")
-    for name, rs in (("jit(vmap(roll))", ratios), ("lockstep vmap", ratios_c)):
+    for name, rs, tt in (("jit(vmap(roll))", ratios, t_jax), ("lockstep vmap", ratios_c, t_c)):
+        # (best rounds: the least noisy estimate of each side's cost on a host whose speed
+        # drifts, as timeit recommends; both sides' minimum)
+        best = (min(t_sc) / len(idx)) / (min(tt) / a.n)
         print(f"ratio scipy / kerrjax {name} per trajectory: median of rounds "
-              f"{np.median(rs):.0f}x (rounds: {', '.join(f'{x:.0f}' for x in rs)})")
+              f"{np.median(rs):.0f}x (rounds: {', '.join(f'{x:.0f}' for x in rs)}); "
+              f"best round of each {best:.0f}x")
     names = {int(getattr(kj.RollResult, nm)._value): nm for nm in (
         "inconsistent_start", "singular", "chart_pole", "joint_limit", "left_domain",
         "nonfinite", "max_steps_reached", "solver_failed")}
