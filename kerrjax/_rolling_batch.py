@@ -146,7 +146,8 @@ def roll_batch(
     for bad in ("adjoint", "root_finder", "compaction"):
         if roll_options.get(bad) is not None:
             raise ValueError(f"roll_batch: `{bad}` is not an option (see its docstring)")
-    roll_options = {k: v for k, v in roll_options.items() if k not in ("adjoint", "compaction")}
+    roll_options = {k: v for k, v in roll_options.items()
+                    if k not in ("adjoint", "compaction", "root_finder")}
     y0 = jnp.asarray(y0, dtype=float)
     if y0.ndim != 2:
         raise ValueError(f"`y0` must have shape (B, n_joints + 4), got {y0.shape}")

@@ -466,6 +466,9 @@ def test_roll_batch_rejects_bad_input_and_differentiation():
         kj.roll_batch(FK, TIP, OBJ, motion, ys, ts)  # unbatched motion marked batched
     with pytest.raises(ValueError, match="fractions"):
         kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, fractions=(0.5, 1.5))
+    # the options roll_batch has not (None: the same as absent) are accepted as None
+    jax.eval_shape(lambda y: kj.roll_batch(FK, TIP, OBJ, ms, y, ts, adjoint=None,
+                                           root_finder=None, compaction=None), ys)
     with pytest.raises(ValueError, match="strictly monotonic"):
         kj.roll_batch(FK, TIP, OBJ, ms, ys, jnp.array([0.0, 0.2, 0.2]))
     for bad in ({"adjoint": diffrax.ForwardMode()}, {"root_finder": optx.Newton(1e-9, 1e-9)}):
