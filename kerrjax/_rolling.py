@@ -948,12 +948,13 @@ def _check_ts(ts):
 
 class _Solve:
     """One configured solve of eq. 30 (the options of :func:`roll`), shared by :func:`_roll`
-    (``diffrax.diffeqsolve``) and :func:`kerrjax.roll_refill` (its own step loop): the vector
+    (``diffrax.diffeqsolve``) and :func:`kerrjax.roll_batch` (its own step loop): the vector
     field, the event margins, the step-size controller, the first step, and the diagnostics and
     result codes computed from a finished integration (:meth:`finish`).
 
-    Plain Python holding static options and callables; the values (``args = (fk, tip, obj,
-    motion)``, ``y0``, ``ts``) are passed to every method, so one instance serves a batch."""
+    Plain Python holding static options, callables and the direction of ``ts``; the values
+    (``args = (fk, tip, obj, motion)``, ``y0``) are passed to the methods, so one instance
+    serves a batch that shares ``ts``."""
 
     def __init__(
         self,
@@ -1055,8 +1056,10 @@ class _Solve:
     def first_step(self, ts, y0, args):
         """The signed first step: ``dt0`` if given, else the Hairer-Wanner estimate."""
         error_order = self.solver.error_order(diffrax.ODETerm(self.field))
-        if self.dt0 is not None or error_order is None:
-            return self.dt0
+        if self.dt0 is not None:  # (its magnitude: the sign is the direction of ts)
+            return self.direction * jnp.abs(self.dt0)
+        if error_order is None:
+            return None
         direction = self.direction
         h = _initial_step(self.field, ts[0], y0, args, direction, self.rtol, self.atol,
                           error_order)
@@ -1123,7 +1126,7 @@ class _Solve:
         # runs only if some element needs it (and costs nothing otherwise).
         def field_nonfinite_ahead(carry):
             t_end, y_end = jax.lax.stop_gradient((t_final, _finite_or_zero(y_final)))
-            probe_t = t_end + span * jnp.logspace(-10, -2, 9)
+            probe_t = t_end + self.direction * span * jnp.logspace(-10, -2, 9)
             ok = jax.vmap(lambda t: jnp.all(jnp.isfinite(self.field(t, y_end, args))))(probe_t)
             return jnp.zeros((), bool), ~jnp.all(ok)
 

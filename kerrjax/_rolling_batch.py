@@ -22,6 +22,7 @@ forward pass only) and locating an event's time by root finding (``roll``'s ``ro
 import inspect
 
 import equinox as eqx
+import equinox.internal as eqxi
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -141,7 +142,7 @@ def roll_batch(
     Raises:
         ValueError: (at trace time) wrong ``y0``/``ts``/``in_axes`` shapes, batched leaves whose
         leading axis is not B, fractions outside (0, 1), an ``adjoint``, ``compaction`` or
-        ``root_finder`` option.
+        ``root_finder`` option other than ``None``.
     """
     for bad in ("adjoint", "root_finder", "compaction"):
         if roll_options.get(bad) is not None:
@@ -179,7 +180,9 @@ def roll_batch(
     direction = p.direction
     taus = direction * ts
     t0, t1 = taus[0], taus[-1]
-    t1_floor = jax.lax.fori_loop(0, 100, lambda _, x: jnp.nextafter(x, -jnp.inf), t1)
+    t1_floor = t1  # (diffrax's threshold for the clip to t1: 100 ULPs below it)
+    for _ in range(100):
+        t1_floor = eqxi.prevbefore(t1_floor)
     term = ODETerm(lambda tau, y, args: direction * p.field(direction * tau, y, args))
     solver, controller = p.solver, p.controller(ts)
     error_order = solver.error_order(term)

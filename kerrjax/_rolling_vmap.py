@@ -115,7 +115,8 @@ def roll(
         y0: state ``(θ, α, β, η, ξ)`` at ``ts[0]``, shape ``(n_joints + 4,)``; must satisfy eqs.
             23-24 (else ``result = inconsistent_start``): see :func:`place_object`,
             :func:`solve_contact`.
-        ts: increasing save times, shape ``(T,)``, seconds; the solve runs ``ts[0] → ts[-1]``.
+        ts: strictly monotonic save times, shape ``(T,)``, seconds; the solve runs ``ts[0] →
+            ts[-1]`` (backward in time if they decrease).
         rtol, atol: tolerances of the PID step-size controller.
         solver: a diffrax solver (default ``diffrax.Dopri8()``).
         adjoint: a diffrax adjoint for reverse-mode gradients (default
@@ -151,8 +152,9 @@ def roll(
         events: watch singularity, chart pole, joint limit, parameter domain and non-finite
             state with diffrax events: the solve stops at the event (at the end of that step, or
             at the exact time with ``root_finder``) with the matching ``result`` code.
-        dt0: initial step (default: the Hairer-Wanner estimate from two field evaluations,
-            the one diffrax's controller intends; diffrax 0.7 itself starts at 0.01).
+        dt0: initial step, its magnitude (the sign follows ``ts``; default: the Hairer-Wanner
+            estimate from two field evaluations, the one diffrax's controller intends; diffrax
+            0.7 itself starts at 0.01).
         dtmax: largest step (default: unbounded). Events are detected at step ends, so without
             a ``root_finder`` the solve stops at most one step after the crossing: ``dtmax``
             bounds that overshoot.

@@ -264,14 +264,16 @@ def test_inconsistent_and_nonfinite_starts():
 
 
 class _CutMotion(eqx.Module):
-    """A motion that turns non-finite at ``t_cut`` (mid-run)."""
+    """A motion that turns non-finite past ``t_cut`` (mid-run; before it, if not ``after``)."""
 
     motion: kj.SmoothMotion
     t_cut: jax.Array
+    after: bool = eqx.field(static=True, default=True)
 
     def __call__(self, t):
         o, r = self.motion(t)
-        return jnp.where(t > self.t_cut, jnp.nan, o), r
+        past = t > self.t_cut if self.after else t < self.t_cut
+        return jnp.where(past, jnp.nan, o), r
 
 
 def test_motion_turning_nonfinite_mid_run_stops_with_nonfinite():
@@ -283,6 +285,10 @@ def test_motion_turning_nonfinite_mid_run_stops_with_nonfinite():
     assert 0.4 < float(sol.t_final) <= 0.5
     assert int(sol.stats["num_steps"]) < 200
     assert np.all(np.isfinite(np.asarray(sol.y_final)))
+    # backward in time: the probe past t_final looks at earlier times
+    sol = run(FK, TIP, OBJ, _CutMotion(motion, jnp.asarray(-0.5), after=False), y0, -1.0, 1e-8)
+    assert sol.result == kj.RollResult.nonfinite
+    assert -0.5 <= float(sol.t_final) < -0.4
 
 
 def test_consistent_start_helpers():
