@@ -1023,22 +1023,23 @@ class _Solve:
             ]
         )
 
+    def margin_condition(self, t, y, args, **kw):
+        """The margin event's condition at diffrax's normalised time ``t`` (``direction ×``
+        the true time, negated for a backward solve): the smallest margin at the true time."""
+        return jnp.min(self.margins(self.direction * t, y, args))
+
+    @staticmethod
+    def nonfinite_condition(t, y, args, **kw):
+        """The non-finite event's condition: the state is not finite."""
+        return jnp.logical_not(jnp.all(jnp.isfinite(y)))
+
     def event(self):
-        """The diffrax event (``None`` without events). diffrax calls condition functions with
-        its normalised time, ``direction × t`` (negated for a backward solve), so the margins
-        are evaluated at ``direction ×`` that time."""
+        """The diffrax event (``None`` without events), with the two conditions above (diffrax
+        calls them by keyword, with its normalised time)."""
         if not self.events:
             return None
-        direction = self.direction
-
-        def c_margin(t, y, args, **kw):  # (t: diffrax's internal time; called by keyword)
-            return jnp.min(self.margins(direction * t, y, args))
-
-        def c_nonfinite(t, y, args, **kw):
-            return jnp.logical_not(jnp.all(jnp.isfinite(y)))
-
         return diffrax.Event(
-            {"margin": c_margin, "nonfinite": c_nonfinite},
+            {"margin": self.margin_condition, "nonfinite": self.nonfinite_condition},
             root_finder=self.root_finder,
             direction={"margin": False, "nonfinite": None},
         )

@@ -79,6 +79,17 @@ class _Lane(eqx.Module):
     save_index: jax.Array  # next entry of ts to save
 
 
+def _check_fractions(fractions, name):
+    """The levels' fractions (of :func:`roll_batch` and :class:`kerrjax.Compaction`): numbers
+    in (0, 1), else a ValueError naming ``name``."""
+    try:
+        good = all(isinstance(f, (int, float)) and 0 < f < 1 for f in fractions)
+    except TypeError:
+        good = False
+    if not good:
+        raise ValueError(f"{name} must be numbers in (0, 1), got {fractions!r}")
+
+
 def _widths(B, fractions, min_width):
     """The lane widths of the levels after the first (static): ``ceil(f · B)`` for each
     fraction, decreasing, at least ``min_width``."""
@@ -161,8 +172,7 @@ def roll_batch(
     for name, arg, ax in zip(("fk", "tip", "obj", "motion"), (fk, tip, obj, motion), in_axes):
         if ax == 0 and _leading(arg, name) not in (None, B):
             raise ValueError(f"`{name}`: batched leaves must have leading axis B = {B} (y0)")
-    if not all(isinstance(f, (int, float)) and 0 < f < 1 for f in fractions):
-        raise ValueError(f"`fractions` must be numbers in (0, 1), got {fractions!r}")
+    _check_fractions(fractions, "`fractions`")
     widths = _widths(B, fractions, min_width)
     guard = lambda v: _no_derivative(v) if eqx.is_inexact_array(v) else v  # noqa: E731
     fk, tip, obj, motion, y0, ts = jax.tree.map(guard, (fk, tip, obj, motion, y0, ts))
@@ -189,11 +199,10 @@ def roll_batch(
     event = p.events
     ok = RESULTS.successful._value
 
-    def margin(tau, y, args):
-        return jnp.min(p.margins(direction * tau, y, args))
+    margin = p.margin_condition  # (at the normalised time tau, as diffrax calls it)
 
     def nonfinite(y):
-        return ~jnp.all(jnp.isfinite(y))
+        return p.nonfinite_condition(None, y, None)
 
     def start(idx):
         """Trajectory ``idx``'s lane at its start, as diffeqsolve initialises its loop."""

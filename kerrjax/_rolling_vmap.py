@@ -28,7 +28,7 @@ from jax.extend.core import ClosedJaxpr, jaxpr_as_fun
 
 from ._results import raise_if
 from ._rolling import RollResult, RollSolution, _check_ts, _roll
-from ._rolling_batch import roll_batch
+from ._rolling_batch import _check_fractions, roll_batch
 from ._types import ArrayLike, Float
 
 __all__ = ["Compaction", "roll"]
@@ -63,11 +63,9 @@ class Compaction(eqx.Module):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"Compaction: `{name}` must be a positive integer, got {v!r}")
-        f = self.fractions
-        if not (isinstance(f, tuple) and all(isinstance(x, (int, float)) and 0 < x < 1
-                                             for x in f)):
-            raise ValueError(f"Compaction: `fractions` must be a tuple of numbers in (0, 1), "
-                             f"got {f!r}")
+        if not isinstance(self.fractions, tuple):  # (static: hashable)
+            raise ValueError(f"Compaction: `fractions` must be a tuple, got {self.fractions!r}")
+        _check_fractions(self.fractions, "Compaction: `fractions`")
 
 
 _FORWARD_ADJOINTS = (diffrax.ForwardMode, diffrax.DirectAdjoint)
