@@ -66,8 +66,13 @@ def ellipsoid(ax, u):
     p = np.array([a * cu * cv, b * su * cv, c * sv])
     jc = np.array([[-a * su * cv, -a * cu * sv], [b * cu * cv, -b * su * sv], [0.0, c * cv]])
     m = np.array([b * c * cu * cv, a * c * su * cv, a * b * sv])
-    dm = np.array([[-b * c * su * cv, -b * c * cu * sv], [a * c * cu * cv, -a * c * su * sv],
-                   [0.0, a * b * cv]])
+    dm = np.array(
+        [
+            [-b * c * su * cv, -b * c * cu * sv],
+            [a * c * cu * cv, -a * c * su * sv],
+            [0.0, a * b * cv],
+        ]
+    )
     nm = np.linalg.norm(m)
     n = m / nm
     jn = (np.eye(3) - np.outer(n, n)) @ dm / nm
@@ -85,9 +90,24 @@ class SmoothMotionNP:
     """NumPy twin of ``kerrjax.SmoothMotion`` with hand-derived velocities."""
 
     def __init__(self, m):
-        self.__dict__.update({k: np.asarray(getattr(m, k)) for k in (
-            "p0", "v", "lin_amp", "lin_freq", "lin_phase", "R0", "w0", "spin", "ang_amp",
-            "ang_freq", "ang_phase")})
+        self.__dict__.update(
+            {
+                k: np.asarray(getattr(m, k))
+                for k in (
+                    "p0",
+                    "v",
+                    "lin_amp",
+                    "lin_freq",
+                    "lin_phase",
+                    "R0",
+                    "w0",
+                    "spin",
+                    "ang_amp",
+                    "ang_freq",
+                    "ang_phase",
+                )
+            }
+        )
 
     def __call__(self, t):
         o = self.p0 + self.v * t + np.sin(self.lin_freq * t + self.lin_phase) @ self.lin_amp
@@ -103,7 +123,7 @@ def make_rhs(dh, tip_radius, obj_axes, motion):
     n = len(a)
 
     def rhs(t, y):
-        theta, ut, ub = y[:n], y[n:n + 2], y[n + 2:]
+        theta, ut, ub = y[:n], y[n : n + 2], y[n + 2 :]
         o_b, b_r, do_b, w_b = motion(t)
         o_t, t_r, jp, jo = dh_kinematics(a, alpha, d, theta)
         ct, jct, nt, jnt = sphere(tip_radius, ut)

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from kerrjax._chunks import chunked_vmap
+from kerrjax._core.batching import chunked_vmap
 
 
 def _f(x, y, none):

@@ -37,7 +37,7 @@ PAPER_GRASP = {
 
 
 def test_paper_grasp_job_prints_results_and_writes_figure(tmp_path, capsys):
-    from kerrjax._cli import _grasp_job
+    from kerrjax._cli.main import _grasp_job
 
     assert _grasp_job(tmp_path) == 0
     out = capsys.readouterr().out
@@ -65,7 +65,7 @@ def test_grasp_file_json_and_toml(tmp_path, capsys):
     # them; here we only need the file to parse and the answer to match HiGHS on the same input.
     assert main(["grasp", str(toml)]) in (0, 1)
     out = capsys.readouterr().out
-    from kerrjax._grasp_file import load_grasp
+    from kerrjax._grasp.grasp_file import load_grasp
 
     g = load_grasp(toml)
     W = kj.grasp_matrix(g["positions"], g["frames"], g["model"])
@@ -134,7 +134,7 @@ def test_readme_section_1_example_runs():
 
 
 def test_out_folder_is_honoured_before_and_after_the_subcommand():
-    from kerrjax._cli import _parse
+    from kerrjax._cli.main import _parse
 
     assert _parse(["--out", "X", "workspace"]).out == "X"
     assert _parse(["workspace", "--out", "Y"]).out == "Y"
@@ -152,7 +152,7 @@ def test_polygon_figure_draws_and_labels_every_lambda_row(tmp_path):
     live = np.linalg.norm(AN, axis=1) > 1e-12
     for lab, is_live in zip(ex.labels, live, strict=True):
         assert (lab in legend) == bool(is_live), lab
-    # one drawn line per distinct (normalised) row, λ* marked
+    # one drawn line per distinct (normalized) row, λ* marked
     lines = [ln for ln in fig.axes[0].get_lines() if ln.get_label() != "λ*"]
     keys = {tuple(np.round(np.r_[g, h] / np.linalg.norm(g), 9)) for g, h in zip(AN[live], b[live])}
     assert len(lines) == len(keys)

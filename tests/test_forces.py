@@ -11,7 +11,7 @@ from grasp_refs import COMPONENTS, margin_lp_highs, random_frame
 
 import kerrjax as kj
 
-R = kj.RESULTS
+R = kj.GraspResults
 
 # (models, joints per finger or 0 for friction rows only, null_dim for jit)
 CONFIGS = [
@@ -103,8 +103,13 @@ def test_ipm_and_euclidean_distance_match_highs(batches, cfg):
     models, (W, F, A, P), _ = batches[cfg]
     W, F, A, P = (x[:15] for x in (W, F, A, P))
     nd = CONFIGS[cfg][2]
-    sol = jax.jit(jax.vmap(lambda W, F, A, P: kj.internal_forces(
-        W, F, A, P, null_dim=nd, method="ipm", distance="euclidean")))(W, F, A, P)
+    sol = jax.jit(
+        jax.vmap(
+            lambda W, F, A, P: kj.internal_forces(
+                W, F, A, P, null_dim=nd, method="ipm", distance="euclidean"
+            )
+        )
+    )(W, F, A, P)
     for i in range(len(W)):
         _check_d_against_highs(models, i, (W, F, A, P), sol, distance="euclidean")
     assert not np.any(np.isnan(np.asarray(sol.d)))
@@ -119,9 +124,9 @@ def test_chunked_batching_rule_matches_under_nesting_and_per_element(batches):
     _, (W, F, A, P), sol = batches[3]
     nd = CONFIGS[3][2]
     shape = lambda x: x.reshape(3, 15, *x.shape[1:])  # noqa: E731
-    nested = jax.jit(jax.vmap(jax.vmap(
-        lambda W, F, A, P: kj.internal_forces(W, F, A, P, null_dim=nd)
-    )))(*(shape(x) for x in (W, F, A, P)))
+    nested = jax.jit(
+        jax.vmap(jax.vmap(lambda W, F, A, P: kj.internal_forces(W, F, A, P, null_dim=nd)))
+    )(*(shape(x) for x in (W, F, A, P)))
     np.testing.assert_array_equal(nested.result._value.reshape(-1), sol.result._value)
     np.testing.assert_allclose(nested.d.reshape(-1), sol.d, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(nested.C.reshape(-1, W.shape[-1]), sol.C, atol=1e-9)
@@ -160,7 +165,7 @@ def test_paper_example_end_to_end():
     euc = kj.internal_forces(ex.W, ex.F, ex.A, ex.P, N=ex.N, distance="euclidean")
     d_euc, _, _, _, _ = margin_lp_highs(ex.W, ex.F, ex.A, ex.P, distance="euclidean")
     np.testing.assert_allclose(euc.d, d_euc, rtol=1e-9)
-    # Chebyshev centre: the ball of radius d* around λ* lies in the polygon.
+    # Chebyshev center: the ball of radius d* around λ* lies in the polygon.
     AN, b = np.asarray(ex.A @ ex.N), np.asarray(ex.P - ex.A @ sol.C_p)
     nrm = np.linalg.norm(AN, axis=1)
     assert np.all(AN @ np.asarray(euc.lam) - nrm * float(euc.d) >= b - 1e-9)
@@ -341,7 +346,7 @@ def test_gradients_against_finite_differences():
             np.testing.assert_allclose(jnp.sum(grads[k] * d), fd, rtol=1e-5, atol=1e-8)
     # The other torque limits: their own finite differences.
     for j in (0, 2):
-        fd = (full(P0, args[1], taus[j] + eps, F0).d - full(P0, args[1], taus[j] - eps, F0).d)
+        fd = full(P0, args[1], taus[j] + eps, F0).d - full(P0, args[1], taus[j] - eps, F0).d
         np.testing.assert_allclose(gv[2][j], fd / (2 * eps), rtol=1e-5, atol=1e-8)
     # jvp of the contact vector C* (it moves with the geometry).
     dp = jnp.asarray(rng.normal(size=P0.shape))
@@ -384,8 +389,10 @@ def test_smoothed_margin_converges_and_differentiates():
     assert d_star - prev < 1e-3
     g = _SM_GRAD(ex.W, ex.F, ex.A, ex.P, 0.05)
     dP = jnp.asarray(np.random.default_rng(0).normal(size=ex.P.shape))
-    fd = (_SM(ex.W, ex.F, ex.A, ex.P + 1e-6 * dP, 0.05).d
-          - _SM(ex.W, ex.F, ex.A, ex.P - 1e-6 * dP, 0.05).d) / 2e-6
+    fd = (
+        _SM(ex.W, ex.F, ex.A, ex.P + 1e-6 * dP, 0.05).d
+        - _SM(ex.W, ex.F, ex.A, ex.P - 1e-6 * dP, 0.05).d
+    ) / 2e-6
     np.testing.assert_allclose(jnp.sum(g * dP), fd, rtol=1e-6)
     # vmap over temperature and constraint offsets gives what single calls give.
     Ts = jnp.array([0.1, 0.05])
@@ -404,7 +411,7 @@ def test_smoothed_margin_result_codes_and_euclidean():
     assert sol.result == R.successful
     d_T, lam_T = sol  # unpacks as (d_T, λ_T)
     assert d_T is sol.d and lam_T is sol.lam
-    # Euclidean distance: the same bounds against its own d* (row-normalised margins).
+    # Euclidean distance: the same bounds against its own d* (row-normalized margins).
     d_e = float(kj.internal_forces(ex.W, ex.F, ex.A, ex.P, distance="euclidean").d)
     r = ex.A.shape[0]
     for T in (1e-2, 1e-4):
@@ -416,8 +423,7 @@ def test_smoothed_margin_result_codes_and_euclidean():
     Ps = jnp.stack([ex.P, ex.P.at[2].set(jnp.nan), ex.P, ex.P, ex.P])
     Ts = jnp.array([0.1, 0.1, jnp.nan, 0.0, -1.0])
     sols = _SM_VMAP(ex.W, ex.F, ex.A, Ps, Ts)
-    expect = [R.successful, R.nonfinite, R.nonfinite, R.invalid_temperature,
-              R.invalid_temperature]
+    expect = [R.successful, R.nonfinite, R.nonfinite, R.invalid_temperature, R.invalid_temperature]
     assert list(np.asarray(sols.result._value)) == [c._value for c in expect]
     assert np.isfinite(float(sols.d[0])) and np.all(np.asarray(sols.d[1:]) == -np.inf)
     assert not np.any(np.isnan(np.asarray(sols.lam)))

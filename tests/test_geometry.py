@@ -37,9 +37,11 @@ def test_exp_log_against_scipy(angle):
 
 def test_vmap_log_exp_roundtrip():
     w = jnp.asarray(np.random.default_rng(1).normal(size=(50, 3)))
-    w = w * (jnp.pi * 0.99 / jnp.linalg.norm(w, axis=1, keepdims=True)) * jnp.linspace(0, 1, 50)[
-        :, None
-    ]
+    w = (
+        w
+        * (jnp.pi * 0.99 / jnp.linalg.norm(w, axis=1, keepdims=True))
+        * jnp.linspace(0, 1, 50)[:, None]
+    )
     np.testing.assert_allclose(jax.vmap(kj.so3_log)(jax.vmap(kj.so3_exp)(w)), w, atol=1e-10)
 
 
@@ -75,13 +77,13 @@ def test_log_jacobian_near_pi_matches_finite_differences():
     np.testing.assert_allclose(jac, np.eye(3), atol=1e-6)  # log∘exp = id inside the ball
 
 
-def test_normalise_zero_vector_grad_finite():
-    assert np.all(np.isfinite(jax.jacrev(kj.normalise)(jnp.zeros(3))))
-    np.testing.assert_allclose(kj.normalise(jnp.array([3.0, 0, 4.0])), [0.6, 0, 0.8])
+def test_normalize_zero_vector_grad_finite():
+    assert np.all(np.isfinite(jax.jacrev(kj.normalize)(jnp.zeros(3))))
+    np.testing.assert_allclose(kj.normalize(jnp.array([3.0, 0, 4.0])), [0.6, 0, 0.8])
 
 
 def test_cos_sin_and_materialize_equal_the_plain_functions_with_derivatives():
-    from kerrjax._geometry import cos_sin, materialize
+    from kerrjax._core.rotations import cos_sin, materialize
 
     x = jnp.linspace(-4.0, 4.0, 9)
     c, s = jax.jit(jax.vmap(cos_sin))(x)

@@ -118,7 +118,7 @@ def test_null_space_qr_and_svd_paths_under_vmap():
     # The rank-deficient ones are reported by internal_forces, the others are not.
     A, P = kj.friction_constraints("soft", 0.5, 0.2, num_contacts=3)
     res = jax.jit(jax.vmap(lambda W: kj.internal_forces(W, jnp.zeros(6), A, P).result._value))(Ws)
-    deficient = np.flatnonzero(np.asarray(res) == kj.RESULTS.rank_deficient._value)
+    deficient = np.flatnonzero(np.asarray(res) == kj.GraspResults.rank_deficient._value)
     np.testing.assert_array_equal(deficient, [5, 40, 41])
 
 

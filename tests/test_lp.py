@@ -8,7 +8,7 @@ from scipy.optimize import linprog
 
 import kerrjax as kj
 
-R = kj.RESULTS
+R = kj.GraspResults
 N_VARS, N_ROWS, N_EQ = 5, 14, 2
 
 # One compiled solver for every batched test of this shape.
@@ -99,9 +99,7 @@ def test_unbounded_and_infeasible_are_detected():
         np.testing.assert_allclose(np.asarray(G[i]).T @ z, 0, atol=1e-7)
 
 
-_solve_as = jax.jit(
-    jax.vmap(lambda c, G, h, x0: kj.solve_lp(c, G, h, x0=x0, method="active_set"))
-)
+_solve_as = jax.jit(jax.vmap(lambda c, G, h, x0: kj.solve_lp(c, G, h, x0=x0, method="active_set")))
 
 
 def test_active_set_matches_highs_and_detects_unboundedness():

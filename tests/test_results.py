@@ -1,4 +1,4 @@
-"""throw=True under vmap reports the message of a failing element (kerrjax._results.raise_if)."""
+"""throw=True under vmap reports the message of a failing element (`raise_if`)."""
 
 import jax
 import jax.numpy as jnp
@@ -6,14 +6,14 @@ import pytest
 from equinox._enum import EnumerationItem
 
 import kerrjax as kj
-from kerrjax._results import raise_if
+from kerrjax._core.results import raise_if
 
 
 @pytest.mark.parametrize(
     "enum, ok, bad, not_error, expect",
     [
-        (kj.RESULTS, "successful", "nonfinite", "impossible", "NaN or inf"),
-        (kj.RollResult, "successful", "inconsistent_start", "solver_failed", "violates"),
+        (kj.GraspResults, "successful", "nonfinite", "impossible", "NaN or inf"),
+        (kj.RollResults, "successful", "inconsistent_start", "solver_failed", "violates"),
     ],
 )
 def test_raise_if_under_vmap_names_the_failing_element(enum, ok, bad, not_error, expect):

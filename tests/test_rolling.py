@@ -24,18 +24,30 @@ K = 2
 
 
 @eqx.filter_jit
-def _run(fk, tip, obj, motion, y0, t1, tol, stabilise, pole_tol, start_tol, dtmax):
+def _run(fk, tip, obj, motion, y0, t1, tol, stabilize, pole_tol, start_tol, dtmax):
     ts = jnp.linspace(0.0, t1, T_SAVE)
     return kj.roll(
-        fk, tip, obj, motion, y0, ts, rtol=tol, atol=tol * 1e-2, stabilise=stabilise,
-        pole_tol=pole_tol, start_tol=start_tol, max_steps=8192, dtmax=dtmax,
+        fk,
+        tip,
+        obj,
+        motion,
+        y0,
+        ts,
+        rtol=tol,
+        atol=tol * 1e-2,
+        stabilize=stabilize,
+        pole_tol=pole_tol,
+        start_tol=start_tol,
+        max_steps=8192,
+        dtmax=dtmax,
     )
 
 
-def run(fk, tip, obj, motion, y0, t1, tol, stabilise=0.0, pole_tol=1e-4, start_tol=1e-8,
-        dtmax=np.inf):
+def run(
+    fk, tip, obj, motion, y0, t1, tol, stabilize=0.0, pole_tol=1e-4, start_tol=1e-8, dtmax=np.inf
+):
     # scalars as arrays, so that new values never recompile (filter_jit makes floats static)
-    sc = [jnp.asarray(x, dtype=float) for x in (t1, tol, stabilise, pole_tol, start_tol, dtmax)]
+    sc = [jnp.asarray(x, dtype=float) for x in (t1, tol, stabilize, pole_tol, start_tol, dtmax)]
     return _run(fk, tip, obj, motion, y0, *sc)
 
 
@@ -58,7 +70,7 @@ def _motion(pose, *, v=(0, 0, 0), spin=(0, 0, 0), lin_amp=None, ang_amp=None):
     )
 
 
-# --- the spinning-spheres case: tip centre on joint 3's axis ---------------------------------
+# --- the spinning-spheres case: tip center on joint 3's axis ---------------------------------
 R_TIP, R_OBJ, OMEGA = 0.3, 0.5, 1.5
 FK_AXIS = kj.finger_3r((0.2, 1.0, 0.0))
 TH0 = jnp.array([0.3, 0.5, 1.0])
@@ -85,7 +97,7 @@ OBJ_SPHERE = kj.Ellipsoid(jnp.array([R_OBJ, R_OBJ, R_OBJ]))
 def test_spinning_object_sphere_counter_rotates_the_tip_joint():
     y0, motion = _spin_setup()
     sol = run(FK_AXIS, TIP, OBJ_SPHERE, motion, y0, 1.0, 1e-10)
-    assert sol.result == kj.RollResult.successful
+    assert sol.result == kj.RollResults.successful
     expected = TH0[None, :] + sol.ts[:, None] * jnp.array([0.0, 0.0, -OMEGA * R_OBJ / R_TIP])
     np.testing.assert_allclose(sol.theta, expected, atol=1e-9)
     assert float(jnp.max(sol.contact_residual)) < 1e-9
@@ -116,11 +128,22 @@ def forward():
 @pytest.mark.xdist_group("rolling_forward")  # one worker computes the shared fixture
 def test_matches_independent_numpy_solve_ivp(forward):
     y0, motion, sol = forward
-    assert sol.result == kj.RollResult.successful
-    rhs = make_rhs(([0, 1.0, 0.8], [np.pi / 2, 0, 0], [0.2, 0, 0]), R_TIP, [0.5, 0.4, 0.3],
-                   SmoothMotionNP(motion))
-    ref = solve_ivp(rhs, (0, 1), np.asarray(y0), method="DOP853", rtol=1e-13, atol=1e-13,
-                    t_eval=np.asarray(sol.ts))
+    assert sol.result == kj.RollResults.successful
+    rhs = make_rhs(
+        ([0, 1.0, 0.8], [np.pi / 2, 0, 0], [0.2, 0, 0]),
+        R_TIP,
+        [0.5, 0.4, 0.3],
+        SmoothMotionNP(motion),
+    )
+    ref = solve_ivp(
+        rhs,
+        (0, 1),
+        np.asarray(y0),
+        method="DOP853",
+        rtol=1e-13,
+        atol=1e-13,
+        t_eval=np.asarray(sol.ts),
+    )
     ys = np.concatenate([sol.theta, sol.tip_uv, sol.obj_uv], axis=1)
     np.testing.assert_allclose(ys, ref.y.T, atol=1e-8)
     assert np.max(np.abs(ys[-1] - ys[0])) > 0.05  # it did move
@@ -135,17 +158,28 @@ def test_first_step_is_the_hairer_wanner_estimate():
     tests would not match.)"""
     from scipy.integrate._ivp.common import select_initial_step
 
-    from kerrjax._rolling import _pose_twist
+    from kerrjax._rolling.solve import _pose_twist
 
     y0, motion = _general()
-    sol = kj.roll(FK, TIP, OBJ, motion, y0, jnp.linspace(0.0, 1.0, 3), rtol=1e-8, atol=1e-10,
-                  max_steps=1, compaction=None)
+    sol = kj.roll(
+        FK,
+        TIP,
+        OBJ,
+        motion,
+        y0,
+        jnp.linspace(0.0, 1.0, 3),
+        rtol=1e-8,
+        atol=1e-10,
+        max_steps=1,
+        compaction=None,
+    )
     assert int(sol.stats["num_accepted_steps"]) == 1
 
     def rhs(t, y):
         o_b, b_r, do_b, w_b = _pose_twist(motion, t)
-        return np.asarray(kj.eq30(FK, TIP, OBJ, jnp.asarray(y), (o_b, b_r),
-                                  jnp.concatenate([do_b, w_b])).rates)
+        return np.asarray(
+            kj.eq30(FK, TIP, OBJ, jnp.asarray(y), (o_b, b_r), jnp.concatenate([do_b, w_b])).rates
+        )
 
     y = np.asarray(y0)
     h = select_initial_step(rhs, 0.0, y, 1.0, np.inf, rhs(0.0, y), 1, 7, 1e-8, 1e-10)
@@ -154,7 +188,7 @@ def test_first_step_is_the_hairer_wanner_estimate():
 
 
 @pytest.mark.xdist_group("rolling_forward")  # one worker computes the shared fixture
-def test_residual_target_without_stabilisation(forward):
+def test_residual_target_without_stabilization(forward):
     _, _, sol = forward
     assert float(jnp.max(sol.contact_residual)) <= 1e-9
     assert float(jnp.max(sol.normal_residual)) <= 1e-9
@@ -166,24 +200,24 @@ def test_residual_target_without_stabilisation(forward):
 def test_forward_then_reversed_motion_returns_to_start(forward):
     y0, motion, sol = forward
     back = run(FK, TIP, OBJ, motion.reversed(1.0), sol.y_final, 1.0, 1e-10)
-    assert back.result == kj.RollResult.successful
+    assert back.result == kj.RollResults.successful
     np.testing.assert_allclose(back.y_final, y0, atol=1e-8)
 
 
-def test_stabilisation_and_projection_bound_drift_over_100_s():
+def test_stabilization_and_projection_bound_drift_over_100_s():
     # loose tolerance so the drift is visible; the README tabulates tighter ones
     y0, motion = _general(seed=5, scale=0.3)
     plain = run(FK, TIP, OBJ, motion, y0, 100.0, 1e-4)
-    stab = run(FK, TIP, OBJ, motion, y0, 100.0, 1e-4, stabilise=5.0)
-    assert plain.result == kj.RollResult.successful
-    assert stab.result == kj.RollResult.successful
+    stab = run(FK, TIP, OBJ, motion, y0, 100.0, 1e-4, stabilize=5.0)
+    assert plain.result == kj.RollResults.successful
+    assert stab.result == kj.RollResults.successful
     drift = float(jnp.mean((plain.contact_residual + plain.normal_residual)[-5:]))
     kept = float(jnp.mean((stab.contact_residual + stab.normal_residual)[-5:]))
     print(f"t in [60, 100] s at rtol 1e-4: residual without {drift:.1e}, with k = 5/s {kept:.1e}")
     assert kept < drift / 3
     # Projection onto the contact manifold after every step (and at the saved times).
     proj = _run_projected(FK, TIP, OBJ, motion, y0, _f(100.0), _f(1e-4))
-    assert proj.result == kj.RollResult.successful
+    assert proj.result == kj.RollResults.successful
     res = lambda s: np.maximum(np.asarray(s.contact_residual), np.asarray(s.normal_residual))  # noqa: E731
     print(f"max residual over 100 s: plain {res(plain).max():.1e}, projected {res(proj).max():.1e}")
     assert res(plain).max() > 1e-7  # the drift is there without projection
@@ -199,8 +233,9 @@ def test_stabilisation_and_projection_bound_drift_over_100_s():
 @eqx.filter_jit
 def _run_projected(fk, tip, obj, motion, y0, t1, tol):
     ts = jnp.linspace(0.0, t1, T_SAVE)
-    return kj.roll(fk, tip, obj, motion, y0, ts, rtol=tol, atol=tol * 1e-2, project=1,
-                   max_steps=8192)
+    return kj.roll(
+        fk, tip, obj, motion, y0, ts, rtol=tol, atol=tol * 1e-2, project=1, max_steps=8192
+    )
 
 
 # --- result codes --------------------------------------------------------------------------
@@ -213,10 +248,11 @@ def test_elbow_singularity_stops_with_code():
     away = o_t / jnp.linalg.norm(o_t)  # pull the object away from the palm: the finger stretches
     motion = _motion(pose, v=1.5 * away)
     sol = run(FK, TIP, OBJ, motion, y0, 2.0, 1e-8)
-    assert sol.result == kj.RollResult.singular
+    assert sol.result == kj.RollResults.singular
     assert 0.0 < float(sol.t_final) < 2.0
     assert np.all(np.isfinite(sol.y_final))
     assert np.all(np.isinf(sol.theta[-1]))  # saved times after the event are inf
+
     # independent check with numpy's SVD of eq. 30's M: σ_min crossed singular_tol (1e-3) on the
     # last step, and was above it at the last saved time before the event
     def sigma(t, y):
@@ -233,7 +269,7 @@ def test_elbow_singularity_stops_with_code():
 def test_chart_pole_stops_with_code():
     y0, motion = _spin_setup(omega=3.0, pole_case=True)
     sol = run(FK_AXIS, TIP, OBJ_SPHERE, motion, y0, 1.0, 1e-8, pole_tol=1e-3, dtmax=0.05)
-    assert sol.result == kj.RollResult.chart_pole
+    assert sol.result == kj.RollResults.chart_pole
     # the object's contact latitude is 3 t: cos²(lat) = 1e-3 at t_tol, the pole at π/6. The exact
     # solution is linear in t, so steps grow to dtmax; without a root finder the solve stops at
     # the end of the step on which the (signed) margin crossed, at most dtmax after t_tol
@@ -245,22 +281,22 @@ def test_joint_limit_and_domain_stop_with_codes():
     y0, motion = _general()
     limited = eqx.tree_at(lambda f: (f.lower, f.upper), FK, (TH_G - 0.02, TH_G + 0.02))
     sol = run(limited, TIP, OBJ, motion, y0, 1.0, 1e-8)
-    assert sol.result == kj.RollResult.joint_limit
+    assert sol.result == kj.RollResults.joint_limit
     theta = sol.y_final[:3]
     assert float(jnp.min(jnp.minimum(theta - limited.lower, limited.upper - theta))) < 1e-2
     cap = kj.Sphere(R_TIP, lower=UT_G - 0.01, upper=UT_G + 0.01)
     sol = run(FK, cap, OBJ, motion, y0, 1.0, 1e-8)
-    assert sol.result == kj.RollResult.left_domain
+    assert sol.result == kj.RollResults.left_domain
 
 
 def test_inconsistent_and_nonfinite_starts():
     y0, motion = _general()
     sol = run(FK, TIP, OBJ, motion, y0.at[0].add(1e-3), 1.0, 1e-8)
-    assert sol.result == kj.RollResult.inconsistent_start
+    assert sol.result == kj.RollResults.inconsistent_start
     assert float(sol.start_residual) > 1e-4
     bad = eqx.tree_at(lambda m: m.lin_amp, motion, motion.lin_amp.at[0, 0].set(jnp.nan))
     sol = run(FK, TIP, OBJ, bad, y0, 1.0, 1e-8)
-    assert sol.result == kj.RollResult.nonfinite
+    assert sol.result == kj.RollResults.nonfinite
 
 
 class _CutMotion(eqx.Module):
@@ -281,13 +317,13 @@ def test_motion_turning_nonfinite_mid_run_stops_with_nonfinite():
     # `nonfinite` (it used to spin to max_steps and report max_steps_reached).
     y0, motion = _general()
     sol = run(FK, TIP, OBJ, _CutMotion(motion, jnp.asarray(0.5)), y0, 1.0, 1e-8)
-    assert sol.result == kj.RollResult.nonfinite
+    assert sol.result == kj.RollResults.nonfinite
     assert 0.4 < float(sol.t_final) <= 0.5
     assert int(sol.stats["num_steps"]) < 200
     assert np.all(np.isfinite(np.asarray(sol.y_final)))
     # backward in time: the probe past t_final looks at earlier times
     sol = run(FK, TIP, OBJ, _CutMotion(motion, jnp.asarray(-0.5), after=False), y0, -1.0, 1e-8)
-    assert sol.result == kj.RollResult.nonfinite
+    assert sol.result == kj.RollResults.nonfinite
     assert -0.5 <= float(sol.t_final) < -0.4
 
 
@@ -327,8 +363,9 @@ def test_bad_shapes_raise():
     with pytest.raises(ValueError, match="pose"):
         kj.eq30(FK, TIP, OBJ, y0, bad_pose, jnp.zeros(6))
     with pytest.raises(ValueError, match="obj_omega"):
-        kj.contact_rates(TIP, OBJ, y0[3:5], y0[5:], jnp.eye(3), jnp.zeros(3), jnp.eye(3),
-                         jnp.zeros(2))
+        kj.contact_rates(
+            TIP, OBJ, y0[3:5], y0[5:], jnp.eye(3), jnp.zeros(3), jnp.eye(3), jnp.zeros(2)
+        )
 
 
 # --- batching and gradients -----------------------------------------------------------------
@@ -347,9 +384,22 @@ def test_vmap_over_starts_motions_and_geometry():
     ts = jnp.linspace(0.0, 1.0, T_SAVE)
     compact = kj.Compaction(fractions=(0.5,), min_width=1, min_batch=3)
     # (the tip's radius is batched, its domain bounds are not: the rule broadcasts them)
-    batched = jax.jit(jax.vmap(lambda r, m, y: kj.roll(
-        FK, kj.Sphere(r), OBJ, m, y, ts, rtol=1e-9, atol=1e-11, max_steps=8192,
-        compaction=compact)))
+    batched = jax.jit(
+        jax.vmap(
+            lambda r, m, y: kj.roll(
+                FK,
+                kj.Sphere(r),
+                OBJ,
+                m,
+                y,
+                ts,
+                rtol=1e-9,
+                atol=1e-11,
+                max_steps=8192,
+                compaction=compact,
+            )
+        )
+    )
     # the rule took the compacting path: roll_batch sorts the unfinished into the narrower
     # lanes (lockstep has no sort)
     assert " sort[" in str(jax.make_jaxpr(batched)(radii, motions, y0s))
@@ -360,7 +410,7 @@ def test_vmap_over_starts_motions_and_geometry():
     assert len(set(steps.tolist())) > 1  # (so the narrower level ran)
     for i in range(3):
         one = run(FK, kj.Sphere(radii[i]), OBJ, cases[i][1], y0s[i], 1.0, 1e-9)
-        assert batched.result._value[i] == one.result._value == kj.RollResult.successful._value
+        assert batched.result._value[i] == one.result._value == kj.RollResults.successful._value
         for k in ("num_steps", "num_accepted_steps", "num_rejected_steps"):
             assert int(batched.stats[k][i]) == int(one.stats[k])
         for k in ("theta", "tip_uv", "obj_uv", "y_final"):
@@ -385,13 +435,22 @@ def test_closures_are_batched_and_differentiated():
             o, r = motion(t)
             return o + s * t * jnp.array([1.0, 0.0, 0.0]), r
 
-        sol = kj.roll(FK, TIP, OBJ, moving, y0, ts, rtol=1e-11, atol=1e-13,
-                      compaction=kj.Compaction(min_batch=1))
+        sol = kj.roll(
+            FK,
+            TIP,
+            OBJ,
+            moving,
+            y0,
+            ts,
+            rtol=1e-11,
+            atol=1e-13,
+            compaction=kj.Compaction(min_batch=1),
+        )
         return jnp.dot(w, sol.y_final), sol.result._value
 
     h, s0 = 1e-4, 0.1
     values, codes = jax.jit(jax.vmap(loss))(jnp.array([s0 - h, s0, s0 + h]))
-    assert np.all(np.asarray(codes) == kj.RollResult.successful._value)
+    assert np.all(np.asarray(codes) == kj.RollResults.successful._value)
     (value, _), grad = jax.jit(jax.value_and_grad(loss, has_aux=True))(s0)
     np.testing.assert_allclose(value, values[1], rtol=1e-12)
     fd = (values[2] - values[0]) / (2 * h)
@@ -411,47 +470,92 @@ def test_roll_batch_equals_lockstep_with_events_codes_and_reversed_time():
     inf = jnp.full(3, jnp.inf)
     lower = jnp.stack([-inf, TH_G - 0.02, -inf, -inf, -inf])
     upper = jnp.stack([inf, TH_G + 0.02, inf, inf, inf])
-    fks = eqx.tree_at(lambda f: (f.lower, f.upper), jax.vmap(lambda _: FK)(jnp.arange(5)),
-                      (lower, upper), is_leaf=lambda x: x is None)
+    fks = eqx.tree_at(
+        lambda f: (f.lower, f.upper),
+        jax.vmap(lambda _: FK)(jnp.arange(5)),
+        (lower, upper),
+        is_leaf=lambda x: x is None,
+    )
     ts = jnp.linspace(0.0, -0.6, 4)
     opts = dict(rtol=1e-9, atol=1e-11)
-    lock = jax.jit(jax.vmap(lambda f, m, y: kj.roll(f, TIP, OBJ, m, y, ts, compaction=None,
-                                                    **opts)))(fks, motions, y0s)
-    got = jax.jit(lambda f, m, y: kj.roll_batch(f, TIP, OBJ, m, y, ts, in_axes=(0, None, None, 0),
-                                                fractions=(0.6, 0.2), min_width=1,
-                                                **opts))(fks, motions, y0s)
-    R = kj.RollResult
+    lock = jax.jit(
+        jax.vmap(lambda f, m, y: kj.roll(f, TIP, OBJ, m, y, ts, compaction=None, **opts))
+    )(fks, motions, y0s)
+    got = jax.jit(
+        lambda f, m, y: kj.roll_batch(
+            f,
+            TIP,
+            OBJ,
+            m,
+            y,
+            ts,
+            in_axes=(0, None, None, 0),
+            fractions=(0.6, 0.2),
+            min_width=1,
+            **opts,
+        )
+    )(fks, motions, y0s)
+    R = kj.RollResults
     expect = [R.successful, R.joint_limit, R.inconsistent_start, R.nonfinite, R.successful]
     assert [int(c) for c in np.asarray(got.result._value)] == [int(e._value) for e in expect]
     np.testing.assert_array_equal(got.result._value, lock.result._value)
     for k in ("num_steps", "num_accepted_steps", "num_rejected_steps"):
         np.testing.assert_array_equal(got.stats[k], lock.stats[k])
     assert -0.6 < float(got.t_final[1]) < 0.0  # stopped by the event, at lockstep's time
-    for k in ("theta", "tip_uv", "obj_uv", "y_final", "t_final", "contact_residual",
-              "normal_residual", "eq30_residual", "sigma_min", "start_residual"):
+    for k in (
+        "theta",
+        "tip_uv",
+        "obj_uv",
+        "y_final",
+        "t_final",
+        "contact_residual",
+        "normal_residual",
+        "eq30_residual",
+        "sigma_min",
+        "start_residual",
+    ):
         a, b = np.asarray(getattr(got, k)), np.asarray(getattr(lock, k))
         np.testing.assert_array_equal(np.isfinite(a), np.isfinite(b), err_msg=k)
-        np.testing.assert_allclose(a[np.isfinite(a)], b[np.isfinite(b)], rtol=1e-10,
-                                   atol=1e-13, err_msg=k)
+        np.testing.assert_allclose(
+            a[np.isfinite(a)], b[np.isfinite(b)], rtol=1e-10, atol=1e-13, err_msg=k
+        )
 
 
 def test_backward_solves_see_the_true_time():
-    """diffrax steps and calls event conditions in its normalised time (``-t`` for a backward
+    """diffrax steps and calls event conditions in its normalized time (``-t`` for a backward
     solve): roll's margin condition and its projecting solver map it back. A backward solve
     with ``project=1`` stays on the contact manifold at the true times (projecting at ``-t``
     would not), and the margin condition is the margin at the true time."""
-    from kerrjax._rolling import _Solve
+    from kerrjax._rolling.solve import _Solve
 
     y0, motion = _general()
     ts = jnp.linspace(0.0, -0.3, 3)
     sol = jax.jit(lambda y: kj.roll(FK, TIP, OBJ, motion, y, ts, project=1))(y0)
-    assert sol.result == kj.RollResult.successful
+    assert sol.result == kj.RollResults.successful
     # (the saved rows are projected again at the end, at the true times; y_final is not)
     e_c, e_n = kj.contact_residuals(FK, TIP, OBJ, sol.y_final, motion(ts[-1]))
     assert max(float(jnp.max(jnp.abs(e_c))), float(jnp.max(jnp.abs(e_n)))) < 1e-12
-    p = _Solve(FK, TIP, OBJ, y0, ts, rtol=1e-8, atol=1e-10, solver=None, stabilise=0.0,
-               project=0, length_scale=1.0, singular_tol=1e-3, pole_tol=1e-4, events=True,
-               dt0=None, dtmax=None, n_joints=None, root_finder=None, linear_solve="qr")
+    p = _Solve(
+        FK,
+        TIP,
+        OBJ,
+        y0,
+        ts,
+        rtol=1e-8,
+        atol=1e-10,
+        solver=None,
+        stabilize=0.0,
+        project=0,
+        length_scale=1.0,
+        singular_tol=1e-3,
+        pole_tol=1e-4,
+        events=True,
+        dt0=None,
+        dtmax=None,
+        n_joints=None,
+        root_finder=None,
+        linear_solve="qr",
+    )
     args = (FK, TIP, OBJ, motion)
     cond = p.event().cond_fn["margin"]
     want = float(jnp.min(p.margins(-0.2, y0, args)))
@@ -473,8 +577,12 @@ def test_roll_batch_rejects_bad_input_and_differentiation():
     with pytest.raises(ValueError, match="fractions"):
         kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, fractions=(0.5, 1.5))
     # the options roll_batch has not (None: the same as absent) are accepted as None
-    jax.eval_shape(lambda y: kj.roll_batch(FK, TIP, OBJ, ms, y, ts, adjoint=None,
-                                           root_finder=None, compaction=None), ys)
+    jax.eval_shape(
+        lambda y: kj.roll_batch(
+            FK, TIP, OBJ, ms, y, ts, adjoint=None, root_finder=None, compaction=None
+        ),
+        ys,
+    )
     with pytest.raises(ValueError, match="strictly monotonic"):
         kj.roll_batch(FK, TIP, OBJ, ms, ys, jnp.array([0.0, 0.2, 0.2]))
     for bad in ({"adjoint": diffrax.ForwardMode()}, {"root_finder": optx.Newton(1e-9, 1e-9)}):
@@ -485,8 +593,12 @@ def test_roll_batch_rejects_bad_input_and_differentiation():
 
 
 def test_compaction_option_is_checked():
-    for bad in ({"min_width": 0}, {"fractions": (0.5, 0.0)}, {"fractions": [0.5]},
-                {"min_batch": 2.5}):
+    for bad in (
+        {"min_width": 0},
+        {"fractions": (0.5, 0.0)},
+        {"fractions": [0.5]},
+        {"min_batch": 2.5},
+    ):
         with pytest.raises(ValueError, match="Compaction"):
             kj.Compaction(**bad)
     y0, motion = _general()
@@ -513,8 +625,19 @@ def forward_jacobian():
     def jac(y0, radius, amp):
         def loss(y0, radius, amp):
             obj, m = _loss_parts(y0, radius, amp, motion)
-            sol = kj.roll(FK, TIP, obj, m, y0, TS_GRAD, rtol=1e-12, atol=1e-14, events=False,
-                          adjoint=diffrax.ForwardMode(), start_tol=1.0)
+            sol = kj.roll(
+                FK,
+                TIP,
+                obj,
+                m,
+                y0,
+                TS_GRAD,
+                rtol=1e-12,
+                atol=1e-14,
+                events=False,
+                adjoint=diffrax.ForwardMode(),
+                start_tol=1.0,
+            )
             return jnp.dot(W_LOSS, sol.y_final)
 
         return jax.jacfwd(loss, argnums=(0, 1, 2))(y0, radius, amp)
@@ -583,11 +706,22 @@ def test_fingertip_chart_pole_located_by_root_finder():
     # end can fail -- `solver_failed` -- see the `root_finder` docstring)
     y0, motion = _spin_setup()
     turned = _Turned(TIP, jnp.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]))  # z -> y, x fixed
-    sol = jax.jit(lambda y0: kj.roll(
-        FK_AXIS, turned, OBJ_SPHERE, motion, y0, jnp.linspace(0.0, 1.0, 3), rtol=1e-10,
-        atol=1e-12, pole_tol=1e-3, root_finder=optx.Newton(rtol=1e-10, atol=1e-10), dtmax=0.01,
-    ))(y0)
-    assert sol.result == kj.RollResult.chart_pole
+    sol = jax.jit(
+        lambda y0: kj.roll(
+            FK_AXIS,
+            turned,
+            OBJ_SPHERE,
+            motion,
+            y0,
+            jnp.linspace(0.0, 1.0, 3),
+            rtol=1e-10,
+            atol=1e-12,
+            pole_tol=1e-3,
+            root_finder=optx.Newton(rtol=1e-10, atol=1e-10),
+            dtmax=0.01,
+        )
+    )(y0)
+    assert sol.result == kj.RollResults.chart_pole
     t_tol = np.arccos(np.sqrt(1e-3)) / (OMEGA * R_OBJ / R_TIP)
     np.testing.assert_allclose(float(sol.t_final), t_tol, rtol=1e-7)
     assert np.isinf(np.asarray(sol.contact_residual)[-1])  # saved times past the event

@@ -35,23 +35,28 @@ def test_assembly_matches_hand_written_numpy():
     nb, jnb = -nb, -jnb
     b_r = np.asarray(pose[1])
     z = np.zeros((3, 2))
-    m = np.block([
-        [jp - skew(t_r @ ct) @ jo, z, z],
-        [np.zeros((3, 3)), t_r @ jct, -b_r @ jcb],
-        [-skew(t_r @ nt) @ jo, t_r @ jnt, -b_r @ jnb],
-    ])
-    r = np.block([
-        [np.eye(3), -skew(b_r @ cb)],
-        [np.zeros((3, 6))],
-        [np.zeros((3, 3)), -skew(b_r @ nb)],
-    ])
+    m = np.block(
+        [
+            [jp - skew(t_r @ ct) @ jo, z, z],
+            [np.zeros((3, 3)), t_r @ jct, -b_r @ jcb],
+            [-skew(t_r @ nt) @ jo, t_r @ jnt, -b_r @ jnb],
+        ]
+    )
+    r = np.block(
+        [
+            [np.eye(3), -skew(b_r @ cb)],
+            [np.zeros((3, 6))],
+            [np.zeros((3, 3)), -skew(b_r @ nb)],
+        ]
+    )
     np.testing.assert_allclose(e.M, m, atol=1e-13)
     np.testing.assert_allclose(e.R, r, atol=1e-13)
     assert e.M.shape == (9, 7) and e.R.shape == (9, 6)
     assert np.linalg.matrix_rank(m) == 7
     # the QR block solve is the least-squares solution of the whole 9 x 7 system
-    np.testing.assert_allclose(e.rates, np.linalg.lstsq(m, r @ np.asarray(TWIST), rcond=None)[0],
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        e.rates, np.linalg.lstsq(m, r @ np.asarray(TWIST), rcond=None)[0], atol=1e-12
+    )
     assert float(e.residual) < 1e-13
     # eq. 22: the contact point has the same velocity on the finger and on the object
     thd = e.rates[:3]
@@ -75,8 +80,9 @@ def test_redundant_finger_gets_minimum_norm_joint_rates():
     e = jax.jit(lambda y, pose: kj.eq30(fk4, TIP, OBJ, y, pose, TWIST))(y, pose)
     assert e.M.shape == (9, 8)
     assert float(e.residual) < 1e-12
-    o_t, t_r, jp, jo = dh_kinematics([0.0, 0.8, 0.6, 0.4], [np.pi / 2, 0, 0, 0], [0.2, 0, 0, 0],
-                                     np.asarray(th4))
+    o_t, t_r, jp, jo = dh_kinematics(
+        [0.0, 0.8, 0.6, 0.4], [np.pi / 2, 0, 0, 0], [0.2, 0, 0, 0], np.asarray(th4)
+    )
     ct = t_r @ sphere(0.3, np.asarray(UT))[0]
     cb = np.asarray(pose[1]) @ ellipsoid([0.5, 0.4, 0.3], np.asarray(UB))[0]
     a22 = jp - skew(ct) @ jo
@@ -87,11 +93,13 @@ def test_redundant_finger_gets_minimum_norm_joint_rates():
     assert sv[7] < 1e-12 < 0.05 < sv[6]
     np.testing.assert_allclose(e.sigma_min, sv[6], rtol=1e-10)
     # ... so roll integrates a redundant finger to the end (it used to stop as `singular`).
-    motion = kj.SmoothMotion.through(pose, v=jnp.array([0.05, -0.03, 0.02]),
-                                     spin=jnp.array([0.0, 0.2, 0.1]))
-    sol = jax.jit(lambda y: kj.roll(fk4, TIP, OBJ, motion, y, jnp.array([0.0, 0.5]),
-                                    singular_tol=0.01))(y)
-    assert sol.result == kj.RollResult.successful and float(sol.t_final) == 0.5
+    motion = kj.SmoothMotion.through(
+        pose, v=jnp.array([0.05, -0.03, 0.02]), spin=jnp.array([0.0, 0.2, 0.1])
+    )
+    sol = jax.jit(
+        lambda y: kj.roll(fk4, TIP, OBJ, motion, y, jnp.array([0.0, 0.5]), singular_tol=0.01)
+    )(y)
+    assert sol.result == kj.RollResults.successful and float(sol.t_final) == 0.5
     assert float(sol.contact_residual[-1]) < 1e-8 and float(sol.normal_residual[-1]) < 1e-8
     np.testing.assert_allclose(sol.sigma_min[0], sv[6], rtol=1e-10)
 
@@ -125,13 +133,16 @@ def test_direct_solve_equals_qr_on_consistent_states():
 def test_small_kernels_match_numpy():
     """The plain-jnp kernels (no LAPACK: see kerrjax/_rolling.py) against numpy: Householder
     least squares and minimum norm, Jacobi σ_min, and the per-step σ_min bound of the event."""
-    from kerrjax._rolling import _lstsq, _sigma_min, _sigma_min_estimate
+    from kerrjax._core.linalg import lstsq as _lstsq
+    from kerrjax._core.linalg import sigma_min as _sigma_min
+    from kerrjax._core.linalg import sigma_min_estimate as _sigma_min_estimate
 
     rng = np.random.default_rng(3)
     for shape in [(3, 3), (6, 4), (9, 7), (3, 5)]:
         a, b = rng.normal(size=shape), rng.normal(size=shape[0])
-        np.testing.assert_allclose(_lstsq(jnp.asarray(a), jnp.asarray(b)),
-                                   np.linalg.lstsq(a, b, rcond=None)[0], atol=1e-12)
+        np.testing.assert_allclose(
+            _lstsq(jnp.asarray(a), jnp.asarray(b)), np.linalg.lstsq(a, b, rcond=None)[0], atol=1e-12
+        )
     u, _ = np.linalg.qr(rng.normal(size=(9, 7)))
     v, _ = np.linalg.qr(rng.normal(size=(7, 7)))
     for s_min in (0.5, 1e-2, 1e-6):
@@ -142,5 +153,6 @@ def test_small_kernels_match_numpy():
         assert true * (1 - 1e-9) <= est <= true * (1 + 1e-3)  # an upper bound, sharp here
     y, pose = _state()
     e = _eq30(y, pose, TWIST, 1.0)
-    np.testing.assert_allclose(e.sigma_min, np.linalg.svd(np.asarray(e.M), compute_uv=False)[-1],
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        e.sigma_min, np.linalg.svd(np.asarray(e.M), compute_uv=False)[-1], rtol=1e-12
+    )

@@ -29,7 +29,7 @@ def _rates_sphere(big, ut, ub, t_r, w_t):
 
 
 def _uv_of(point):
-    """(longitude, latitude) of a point on a sphere centred at the origin."""
+    """(longitude, latitude) of a point on a sphere centered at the origin."""
     x, y, z = point
     return np.array([np.arctan2(y, x), np.arcsin(z / np.linalg.norm(point))])
 
@@ -51,6 +51,7 @@ def _integrate(rates, rot, omega, y0, t1=1.0, n=21):
 
 def _reconstruct(q_body, tau_body, n_space, tau_space):
     """Rotation mapping the body's contact normal and path tangent onto their spatial images."""
+
     def frame(n, t):
         n = n / np.linalg.norm(n)
         t = t - np.dot(t, n) * n
@@ -164,7 +165,7 @@ def _config(torus_r, ut, ub, w_t, w_b):
     obj = kj.Torus(1.0, torus_r)
     t_r = kj.so3_exp(jnp.array([0.3, -0.2, 0.5]))
     ft, fb = kj.surface_frame(TIP, ut), kj.surface_frame(obj, ub)
-    from kerrjax._rolling import _align
+    from kerrjax._rolling.solve import _align
 
     b_r = _align(-fb.n, t_r @ ft.n)
     rates = kj.contact_rates(TIP, obj, ut, ub, t_r, w_t, b_r, w_b)
@@ -215,5 +216,6 @@ def test_contact_rates_vmap_and_grad_vs_fd():
 
     h = 1e-6
     f = jax.jit(f)  # eager, every primitive would compile on its own (that costs more here)
-    np.testing.assert_allclose(jax.jit(jax.grad(f))(0.4), (f(0.4 + h) - f(0.4 - h)) / (2 * h),
-                               rtol=1e-6)
+    np.testing.assert_allclose(
+        jax.jit(jax.grad(f))(0.4), (f(0.4 + h) - f(0.4 - h)) / (2 * h), rtol=1e-6
+    )

@@ -31,7 +31,7 @@ CASES = {
     # name: (function of one array, a point, the spread of the random batch around it)
     "skew": (kj.skew, jnp.array([0.3, -1.2, 0.5]), 1.0),
     "vee": (kj.vee, kj.skew(jnp.array([0.3, -1.2, 0.5])) + 0.1 * jnp.eye(3), 1.0),
-    "normalise": (kj.normalise, jnp.array([0.3, -1.2, 0.5]), 0.3),
+    "normalize": (kj.normalize, jnp.array([0.3, -1.2, 0.5]), 0.3),
     "rotation_angle": (kj.rotation_angle, kj.so3_exp(jnp.array([0.3, -0.9, 0.5])), 0.0),
     "chart_quality": (kj.chart_quality, jnp.array([[1.0, 0.2], [0.1, 0.7], [0.3, -0.4]]), 0.3),
     "surface_normal": (kj.surface_normal(OBJ), jnp.array([0.4, 0.3]), 0.3),
@@ -44,19 +44,24 @@ CASES = {
         jnp.array([0.4, 0.3]),
         0.2,
     ),
-    "Sphere radius": (lambda r: kj.surface_frame(kj.Sphere(r), jnp.array([0.4, 0.3])),
-                      jnp.array(0.7), 0.2),
+    "Sphere radius": (
+        lambda r: kj.surface_frame(kj.Sphere(r), jnp.array([0.4, 0.3])),
+        jnp.array(0.7),
+        0.2,
+    ),
     "PoEFinger": (POE, jnp.array([0.3, -0.4, 0.8]), 0.3),
-    "planar_finger": (kj.planar_finger(jnp.array([1.0, 0.7, 0.4])), jnp.array([0.3, -0.4, 0.8]),
-                      0.3),
-    "finger_jacobians": (lambda th: kj.finger_jacobians(FK3, th), jnp.array([0.3, 0.6, 1.2]),
-                         0.3),
+    "planar_finger": (
+        kj.planar_finger(jnp.array([1.0, 0.7, 0.4])),
+        jnp.array([0.3, -0.4, 0.8]),
+        0.3,
+    ),
+    "finger_jacobians": (lambda th: kj.finger_jacobians(FK3, th), jnp.array([0.3, 0.6, 1.2]), 0.3),
     "contact_residuals": (lambda y: kj.contact_residuals(FK3, TIP, OBJ, y, POSE0), Y0, 0.05),
-    "place_object": (lambda y: kj.place_object(FK3, TIP, OBJ, y[:3], y[3:5], y[5:], 0.3), Y0,
-                     0.05),
+    "place_object": (lambda y: kj.place_object(FK3, TIP, OBJ, y[:3], y[3:5], y[5:], 0.3), Y0, 0.05),
     "contact_rates": (
-        lambda w: kj.contact_rates(TIP, OBJ, Y0[3:5], Y0[5:], FK3(Y0[:3])[1], w, POSE0[1],
-                                   jnp.zeros(3)),
+        lambda w: kj.contact_rates(
+            TIP, OBJ, Y0[3:5], Y0[5:], FK3(Y0[:3])[1], w, POSE0[1], jnp.zeros(3)
+        ),
         jnp.array([0.3, -0.2, 0.5]),
         0.3,
     ),

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 import kerrjax as kj
-from kerrjax._workspace._common import point_segment_distance
-from kerrjax._workspace._planar import reference_area
+from kerrjax._workspace.planar import reference_area
+from kerrjax._workspace.polylines import point_segment_distance
 
 # One geometry per Grashof class (and the parallelogram), all with nonempty workspaces.
 # (centers, radii, contacts, q)
@@ -66,8 +66,9 @@ def brute(points, centers, radii, contacts, q=None, n=3600):
 @functools.cache
 def workspace(name, resolution=200):
     c, r, k, q = hand(name)
-    return kj.planar_workspace(c, r, k, q, resolution=resolution, analytic=True,
-                               analytic_samples=2000)
+    return kj.planar_workspace(
+        c, r, k, q, resolution=resolution, analytic=True, analytic_samples=2000
+    )
 
 
 @functools.cache
@@ -138,6 +139,7 @@ def test_margin_gradients_match_finite_differences():
     grads = jax.jit(jax.grad(m, argnums=(0, 1, 2, 3, 4)))(p, c, r, k, q)
     args = [p, c, r, k, q]
     for i, g in enumerate(grads):
+
         def fi(x, i=i):
             a = list(args)
             a[i] = x
@@ -159,8 +161,8 @@ _grad_all = {
 def test_degenerate_hands_are_finite():
     c, r, k, _ = hand("double_rocker")
     mid = k.mean(0)
-    # (point, centers, radii, contacts, q): p at a centre, q at a contact, coincident contacts,
-    # a zero radius, p at the centre with q at the contact.
+    # (point, centers, radii, contacts, q): p at a center, q at a contact, coincident contacts,
+    # a zero radius, p at the center with q at the contact.
     cases = [
         (c[0], c, r, k, mid),
         (np.array([0.5, 0.2]), c, r, k, k[0]),
@@ -176,7 +178,7 @@ def test_degenerate_hands_are_finite():
     W0 = kj.planar_workspace(c, np.array([0.0, 2.2]), k, resolution=64)
     assert W0.area < 1e-9 and np.all(np.isfinite(W0.margin))
     far = kj.planar_workspace(np.array([[0.0, 0], [30, 0]]), r, k, resolution=64)
-    assert far.area == 0.0 and far.result == kj.WORKSPACE_RESULTS.empty and far.boundary == []
+    assert far.area == 0.0 and far.result == kj.WorkspaceResults.empty and far.boundary == []
 
 
 def test_sampler_agrees_with_exact_test():
@@ -197,8 +199,9 @@ def test_sampler_agrees_with_exact_test():
     # The sampled contact angles reproduce the configurations: contact 2 lands in its disk.
     u = k - k.mean(0)
     a = np.asarray(ang)[ok]
-    c2 = pts[ok] + np.stack([np.cos(a) * u[1, 0] - np.sin(a) * u[1, 1],
-                             np.sin(a) * u[1, 0] + np.cos(a) * u[1, 1]], -1)
+    c2 = pts[ok] + np.stack(
+        [np.cos(a) * u[1, 0] - np.sin(a) * u[1, 1], np.sin(a) * u[1, 0] + np.cos(a) * u[1, 1]], -1
+    )
     assert np.all(np.linalg.norm(c2 - c[1], axis=1) <= r[1] + 1e-9)
 
 
@@ -222,7 +225,7 @@ def test_parallelogram_gives_the_disk():
 @pytest.mark.parametrize("name", list(HANDS))
 def test_boundary_lies_on_analytic_curves(name):
     W = workspace(name)
-    assert W.result == kj.WORKSPACE_RESULTS.successful
+    assert W.result == kj.WorkspaceResults.successful
     kind, shortest = EXPECTED_CLASS[name]
     assert int(W.grashof.kind) == kind
     if shortest is not None:
@@ -254,8 +257,10 @@ def test_labels_and_inner_circles():
             rad = np.linalg.norm(p.points - c[0], axis=1)
             assert np.minimum(abs(rad - d[0] - r[0]), abs(rad - d[0] + r[0])).max() < 1e-9
     # Outer boundary counter-clockwise, hole clockwise.
-    areas = sorted(0.5 * np.sum(b[:, 0] * np.roll(b[:, 1], -1) - np.roll(b[:, 0], -1) * b[:, 1])
-                   for b in W.boundary)
+    areas = sorted(
+        0.5 * np.sum(b[:, 0] * np.roll(b[:, 1], -1) - np.roll(b[:, 0], -1) * b[:, 1])
+        for b in W.boundary
+    )
     assert areas[0] < 0 < areas[1]
 
 
@@ -310,8 +315,10 @@ def test_orientation_range_and_dexterous_workspace():
     D0 = kj.planar_dexterous_workspace(c, r, k, min_range=0.0, resolution=200)
     W = kj.planar_workspace(c, r, k, resolution=200)
     np.testing.assert_allclose(D0.area, W.area, rtol=1e-9)
-    areas = [kj.planar_dexterous_workspace(c, r, k, min_range=a, resolution=200).area
-             for a in (0.5, 1.5, 3.0)]
+    areas = [
+        kj.planar_dexterous_workspace(c, r, k, min_range=a, resolution=200).area
+        for a in (0.5, 1.5, 3.0)
+    ]
     assert W.area > areas[0] > areas[1] > areas[2] > 0
     # Dexterous boundary points have exactly the required range (brute force).
     D = kj.planar_dexterous_workspace(c, r, k, min_range=1.5, resolution=200)
@@ -334,6 +341,7 @@ def test_smoothed_area_gradient():
     grads = jax.grad(f, argnums=(0, 1, 2, 3))(c, r, k, q)
     args = [c, r, k, q]
     for i, g in enumerate(grads):
+
         def fi(a, i=i):
             b = list(args)
             b[i] = a
@@ -355,8 +363,9 @@ def test_smoothed_area_converges_to_the_area():
     def smooth(res, tau_cells):
         W = kj.planar_workspace(c, r, k, resolution=res)
         h = W.x[1] - W.x[0]
-        return float(kj.planar_workspace_area_smooth(c, r, k, x=W.x, y=W.y,
-                                                     temperature=h * tau_cells))
+        return float(
+            kj.planar_workspace_area_smooth(c, r, k, x=W.x, y=W.y, temperature=h * tau_cells)
+        )
 
     # tau = h (the default) as the grid refines, and tau -> 0 on a fine grid.
     errs = [abs(smooth(n, 1.0) - ref) / ref for n in (50, 100, 200)]
@@ -372,8 +381,9 @@ def test_non_circular_fingertips():
     G = kj.general_planar_workspace(fingers, k, box=box, resolution=100, n_angles=720)
     np.testing.assert_allclose(G.area, ref_area("double_rocker"), rtol=3e-3)
     # A 2-link finger with joint limits: its margin agrees with sampling its kinematics.
-    m, fk = kj.two_link_finger(np.array([0.0, 0]), np.array([1.2, 0.9]), np.array([-0.3, 1.8]),
-                               np.array([0.2, 2.2]))
+    m, fk = kj.two_link_finger(
+        np.array([0.0, 0]), np.array([1.2, 0.9]), np.array([-0.3, 1.8]), np.array([0.2, 2.2])
+    )
     t1, t2 = np.meshgrid(np.linspace(-0.3, 1.8, 400), np.linspace(0.2, 2.2, 400))
     reach = np.asarray(jax.vmap(fk)(jnp.asarray(np.stack([t1.ravel(), t2.ravel()], -1))))
     assert np.asarray(jax.vmap(m)(jnp.asarray(reach))).min() > -1e-9
@@ -385,17 +395,19 @@ def test_non_circular_fingertips():
     assert (mg > 0).sum() > 300
     assert np.all(dist[mg >= 0] < 0.012)  # inside: on the sampled reachable set
     assert np.all(mg[dist > 0.02] < 0)  # away from every reachable sample: outside
-    m2, _ = kj.two_link_finger(np.array([2.5, 0]), np.array([1.2, 0.9]), np.array([1.3, 3.4]),
-                               np.array([-2.2, -0.2]))
+    m2, _ = kj.two_link_finger(
+        np.array([2.5, 0]), np.array([1.2, 0.9]), np.array([1.3, 3.4]), np.array([-2.2, -0.2])
+    )
     kk = np.array([[0.0, 0], [0.8, 0]])
-    H = kj.general_planar_workspace([m, m2], kk, box=(np.array([-1.0, -1]), np.array([3.5, 3])),
-                                    resolution=80, n_angles=180)
-    assert H.result == kj.WORKSPACE_RESULTS.successful and H.area > 0.5
+    H = kj.general_planar_workspace(
+        [m, m2], kk, box=(np.array([-1.0, -1]), np.array([3.5, 3])), resolution=80, n_angles=180
+    )
+    assert H.result == kj.WorkspaceResults.successful and H.area > 0.5
 
 
 def test_demo_writes_the_figures(tmp_path):
     pytest.importorskip("matplotlib")
-    from kerrjax._workspace._demo import gallery
+    from kerrjax._cli.workspace_demo import gallery
 
     rows = gallery(tmp_path, resolution=96)
     assert (tmp_path / "workspace_fig10_gallery.png").stat().st_size > 10_000
@@ -409,10 +421,12 @@ def test_remaining_public_functions_under_transforms():
     mem = kj.planar_workspace_member(pts, c, r, k)
     np.testing.assert_array_equal(jax.jit(kj.planar_workspace_member)(pts, c, r, k), mem)
     np.testing.assert_array_equal(
-        jax.vmap(lambda p: kj.planar_workspace_member(p, c, r, k))(pts), mem)
+        jax.vmap(lambda p: kj.planar_workspace_member(p, c, r, k))(pts), mem
+    )
     rng_e = kj.planar_orientation_range(pts, c, r, k)
-    np.testing.assert_allclose(jax.jit(kj.planar_orientation_range)(pts, c, r, k), rng_e,
-                               atol=1e-14)
+    np.testing.assert_allclose(
+        jax.jit(kj.planar_orientation_range)(pts, c, r, k), rng_e, atol=1e-14
+    )
     # Sampler: jit with static n gives the same draws as eager.
     key = jax.random.PRNGKey(3)
     eager = kj.planar_workspace_sample(key, 256, c, r, k)
@@ -463,8 +477,9 @@ def test_remaining_public_functions_under_transforms():
     gm = jax.jit(gm_eager)
     np.testing.assert_allclose(gm(x0, k), gm_eager(x0, k), atol=1e-14)
     xs = np.array([[1.3, 0.9], [1.5, 0.2]])
-    np.testing.assert_allclose(jax.vmap(lambda x: gm_eager(x, k))(xs),
-                               [float(gm(x, k)) for x in xs], atol=1e-14)
+    np.testing.assert_allclose(
+        jax.vmap(lambda x: gm_eager(x, k))(xs), [float(gm(x, k)) for x in xs], atol=1e-14
+    )
     gg = jax.jit(jax.grad(gm_eager, argnums=(0, 1)))(x0, k)
     np.testing.assert_allclose(gg[0], _fd(lambda x: float(gm(x, k)), x0), atol=1e-6)
     np.testing.assert_allclose(gg[1], _fd(lambda kk: float(gm(x0, kk)), k), atol=1e-6)
@@ -477,7 +492,8 @@ def test_configuration_sampling_for_non_circular_fingertips():
     c, r, k, _ = hand("double_rocker")
     fingers = [kj.disk_margin(c[0], r[0]), kj.disk_margin(c[1], r[1])]
     pts, phi, ok = jax.jit(kj.general_planar_sample, static_argnums=(1, 2, 3))(
-        jax.random.PRNGKey(0), 4096, kj.disk_sampler(c[0], r[0]), tuple(fingers), k)
+        jax.random.PRNGKey(0), 4096, kj.disk_sampler(c[0], r[0]), tuple(fingers), k
+    )
     pts, ok = np.asarray(pts), np.asarray(ok)
     assert ok.mean() > 0.1
     # Valid configurations are in the exact workspace; rejected ones violate finger 2 at phi.
@@ -486,15 +502,22 @@ def test_configuration_sampling_for_non_circular_fingertips():
     # margin; every valid q is inside the sampled-angle workspace (up to the angle sampling).
     lim1, lim2 = np.array([-0.3, 1.8]), np.array([0.2, 2.2])
     m1, fk1 = kj.two_link_finger(np.array([0.0, 0]), np.array([1.2, 0.9]), lim1, lim2)
-    m2, _ = kj.two_link_finger(np.array([2.5, 0]), np.array([1.2, 0.9]), np.array([1.3, 3.4]),
-                               np.array([-2.2, -0.2]))
+    m2, _ = kj.two_link_finger(
+        np.array([2.5, 0]), np.array([1.2, 0.9]), np.array([1.3, 3.4]), np.array([-2.2, -0.2])
+    )
     kk = np.array([[0.0, 0], [0.8, 0]])
-    pts, phi, ok = kj.general_planar_sample(jax.random.PRNGKey(1), 4096,
-                                            kj.fk_sampler(fk1, lim1, lim2), [m1, m2], kk)
+    pts, phi, ok = kj.general_planar_sample(
+        jax.random.PRNGKey(1), 4096, kj.fk_sampler(fk1, lim1, lim2), [m1, m2], kk
+    )
     pts, phi, ok = np.asarray(pts), np.asarray(phi), np.asarray(ok)
     assert ok.sum() > 50
     u = kk - kk.mean(0)
     for i, mi in enumerate((m1, m2)):
-        ci = pts[ok] + np.stack([np.cos(phi[ok]) * u[i, 0] - np.sin(phi[ok]) * u[i, 1],
-                                 np.sin(phi[ok]) * u[i, 0] + np.cos(phi[ok]) * u[i, 1]], -1)
+        ci = pts[ok] + np.stack(
+            [
+                np.cos(phi[ok]) * u[i, 0] - np.sin(phi[ok]) * u[i, 1],
+                np.sin(phi[ok]) * u[i, 0] + np.cos(phi[ok]) * u[i, 1],
+            ],
+            -1,
+        )
         assert np.asarray(jax.vmap(mi)(jnp.asarray(ci))).min() > -1e-9

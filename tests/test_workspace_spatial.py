@@ -13,7 +13,7 @@ from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
 import kerrjax as kj
-from kerrjax._workspace._spatial import _fvals, _fvals_hess
+from kerrjax._workspace.spatial import _fvals, _fvals_hess
 
 ANG = np.arange(3) * 2 * np.pi / 3
 O = np.stack([1.5 * np.cos(ANG), 1.5 * np.sin(ANG), 0 * ANG], 1)
@@ -31,7 +31,7 @@ def points(seed, n=N_PTS, scale=(0.9, 0.9, 1.4)):
     return np.random.default_rng(seed).uniform(-1, 1, (n, 3)) * np.array(scale)
 
 
-# An asymmetric hand (no maximiser is duplicated by a symmetry, so the margin is differentiable
+# An asymmetric hand (no maximizer is duplicated by a symmetry, so the margin is differentiable
 # at almost every grid point).
 O2 = np.array([[1.5, 0.1, -0.1], [-0.7, 1.3, 0.2], [-0.8, -1.2, 0.1]])
 R2 = np.array([1.0, 1.1, 0.9])
@@ -53,9 +53,14 @@ def reference_margin(p, centers=O, radii=R, contacts=C, n_random=20000, n_polish
             Rm = Rotation.from_rotvec(x[:3]).as_matrix() @ base
             return radii - np.linalg.norm(p - centers + u @ Rm.T, axis=-1)
 
-        res = minimize(lambda x: -x[3], np.r_[np.zeros(3), f[k]], jac=lambda x: -np.eye(4)[3],
-                       constraints=[{"type": "ineq", "fun": lambda x, fv=fv: fv(x) - x[3]}],
-                       method="SLSQP", options=dict(ftol=1e-15, maxiter=500))
+        res = minimize(
+            lambda x: -x[3],
+            np.r_[np.zeros(3), f[k]],
+            jac=lambda x: -np.eye(4)[3],
+            constraints=[{"type": "ineq", "fun": lambda x, fv=fv: fv(x) - x[3]}],
+            method="SLSQP",
+            options=dict(ftol=1e-15, maxiter=500),
+        )
         best = max(best, fv(res.x).min(), f[k])
     return best
 
@@ -80,10 +85,11 @@ def test_margin_value_is_certified_by_its_rotation():
     m = np.asarray(kj.spatial_workspace_margin(pts, O, R, C))
     _, Rs, f = kj.spatial_boundary_labels(pts, O, R, C)
     np.testing.assert_allclose(f.min(1), m, atol=1e-12)
-    np.testing.assert_allclose(np.einsum("nab,nac->nbc", Rs, Rs), np.broadcast_to(np.eye(3),
-                               Rs.shape), atol=1e-10)
+    np.testing.assert_allclose(
+        np.einsum("nab,nac->nbc", Rs, Rs), np.broadcast_to(np.eye(3), Rs.shape), atol=1e-10
+    )
     u = C - C.mean(0)
-    direct = (R - np.linalg.norm(pts[:, None] - O + np.einsum("nab,ib->nia", Rs, u), axis=-1))
+    direct = R - np.linalg.norm(pts[:, None] - O + np.einsum("nab,ib->nia", Rs, u), axis=-1)
     np.testing.assert_allclose(direct.min(1), m, atol=1e-12)
 
 
@@ -129,8 +135,12 @@ def test_volume_converges_and_matches_monte_carlo():
     hi = np.array([W.x[-1], W.y[-1], W.z[-1]])
     n = N_PTS * 40
     p = lo + (hi - lo) * rng.uniform(size=(n, 3))
-    inside = np.concatenate([np.asarray(kj.spatial_workspace_member(p[s : s + N_PTS], O, R, C))
-                             for s in range(0, n, N_PTS)])
+    inside = np.concatenate(
+        [
+            np.asarray(kj.spatial_workspace_member(p[s : s + N_PTS], O, R, C))
+            for s in range(0, n, N_PTS)
+        ]
+    )
     frac = inside.mean()
     vmc = frac * np.prod(hi - lo)
     sigma = np.sqrt(frac * (1 - frac) / n) * np.prod(hi - lo)
@@ -157,7 +167,7 @@ def test_boundary_pieces_s1_to_s7():
         rad = np.linalg.norm(W.verts[labels == i + 1] - O[i], axis=1)
         dist = np.minimum(abs(rad - d[i] - R[i]), abs(rad - abs(d[i] - R[i])))
         assert np.quantile(dist, 0.9) < 0.05 * h
-    from kerrjax._workspace._spatial import distance_to_pair_surface
+    from kerrjax._workspace.spatial import distance_to_pair_surface
 
     for pair, k in (((1, 2), 4), ((0, 2), 5), ((0, 1), 6)):
         dist = distance_to_pair_surface(W.verts[labels == k], O, R, C, pair=pair, n=800)
@@ -177,8 +187,12 @@ def _fd(f, x, eps=1e-5):
     return g
 
 
-_grad = jax.jit(jax.vmap(jax.grad(lambda p, c, r, k: kj.spatial_workspace_margin(p, c, r, k),
-                                  argnums=(0, 1, 2, 3)), in_axes=(0, None, None, None)))
+_grad = jax.jit(
+    jax.vmap(
+        jax.grad(lambda p, c, r, k: kj.spatial_workspace_margin(p, c, r, k), argnums=(0, 1, 2, 3)),
+        in_axes=(0, None, None, None),
+    )
+)
 
 
 @pytest.mark.parametrize("p", [[0.1, 0.05, 0.2], [0.2, -0.1, 0.9], [1.2, 0.3, 0.1]])
@@ -192,6 +206,7 @@ def test_gradients_match_finite_differences(p):
 
     args = [p, O, R, C]
     for i, g in enumerate(grads):
+
         def fi(x, i=i):
             a = list(args)
             a[i] = x
@@ -215,10 +230,11 @@ def test_degenerate_spatial_hands():
         assert all(np.all(np.isfinite(np.asarray(x))) for x in g)
     # All contacts at q: the workspace is the intersection of the balls (closed form).
     m = np.asarray(kj.spatial_workspace_margin(pts, O, R, np.zeros((3, 3))))
-    np.testing.assert_allclose(m, (R - np.linalg.norm(pts[:, None] - O, axis=-1)).min(1),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        m, (R - np.linalg.norm(pts[:, None] - O, axis=-1)).min(1), atol=1e-12
+    )
     far = kj.spatial_workspace(O * 20, R, C, resolution=12)
-    assert far.volume == 0.0 and far.result == kj.WORKSPACE_RESULTS.empty
+    assert far.volume == 0.0 and far.result == kj.WorkspaceResults.empty
     with pytest.raises(ValueError, match="radii"):
         kj.spatial_workspace_margin(pts, O, np.ones(2), C)
 
@@ -236,12 +252,13 @@ def test_orientation_workspace():
         ok = np.all(R - np.linalg.norm(p - O + Ru, axis=-1) >= 0, -1).mean()
         assert abs(ok - fr) < 0.01 + 4 * np.sqrt(ok * (1 - ok) / 20000)
     # With all contacts at q every orientation is feasible wherever the balls overlap.
-    frac0, rng0, m0 = (np.asarray(a) for a in kj.spatial_orientation_range(
-        pts, O, R, np.zeros((3, 3))))
+    frac0, rng0, m0 = (
+        np.asarray(a) for a in kj.spatial_orientation_range(pts, O, R, np.zeros((3, 3)))
+    )
     np.testing.assert_array_equal(frac0[m0 >= 0], 1.0)
     np.testing.assert_allclose(rng0[m0 >= 0], 2 * np.pi)
     # The smallest range about the axes, by brute force along each axis through R*.
-    from kerrjax._workspace._orientation import _axes
+    from kerrjax._workspace.orientation import _axes
 
     p = np.array([0.05, 0.0, 0.1])
     _, Rs, _ = kj.spatial_boundary_labels(p[None], O, R, C)
@@ -249,8 +266,7 @@ def test_orientation_workspace():
     ranges = []
     for ax in _axes(48):
         Rt = Rotation.from_rotvec(t[:, None] * ax).as_matrix() @ Rs[0]
-        ok = np.all(R - np.linalg.norm(p - O + np.einsum("kab,ib->kia", Rt, u), axis=-1) >= 0,
-                    -1)
+        ok = np.all(R - np.linalg.norm(p - O + np.einsum("kab,ib->kia", Rt, u), axis=-1) >= 0, -1)
         zero = 2000
         if ok.all():
             ranges.append(2 * np.pi)
@@ -265,22 +281,23 @@ def test_orientation_workspace():
 def test_spatial_dexterous_workspace():
     # chunk=16 and the default rotation sets share compilations with test_orientation_workspace.
     D0 = kj.spatial_dexterous_workspace(O, R, C, required=0.0, resolution=12, chunk=16)
-    assert D0.result == kj.WORKSPACE_RESULTS.successful
+    assert D0.result == kj.WorkspaceResults.successful
     np.testing.assert_allclose(D0.dexterous_volume, D0.volume)
-    D = kj.spatial_dexterous_workspace(O, R, C, required=np.radians(30), resolution=12,
-                                       chunk=16)
+    D = kj.spatial_dexterous_workspace(O, R, C, required=np.radians(30), resolution=12, chunk=16)
     assert 0 < D.dexterous_volume < D.volume
     assert np.all(D.min_range[~D.member] == 0) and np.all(D.fraction <= 1)
     # The grids agree with the pointwise function.
     i = np.argwhere(D.member)[len(np.argwhere(D.member)) // 2]
     p = np.array([D.x[i[0]], D.y[i[1]], D.z[i[2]]])
     f, rr, _ = kj.spatial_orientation_range(p[None], O, R, C)
-    np.testing.assert_allclose([float(f[0]), float(rr[0])],
-                               [D.fraction[tuple(i)], D.min_range[tuple(i)]], atol=1e-12)
+    np.testing.assert_allclose(
+        [float(f[0]), float(rr[0])], [D.fraction[tuple(i)], D.min_range[tuple(i)]], atol=1e-12
+    )
 
 
 def test_newton_hessians_match_autodiff():
-    from kerrjax._workspace._so3 import exp, rotation_grid
+    from kerrjax._core.rotations import rotation_grid
+    from kerrjax._core.rotations import so3_exp as exp
 
     u = C2 - C2.mean(0)
     R0 = rotation_grid(7)[3]
@@ -298,12 +315,11 @@ def test_newton_hessians_match_autodiff():
 @functools.cache
 def _smooth_fns():
     """Jitted smoothed volume of the asymmetric hand on its 16-cell grid, and its gradient (one
-    grid shape for every smoothed-volume test: each shape compiles the optimiser)."""
+    grid shape for every smoothed-volume test: each shape compiles the optimizer)."""
     W = kj.spatial_workspace(O2, R2, C2, resolution=16, chunk=4096)
 
     def vol(c, r, k, q, tau):
-        return kj.spatial_workspace_volume_smooth(c, r, k, q, x=W.x, y=W.y, z=W.z,
-                                                  temperature=tau)
+        return kj.spatial_workspace_volume_smooth(c, r, k, q, x=W.x, y=W.y, z=W.z, temperature=tau)
 
     return W, jax.jit(vol), jax.jit(jax.grad(vol, argnums=(0, 1, 2, 3)))
 
@@ -348,20 +364,23 @@ def test_spatial_functions_under_jit_vmap_grad():
     radii = np.array([[1.0, 1.0, 1.0], [0.9, 1.1, 1.0]])
 
     def both(rr):
-        return (kj.spatial_workspace_margin(pts, O, rr, C),
-                kj.spatial_workspace_member(pts, O, rr, C), kj.spatial_shell_bounds(pts, O, rr, C))
+        return (
+            kj.spatial_workspace_margin(pts, O, rr, C),
+            kj.spatial_workspace_member(pts, O, rr, C),
+            kj.spatial_shell_bounds(pts, O, rr, C),
+        )
 
     mv, memv, sv = jax.jit(jax.vmap(both))(radii)
     np.testing.assert_allclose(mv[0], m, atol=1e-14)
     np.testing.assert_array_equal(memv[0], m >= 0)
-    np.testing.assert_allclose(mv[1], kj.spatial_workspace_margin(pts, O, radii[1], C),
-                               atol=1e-14)
+    np.testing.assert_allclose(mv[1], kj.spatial_workspace_margin(pts, O, radii[1], C), atol=1e-14)
     np.testing.assert_allclose(sv[1], kj.spatial_shell_bounds(pts, O, radii[1], C))
     # Shell bound: grad against finite differences.
     p0 = np.array([0.2, -0.1, 0.4])
     gs = jax.grad(lambda p: kj.spatial_shell_bounds(p, O, R, C))(p0)
-    np.testing.assert_allclose(gs, _fd(lambda p: float(kj.spatial_shell_bounds(p, O, R, C)),
-                                       p0), atol=1e-8)
+    np.testing.assert_allclose(
+        gs, _fd(lambda p: float(kj.spatial_shell_bounds(p, O, R, C)), p0), atol=1e-8
+    )
     # Orientation range: its core is already a jitted vmap over points; check that the public
     # function traces under jit, vmap over hands and grad (of its margin output) with the
     # expected shapes, without compiling it three more times (~5-13 s each).
@@ -370,8 +389,13 @@ def test_spatial_functions_under_jit_vmap_grad():
     def orient_margin(rr):
         return kj.spatial_orientation_range(few, O, rr, C)[2].sum()
 
-    shapes = jax.eval_shape(jax.jit(jax.vmap(kj.spatial_orientation_range,
-                                             in_axes=(None, None, 0, None))), few, O, radii, C)
+    shapes = jax.eval_shape(
+        jax.jit(jax.vmap(kj.spatial_orientation_range, in_axes=(None, None, 0, None))),
+        few,
+        O,
+        radii,
+        C,
+    )
     assert [a.shape for a in shapes] == [(2, 16)] * 3
     assert jax.eval_shape(jax.jit(jax.vmap(jax.grad(orient_margin))), radii).shape == (2, 3)
     # And one compiled jit(vmap) over hands, against one call per hand.
@@ -387,23 +411,22 @@ def test_spatial_functions_under_jit_vmap_grad():
 def test_degenerate_spatial_workspaces():
     # Zero radii everywhere: empty, no NaN; coincident contacts: a finite, nonempty workspace.
     Z = kj.spatial_workspace(O, np.zeros(3), C, resolution=12, chunk=4096)
-    assert Z.volume == 0.0 and Z.result == kj.WORKSPACE_RESULTS.empty
+    assert Z.volume == 0.0 and Z.result == kj.WorkspaceResults.empty
     assert np.all(np.isfinite(Z.margin))
     # Coincident contacts 1 and 2 (their balls are 2.6 apart, radius 1: cannot both hold the
     # same point): empty. Contacts 1 and 2 coincident with balls 1 and 2 overlapping: nonempty.
     K = kj.spatial_workspace(O, R, np.array([C[0], C[0], C[1]]), resolution=12, chunk=4096)
-    assert K.volume == 0.0 and K.result == kj.WORKSPACE_RESULTS.empty
+    assert K.volume == 0.0 and K.result == kj.WorkspaceResults.empty
     assert np.all(np.isfinite(K.margin))
     O_close = np.array([O[0], O[0] + [0.0, 0.5, 0.0], O[2]])
-    K2 = kj.spatial_workspace(O_close, R, np.array([C[0], C[0], C[2]]), resolution=12,
-                              chunk=4096)
-    assert K2.volume > 0 and K2.result == kj.WORKSPACE_RESULTS.successful
+    K2 = kj.spatial_workspace(O_close, R, np.array([C[0], C[0], C[2]]), resolution=12, chunk=4096)
+    assert K2.volume > 0 and K2.result == kj.WorkspaceResults.successful
     assert np.all(np.isfinite(K2.margin)) and np.all(np.isfinite(K2.verts))
     # Boundary labels of no points, and an empty dexterous workspace.
     labels, Rs, f = kj.spatial_boundary_labels(np.zeros((0, 3)), O, R, C)
     assert labels.shape == (0,) and Rs.shape == (0, 3, 3) and f.shape == (0, 3)
     D = kj.spatial_dexterous_workspace(O * 20, R, C, resolution=8, chunk=16)
-    assert D.volume == 0.0 and D.result == kj.WORKSPACE_RESULTS.empty
+    assert D.volume == 0.0 and D.result == kj.WorkspaceResults.empty
     # Smoothed volume of degenerate and empty hands: finite values and gradients (tiny grid),
     # under jit(value_and_grad); and vmap over hands equals those values.
     ax = np.linspace(-0.8, 0.8, 4)
@@ -412,8 +435,13 @@ def test_degenerate_spatial_workspaces():
         return kj.spatial_workspace_volume_smooth(c, r, k, x=ax, y=ax, z=ax, chunk=64)
 
     vg = jax.jit(jax.value_and_grad(vol, argnums=(0, 1, 2)))
-    cases = [(O, R, C), (O, np.zeros(3), C), (O, R, np.array([C[0], C[0], C[1]])),
-             (O, R, np.zeros((3, 3))), (O * 20, R, C)]
+    cases = [
+        (O, R, C),
+        (O, np.zeros(3), C),
+        (O, R, np.array([C[0], C[0], C[1]])),
+        (O, R, np.zeros((3, 3))),
+        (O * 20, R, C),
+    ]
     vals = []
     for c, r, k in cases:
         val, grads = vg(c, r, k)
@@ -428,21 +456,26 @@ def test_degenerate_spatial_workspaces():
 
 def test_s7_from_the_fig13_mechanism():
     """S7 from the mechanism of Fig. 13 (three spherical-jointed links O_i C_i of length r_i
-    carrying the object), independent of the margin optimiser: the loop is closed, the mechanism
+    carrying the object), independent of the margin optimizer: the loop is closed, the mechanism
     is singular, every S7 point is in W, and the points with margin 0 (S7 touching the
-    boundary) lie on the extracted mesh where it is labelled S7, with all link multipliers of
+    boundary) lie on the extracted mesh where it is labeled S7, with all link multipliers of
     one sign and the mechanism's normal along the margin's gradient."""
     S = kj.s7_surface(O, R, C, n_rotations=2048)
     pts = S["points"]
     assert len(pts) > 100
     u = C - C.mean(0)
     s = pts[:, None] + np.einsum("nab,ib->nia", S["R"], u) - O
-    np.testing.assert_allclose(np.linalg.norm(s, axis=-1), np.broadcast_to(R, (len(pts), 3)),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        np.linalg.norm(s, axis=-1), np.broadcast_to(R, (len(pts), 3)), atol=1e-12
+    )
     assert np.abs(S["D"]).max() < 1e-10
     pad = np.concatenate([pts, np.zeros((-len(pts) % N_PTS, 3))])
-    m = np.concatenate([np.asarray(kj.spatial_workspace_margin(pad[i : i + N_PTS], O, R, C))
-                        for i in range(0, len(pad), N_PTS)])[: len(pts)]
+    m = np.concatenate(
+        [
+            np.asarray(kj.spatial_workspace_margin(pad[i : i + N_PTS], O, R, C))
+            for i in range(0, len(pad), N_PTS)
+        ]
+    )[: len(pts)]
     assert m.min() > -1e-12  # S7 is inside W
     on = np.abs(m) < 1e-9  # ... and touches its boundary here
     assert on.sum() >= 10 and (~on).sum() > on.sum()

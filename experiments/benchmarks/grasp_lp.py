@@ -26,6 +26,7 @@ import numpy as np  # noqa: E402
 from scipy.optimize import linprog  # noqa: E402
 
 import kerrjax as kj  # noqa: E402
+from kerrjax._core.results import result_from_code  # noqa: E402
 
 
 def make_grasp(key):
@@ -137,10 +138,14 @@ def main():
         sum(np.isnan(np.asarray(x)).sum() for x in (sol.d, sol.lam, sol.C, sol.margins))
         + sum(np.isnan(np.asarray(x)).sum() for x in g)
     )
-    codes = {kj.RESULTS[kj._results.result_from_code(c)] or "successful": int((res == c).sum())
-             for c in np.unique(res)}
-    print(f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores, "
-          f"jax {jax.__version__} ({jax.default_backend()})")
+    codes = {
+        kj.GraspResults[result_from_code(c, kj.GraspResults)] or "successful": int((res == c).sum())
+        for c in np.unique(res)
+    }
+    print(
+        f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores, "
+        f"jax {jax.__version__} ({jax.default_backend()})"
+    )
     print(f"instances: {args.n} grasps, 39 rows x 7 LP variables; HiGHS timed on {nh}")
     print(f"{'':24s}{'per LP':>12s}{'LPs/s':>12s}")
     print(f"{'kerrjax jit(vmap)':24s}{t_kj * 1e6:10.1f}us{1 / t_kj:12.0f}")
@@ -148,17 +153,23 @@ def main():
     print(f"{'kerrjax, method=ipm':24s}{t_ipm * 1e6:10.1f}us{1 / t_ipm:12.0f}")
     print(f"{'scipy HiGHS loop':24s}{t_highs * 1e6:10.1f}us{1 / t_highs:12.0f}")
     print(f"{'kerrjax grad of d*':24s}{t_grad * 1e6:10.1f}us{1 / t_grad:12.0f}")
-    print(f"speed-up (HiGHS time / kerrjax time): {t_highs / t_kj:.0f}x overall; per interleaved "
-          f"round: median {np.median(ratios):.0f}x (rounds: "
-          f"{', '.join(f'{r:.0f}' for r in ratios)})")
+    print(
+        f"speed-up (HiGHS time / kerrjax time): {t_highs / t_kj:.0f}x overall; per interleaved "
+        f"round: median {np.median(ratios):.0f}x (rounds: "
+        f"{', '.join(f'{r:.0f}' for r in ratios)})"
+    )
     print(f"compile time: {compile_s:.2f} s (first call {first:.2f} s)")
-    print(f"max |d* - d*_HiGHS|: {dd.max():.2e} (over {both_finite.sum()} finite); "
-          f"unbounded agree: {bool(same_inf.all())}")
+    print(
+        f"max |d* - d*_HiGHS|: {dd.max():.2e} (over {both_finite.sum()} finite); "
+        f"unbounded agree: {bool(same_inf.all())}"
+    )
     print(f"NaN count (d, lam, C, margins, grads): {nan_count}")
     print(f"result codes: {codes}")
     print(f"max |d*(active_set) - d*(ipm)|: {np.max(np.abs(d - np.asarray(sol_ipm.d))):.2e}")
-    print(f"pivots (active set): mean {np.asarray(sol.lp.stats['num_steps']).mean():.1f}, "
-          f"max {np.asarray(sol.lp.stats['num_steps']).max()}")
+    print(
+        f"pivots (active set): mean {np.asarray(sol.lp.stats['num_steps']).mean():.1f}, "
+        f"max {np.asarray(sol.lp.stats['num_steps']).max()}"
+    )
 
 
 if __name__ == "__main__":

@@ -78,8 +78,9 @@ def cases(n, seed=0, min_sigma=0.3, path_sigma=None):
     @jax.vmap
     def make(th, ut, ub, spin, la, lf, lp, aa, af, ap):
         pose = kj.place_object(fk, tip, obj, th, ut, ub, spin)
-        m = kj.SmoothMotion.through(pose, lin_amp=la, lin_freq=lf, lin_phase=lp, ang_amp=aa,
-                                    ang_freq=af, ang_phase=ap)
+        m = kj.SmoothMotion.through(
+            pose, lin_amp=la, lin_freq=lf, lin_phase=lp, ang_amp=aa, ang_freq=af, ang_phase=ap
+        )
         return jnp.concatenate([th, ut, ub]), m
 
     y0, motions = make(
@@ -97,11 +98,23 @@ def cases(n, seed=0, min_sigma=0.3, path_sigma=None):
         # (only start-screened candidates: one that starts below the event threshold is never
         # stopped by it and would run to max_steps)
         keep = keep[: len(keep) // 8 * 8]
-        pre = jax.jit(jax.vmap(lambda y, m: kj.roll(
-            fk, tip, obj, m, y, jnp.linspace(0.0, 1.0, 21), rtol=1e-5, atol=1e-7,
-            singular_tol=0.1)))(y0[keep], jax.tree.map(lambda x: x[keep], motions))
+        pre = jax.jit(
+            jax.vmap(
+                lambda y, m: kj.roll(
+                    fk,
+                    tip,
+                    obj,
+                    m,
+                    y,
+                    jnp.linspace(0.0, 1.0, 21),
+                    rtol=1e-5,
+                    atol=1e-7,
+                    singular_tol=0.1,
+                )
+            )
+        )(y0[keep], jax.tree.map(lambda x: x[keep], motions))
         path = np.where(np.isfinite(pre.sigma_min), pre.sigma_min, 0.0).min(axis=1)
-        ok = np.asarray(pre.result._value) == kj.RollResult.successful._value
+        ok = np.asarray(pre.result._value) == kj.RollResults.successful._value
         keep = keep[ok & (path >= path_sigma)]
     keep = keep[:n_req]
     if len(keep) < n_req:
@@ -113,16 +126,29 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=1024)
     p.add_argument("--n-scipy", type=int, default=32)
-    p.add_argument("--rounds", type=int, default=5,
-                   help="interleaved kerrjax/scipy timing rounds (median reported)")
+    p.add_argument(
+        "--rounds",
+        type=int,
+        default=5,
+        help="interleaved kerrjax/scipy timing rounds (median reported)",
+    )
     p.add_argument("--linear-solve", default="qr", choices=["direct", "qr"])
-    p.add_argument("--fractions", default="0.6,0.15,0.04",
-                   help="Compaction: the levels, as fractions of the batch")
-    p.add_argument("--legacy-emitters", action="store_true",
-                   help="compile both with jax.jit(..., compiler_options="
-                   "{'xla_cpu_use_fusion_emitters': False}) (XLA:CPU's classic loop emitters)")
-    p.add_argument("--drift", action="store_true",
-                   help="instead: residual drift over 100 s with and without stabilisation")
+    p.add_argument(
+        "--fractions",
+        default="0.6,0.15,0.04",
+        help="Compaction: the levels, as fractions of the batch",
+    )
+    p.add_argument(
+        "--legacy-emitters",
+        action="store_true",
+        help="compile both with jax.jit(..., compiler_options="
+        "{'xla_cpu_use_fusion_emitters': False}) (XLA:CPU's classic loop emitters)",
+    )
+    p.add_argument(
+        "--drift",
+        action="store_true",
+        help="instead: residual drift over 100 s with and without stabilization",
+    )
     a = p.parse_args(argv)
     if a.drift:
         return drift()
@@ -138,9 +164,19 @@ def main(argv=None):
         if batch is None:  # one compiled function for both case sets (same shapes)
 
             def one(y, m, compaction, fk=fk, tip=tip, obj=obj):
-                return kj.roll(fk, tip, obj, m, y, ts, rtol=RTOL, atol=ATOL,
-                               singular_tol=0.1, linear_solve=a.linear_solve,
-                               compaction=compaction)
+                return kj.roll(
+                    fk,
+                    tip,
+                    obj,
+                    m,
+                    y,
+                    ts,
+                    rtol=RTOL,
+                    atol=ATOL,
+                    singular_tol=0.1,
+                    linear_solve=a.linear_solve,
+                    compaction=compaction,
+                )
 
             comp = kj.Compaction(fractions=tuple(float(f) for f in a.fractions.split(",")))
             batch = jax.jit(jax.vmap(lambda y, m, comp=comp: one(y, m, comp)), **jit_kw)
@@ -160,15 +196,17 @@ def time_one(a, batch, compact, fk, tip, obj, y0, motions):
     sol_c = jax.block_until_ready(compact(y0, motions))
     first_c = time.perf_counter() - t
     codes = np.asarray(sol.result._value)
-    ok = codes == kj.RollResult.successful._value
+    ok = codes == kj.RollResults.successful._value
     res = np.maximum(np.asarray(sol.contact_residual), np.asarray(sol.normal_residual))
-    ok_c = np.asarray(sol_c.result._value) == kj.RollResult.successful._value
+    ok_c = np.asarray(sol_c.result._value) == kj.RollResults.successful._value
     res_c = np.maximum(np.asarray(sol_c.contact_residual), np.asarray(sol_c.normal_residual))
 
     rhs_dh = ([0.0, LENGTHS[1], LENGTHS[2]], [np.pi / 2, 0, 0], [LENGTHS[0], 0, 0])
     idx = [i for i in range(a.n) if ok[i]][: a.n_scipy]
-    rhss = [make_rhs(rhs_dh, R_TIP, AXES, SmoothMotionNP(jax.tree.map(lambda x, i=i: x[i],
-                                                                      motions))) for i in idx]
+    rhss = [
+        make_rhs(rhs_dh, R_TIP, AXES, SmoothMotionNP(jax.tree.map(lambda x, i=i: x[i], motions)))
+        for i in idx
+    ]
     diffs, diffs_c, t_jax, t_c, t_sc, ratios, ratios_c = [], [], [], [], [], [], []
     for r in range(a.rounds):
         t = time.perf_counter()
@@ -179,8 +217,9 @@ def time_one(a, batch, compact, fk, tip, obj, y0, motions):
         t_c.append(time.perf_counter() - t)
         t = time.perf_counter()
         for i, rhs in zip(idx, rhss, strict=True):
-            ref = solve_ivp(rhs, (0.0, 1.0), np.asarray(y0[i]), method="DOP853", rtol=RTOL,
-                            atol=ATOL)
+            ref = solve_ivp(
+                rhs, (0.0, 1.0), np.asarray(y0[i]), method="DOP853", rtol=RTOL, atol=ATOL
+            )
             assert ref.success
             if r == 0:
                 diffs.append(np.max(np.abs(ref.y[:, -1] - np.asarray(sol.y_final[i]))))
@@ -190,63 +229,111 @@ def time_one(a, batch, compact, fk, tip, obj, y0, motions):
         ratios_c.append((t_sc[-1] / len(idx)) / (t_c[-1] / a.n))
     per_sc = np.median(t_sc) / len(idx)
     steps, steps_c = np.asarray(sol.stats["num_steps"]), np.asarray(sol_c.stats["num_steps"])
-    for name, tt, fst, st in ((f"jit(vmap(roll)) [Compaction(fractions=({a.fractions}))]",
-                               t_jax, first, steps),
-                              ("jit(vmap(roll, compaction=None)) [lockstep]", t_c, first_c,
-                               steps_c)):
-        comp = (f"compile ≈ {fst - np.median(tt):.1f} s" if fst > 2 * np.median(tt)
-                else "compiled above")
-        print(f"kerrjax {name} [linear_solve={a.linear_solve}]: first run {fst:.1f} s "
-              f"({comp}), run {np.median(tt):.3f} s (median of "
-              f"{a.rounds}; {min(tt):.3f}-{max(tt):.3f}) = "
-              f"{1e3 * np.median(tt) / a.n:.3f} ms/trajectory (steps per trajectory: max "
-              f"{int(st.max())}, mean {st.mean():.1f})")
-    print(f"scipy solve_ivp DOP853 loop over {len(idx)}: {np.median(t_sc):.2f} s "
-          f"= {1e3 * per_sc:.2f} ms/trajectory (median of {a.rounds}; "
-          f"{1e3 * min(t_sc) / len(idx):.1f}-{1e3 * max(t_sc) / len(idx):.1f})")
+    for name, tt, fst, st in (
+        (f"jit(vmap(roll)) [Compaction(fractions=({a.fractions}))]", t_jax, first, steps),
+        ("jit(vmap(roll, compaction=None)) [lockstep]", t_c, first_c, steps_c),
+    ):
+        comp = (
+            f"compile ≈ {fst - np.median(tt):.1f} s"
+            if fst > 2 * np.median(tt)
+            else "compiled above"
+        )
+        print(
+            f"kerrjax {name} [linear_solve={a.linear_solve}]: first run {fst:.1f} s "
+            f"({comp}), run {np.median(tt):.3f} s (median of "
+            f"{a.rounds}; {min(tt):.3f}-{max(tt):.3f}) = "
+            f"{1e3 * np.median(tt) / a.n:.3f} ms/trajectory (steps per trajectory: max "
+            f"{int(st.max())}, mean {st.mean():.1f})"
+        )
+    print(
+        f"scipy solve_ivp DOP853 loop over {len(idx)}: {np.median(t_sc):.2f} s "
+        f"= {1e3 * per_sc:.2f} ms/trajectory (median of {a.rounds}; "
+        f"{1e3 * min(t_sc) / len(idx):.1f}-{1e3 * max(t_sc) / len(idx):.1f})"
+    )
     for name, rs, tt in (("jit(vmap(roll))", ratios, t_jax), ("lockstep vmap", ratios_c, t_c)):
         # (best rounds: the least noisy estimate of each side's cost on a host whose speed
         # drifts, as timeit recommends; both sides' minimum)
         best = (min(t_sc) / len(idx)) / (min(tt) / a.n)
-        print(f"ratio scipy / kerrjax {name} per trajectory: median of rounds "
-              f"{np.median(rs):.0f}x (rounds: {', '.join(f'{x:.0f}' for x in rs)}); "
-              f"best round of each {best:.0f}x")
-    names = {int(getattr(kj.RollResult, nm)._value): nm for nm in (
-        "inconsistent_start", "singular", "chart_pole", "joint_limit", "left_domain",
-        "nonfinite", "max_steps_reached", "solver_failed")}
+        print(
+            f"ratio scipy / kerrjax {name} per trajectory: median of rounds "
+            f"{np.median(rs):.0f}x (rounds: {', '.join(f'{x:.0f}' for x in rs)}); "
+            f"best round of each {best:.0f}x"
+        )
+    names = {
+        int(getattr(kj.RollResults, nm)._value): nm
+        for nm in (
+            "inconsistent_start",
+            "singular",
+            "chart_pole",
+            "joint_limit",
+            "left_domain",
+            "nonfinite",
+            "max_steps_reached",
+            "solver_failed",
+        )
+    }
     other = {names.get(int(c), int(c)): int((codes == c).sum()) for c in np.unique(codes[~ok])}
-    print(f"successful: {int(ok.sum())}/{a.n}; stopped by events/codes: {other}; lockstep: "
-          f"same codes {bool(np.all(np.asarray(sol_c.result._value) == codes))}, same step "
-          f"counts {bool(np.array_equal(steps, steps_c))}")
+    print(
+        f"successful: {int(ok.sum())}/{a.n}; stopped by events/codes: {other}; lockstep: "
+        f"same codes {bool(np.all(np.asarray(sol_c.result._value) == codes))}, same step "
+        f"counts {bool(np.array_equal(steps, steps_c))}"
+    )
     both = ok & ok_c
-    print(f"max |state diff| vs scipy at t = 1 s: vmap(roll) {max(diffs):.1e}, lockstep "
-          f"{max(diffs_c):.1e}; vmap(roll) vs lockstep over successful "
-          f"{np.abs(np.asarray(sol_c.y_final) - np.asarray(sol.y_final))[both].max():.1e}")
-    print(f"max contact residual (eqs. 23/24) over successful: vmap(roll) {res[ok].max():.1e}, "
-          f"lockstep {res_c[ok_c].max():.1e}")
+    print(
+        f"max |state diff| vs scipy at t = 1 s: vmap(roll) {max(diffs):.1e}, lockstep "
+        f"{max(diffs_c):.1e}; vmap(roll) vs lockstep over successful "
+        f"{np.abs(np.asarray(sol_c.y_final) - np.asarray(sol.y_final))[both].max():.1e}"
+    )
+    print(
+        f"max contact residual (eqs. 23/24) over successful: vmap(roll) {res[ok].max():.1e}, "
+        f"lockstep {res_c[ok_c].max():.1e}"
+    )
 
 
 def drift():
     """Eq. 23/24 residual over a 100 s run: plain, drift correction (k = 5 /s), projection."""
     fk, tip, obj, y0, motions = cases(8, seed=1)
     m = jax.tree.map(lambda x: x[0], motions)  # halve the amplitudes, same start pose
-    m = kj.SmoothMotion.through(m(0.0), lin_amp=0.5 * m.lin_amp, lin_freq=m.lin_freq,
-                                lin_phase=m.lin_phase, ang_amp=0.5 * m.ang_amp,
-                                ang_freq=m.ang_freq, ang_phase=m.ang_phase)
+    m = kj.SmoothMotion.through(
+        m(0.0),
+        lin_amp=0.5 * m.lin_amp,
+        lin_freq=m.lin_freq,
+        lin_phase=m.lin_phase,
+        ang_amp=0.5 * m.ang_amp,
+        ang_freq=m.ang_freq,
+        ang_phase=m.ang_phase,
+    )
     ts = jnp.linspace(0.0, 100.0, 101)
     print("residual max(|eq. 23|, |eq. 24|) over 100 s (3R finger, sphere on ellipsoid)")
-    print(f"{'rtol':>6} {'method':>12} {'result':>10} {'steps':>6} {'at 1 s':>9} {'at 10 s':>9} "
-          f"{'at 100 s':>9} {'max':>9}")
+    print(
+        f"{'rtol':>6} {'method':>12} {'result':>10} {'steps':>6} {'at 1 s':>9} {'at 10 s':>9} "
+        f"{'at 100 s':>9} {'max':>9}"
+    )
     modes = (("plain", 0.0, 0), ("k = 5/s", 5.0, 0), ("project=1", 0.0, 1))
     for rtol in (1e-4, 1e-6, 1e-8, 1e-10):
         for label, k, proj in modes:
-            sol = jax.jit(lambda y, rtol=rtol, k=k, proj=proj: kj.roll(
-                fk, tip, obj, m, y, ts, rtol=rtol, atol=rtol * 1e-2, stabilise=k, project=proj,
-                max_steps=100_000))(y0[0])
+            sol = jax.jit(
+                lambda y, rtol=rtol, k=k, proj=proj: kj.roll(
+                    fk,
+                    tip,
+                    obj,
+                    m,
+                    y,
+                    ts,
+                    rtol=rtol,
+                    atol=rtol * 1e-2,
+                    stabilize=k,
+                    project=proj,
+                    max_steps=100_000,
+                )
+            )(y0[0])
             r = np.maximum(np.asarray(sol.contact_residual), np.asarray(sol.normal_residual))
-            name = kj.RollResult[sol.result] and "stopped" or "ok"
-            print(f"{rtol:6.0e} {label:>12} {name:>10} {int(sol.stats['num_steps']):6d} "
-                  f"{r[1]:9.1e} {r[10]:9.1e} {r[100]:9.1e} {r.max():9.1e}", flush=True)
+            name = kj.RollResults[sol.result] and "stopped" or "ok"
+            print(
+                f"{rtol:6.0e} {label:>12} {name:>10} {int(sol.stats['num_steps']):6d} "
+                f"{r[1]:9.1e} {r[10]:9.1e} {r[100]:9.1e} {r.max():9.1e}",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 import kerrjax as kj  # noqa: E402
-from kerrjax._workspace._planar import reference_area  # noqa: E402
+from kerrjax._workspace.planar import reference_area  # noqa: E402
 
 # Planar hand: Grashof double rocker (its boundary has S1, S2 and S3 pieces and four corners).
 CENTERS = np.array([[0.0, 0.0], [3.0, 0.0]])
@@ -56,8 +56,8 @@ def numpy_member(points, centers, radii, contacts):
     with np.errstate(divide="ignore", invalid="ignore"):
         kappa = np.where(nz > 0, -a / nz, np.where(a >= 0, -2.0, 2.0))
     half = np.arccos(np.clip(kappa, -1, 1))
-    centre = np.arctan2(-zi, zr)
-    delta = np.abs(np.angle(np.exp(1j * (centre[:, 0] - centre[:, 1]))))
+    center = np.arctan2(-zi, zr)
+    delta = np.abs(np.angle(np.exp(1j * (center[:, 0] - center[:, 1]))))
     return (kappa[:, 0] <= 1) & (kappa[:, 1] <= 1) & (delta <= half[:, 0] + half[:, 1])
 
 
@@ -87,19 +87,24 @@ def planar(quick):
     ref = reference_area(CENTERS, RADII, CONTACTS, n_rows=n_rows, n_cols=2000)
     t_ref = time.perf_counter() - t0
     ref2 = reference_area(CENTERS, RADII, CONTACTS, n_rows=n_rows // 4, n_cols=2000)
-    # Midpoint rule with square-root end behaviour: error ~ rows^-1.5, so a quarter of the rows
+    # Midpoint rule with square-root end behavior: error ~ rows^-1.5, so a quarter of the rows
     # is ~8x worse; (ref - ref2) / 7 estimates the reference's own error.
-    print(f"    exact reference area {ref:.10f} ({n_rows} rows, {t_ref:.1f} s); estimated "
-          f"reference error {abs(ref - ref2) / 7 / ref:.1e} (relative)")
+    print(
+        f"    exact reference area {ref:.10f} ({n_rows} rows, {t_ref:.1f} s); estimated "
+        f"reference error {abs(ref - ref2) / 7 / ref:.1e} (relative)"
+    )
     rows = []
     for res in (128, 256, 384, 512, 768, 1024):
-        W, t, first = timed(kj.planar_workspace, CENTERS, RADII, CONTACTS, resolution=res,
-                            repeat=1 if quick else 3)
+        W, t, first = timed(
+            kj.planar_workspace, CENTERS, RADII, CONTACTS, resolution=res, repeat=1 if quick else 3
+        )
         rows.append((res, W.area, abs(W.area - ref) / ref, t, first))
     print(f"    {'method':34s} {'area':>14s} {'rel. error':>11s} {'time [s]':>9s}")
     for res, a, e, t, first in rows:
-        print(f"    {'kerrjax grid ' + str(res) + '^2 + contour':34s} {a:14.10f} {e:11.2e} "
-              f"{t:9.3f}   (first call {first:.2f} s)")
+        print(
+            f"    {'kerrjax grid ' + str(res) + '^2 + contour':34s} {a:14.10f} {e:11.2e} "
+            f"{t:9.3f}   (first call {first:.2f} s)"
+        )
     n_mc = 200_000 if quick else 1_000_000
     mc = []
     for ratio in (0.1, 0.2, 0.4):
@@ -107,18 +112,24 @@ def planar(quick):
         a_mc, kept = monte_carlo_area(n_mc, ratio=ratio)
         t = time.perf_counter() - t0
         mc.append((abs(a_mc - ref) / ref, t))
-        print(f"    {f'MC {n_mc} configs + concave hull {ratio}':34s} {a_mc:14.10f} "
-              f"{mc[-1][0]:11.2e} {t:9.3f}   ({kept} accepted)")
+        print(
+            f"    {f'MC {n_mc} configs + concave hull {ratio}':34s} {a_mc:14.10f} "
+            f"{mc[-1][0]:11.2e} {t:9.3f}   ({kept} accepted)"
+        )
     e_mc, t_mc = min(mc)
     within = [r for r in rows if r[3] <= 1.0]
     best = min(within, key=lambda r: r[2]) if within else rows[0]
-    print(f"    best kerrjax within 1 s: {best[0]}^2, error {best[2]:.2e} in {best[3]:.3f} s "
-          f"(target <= 1e-4 in <= 1 s)")
+    print(
+        f"    best kerrjax within 1 s: {best[0]}^2, error {best[2]:.2e} in {best[3]:.3f} s "
+        f"(target <= 1e-4 in <= 1 s)"
+    )
     eq = [r for r in rows if r[3] <= t_mc]
     if eq:
         r = min(eq, key=lambda r: r[2])
-        print(f"    at equal time (<= {t_mc:.2f} s): kerrjax error {r[2]:.2e} vs best Monte "
-              f"Carlo {e_mc:.2e}: {e_mc / r[2]:.0f}x smaller (target >= 100x)")
+        print(
+            f"    at equal time (<= {t_mc:.2f} s): kerrjax error {r[2]:.2e} vs best Monte "
+            f"Carlo {e_mc:.2e}: {e_mc / r[2]:.0f}x smaller (target >= 100x)"
+        )
     # Membership throughput.
     n = 1_000_000 if quick else 4_000_000
     pts = np.random.default_rng(0).uniform([-2.5, -2.5], [5.5, 2.5], (n, 2))
@@ -126,11 +137,15 @@ def planar(quick):
     dpts = jax.device_put(pts)
     _, t_kj, _ = timed(lambda: member(dpts, CENTERS, RADII, CONTACTS).block_until_ready())
     _, t_np, _ = timed(numpy_member, pts, CENTERS, RADII, CONTACTS)
-    agree = np.mean(np.asarray(member(pts, CENTERS, RADII, CONTACTS)) ==
-                    numpy_member(pts, CENTERS, RADII, CONTACTS))
-    print(f"    membership ({n} points, float64): kerrjax {n / t_kj / 1e6:.1f} M points/s, numpy "
-          f"{n / t_np / 1e6:.1f} M points/s: {t_np / t_kj:.1f}x (target >= 10x); answers agree "
-          f"on {agree:.6%}")
+    agree = np.mean(
+        np.asarray(member(pts, CENTERS, RADII, CONTACTS))
+        == numpy_member(pts, CENTERS, RADII, CONTACTS)
+    )
+    print(
+        f"    membership ({n} points, float64): kerrjax {n / t_kj / 1e6:.1f} M points/s, numpy "
+        f"{n / t_np / 1e6:.1f} M points/s: {t_np / t_kj:.1f}x (target >= 10x); answers agree "
+        f"on {agree:.6%}"
+    )
 
 
 def spatial(quick):
@@ -146,16 +161,21 @@ def spatial(quick):
         W = kj.spatial_workspace(O, r, c, resolution=res, chunk=65536)
         out.append((res, W.volume, time.perf_counter() - t0, W.n_exact, W.margin.size))
     for res, v, t, ne, nt in out:
-        print(f"    kerrjax {res}^3: volume {v:.6f} in {t:6.1f} s ({ne} of {nt} grid points "
-              f"optimised over SO(3))")
+        print(
+            f"    kerrjax {res}^3: volume {v:.6f} in {t:6.1f} s ({ne} of {nt} grid points "
+            f"optimized over SO(3))"
+        )
     (r0, v0, t0_, _, _), (r1, v1, t1_, _, _) = out
-    print(f"    {r0}^3 vs {r1}^3: relative difference {abs(v0 - v1) / v1:.2%} "
-          f"(target 1 %); total {t0_ + t1_:.1f} s (target <= 60 s)")
+    print(
+        f"    {r0}^3 vs {r1}^3: relative difference {abs(v0 - v1) / v1:.2%} "
+        f"(target 1 %); total {t0_ + t1_:.1f} s (target <= 60 s)"
+    )
 
 
 def smoothed(quick):
-    print("(b') smoothed spatial volume sum sigmoid(M / tau) h^3 (same hand) against the "
-          "128^3 mesh")
+    print(
+        "(b') smoothed spatial volume sum sigmoid(M / tau) h^3 (same hand) against the 128^3 mesh"
+    )
     ang = np.arange(3) * 2 * np.pi / 3
     O = np.stack([1.5 * np.cos(ang), 1.5 * np.sin(ang), 0 * ang], 1)
     r = np.ones(3)
@@ -168,8 +188,11 @@ def smoothed(quick):
         W = kj.spatial_workspace(O, r, c, resolution=res, chunk=65536)
         x, y, z = (jax.numpy.asarray(a) for a in (W.x, W.y, W.z))
         h = float(W.x[1] - W.x[0])
-        f = jax.jit(lambda tau, x=x, y=y, z=z: kj.spatial_workspace_volume_smooth(
-            O, r, c, x=x, y=y, z=z, temperature=tau))
+        f = jax.jit(
+            lambda tau, x=x, y=y, z=z: kj.spatial_workspace_volume_smooth(
+                O, r, c, x=x, y=y, z=z, temperature=tau
+            )
+        )
         vals = [float(f(h / k)) for k in (1, 2, 4, 8)] + [float(W.member.sum() * h**3)]
         print(f"    {res:>4d}^3 " + " ".join(f"{v / ref - 1:10.2e}" for v in vals))
 
@@ -192,18 +215,27 @@ def big(n_points):
     W = kj.spatial_workspace(O, r, c, resolution=res, chunk=65536)
     t = time.perf_counter() - t0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"(c) spatial workspace at resolution {res}: grid {W.margin.shape} = {W.margin.size:,} "
-          f"points, {W.n_exact:,} optimised over SO(3) (the rest are > 2 sqrt(3) h outside by "
-          f"the shell bound), volume {W.volume:.6f}, {len(W.faces):,} triangles")
-    print(f"    wall {t:.1f} s ({W.n_exact / t:,.0f} optimised points/s incl. shell bound and "
-          f"marching cubes); peak RSS {rss:.0f} MiB (before the call {rss0:.0f} MiB)")
+    print(
+        f"(c) spatial workspace at resolution {res}: grid {W.margin.shape} = {W.margin.size:,} "
+        f"points, {W.n_exact:,} optimized over SO(3) (the rest are > 2 sqrt(3) h outside by "
+        f"the shell bound), volume {W.volume:.6f}, {len(W.faces):,} triangles"
+    )
+    print(
+        f"    wall {t:.1f} s ({W.n_exact / t:,.0f} optimized points/s incl. shell bound and "
+        f"marching cubes); peak RSS {rss:.0f} MiB (before the call {rss0:.0f} MiB)"
+    )
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--big", type=float, default=None, metavar="N",
-                    help="only run (c): one spatial workspace with at least N grid points")
+    ap.add_argument(
+        "--big",
+        type=float,
+        default=None,
+        metavar="N",
+        help="only run (c): one spatial workspace with at least N grid points",
+    )
     args = ap.parse_args()
     if args.big is not None:
         big(int(args.big))

@@ -1,0 +1,3 @@
+"""The ``kerrjax`` command line (``kerrjax paper``, ``grasp``, ``roll``, ``workspace``)."""
+
+from .main import main as main

@@ -1,0 +1,40 @@
+"""Trace-time input checks: shapes are static, so a bad one raises ``ValueError`` naming the
+argument, in one style: ``` `name` must have shape (3, 3), got (3,) ```."""
+
+import jax.numpy as jnp
+
+from .types import Array
+
+__all__ = ["as_float", "check_points", "check_shape"]
+
+
+def as_float(x) -> Array:
+    """``x`` as a JAX array, promoted to the default float dtype if it is not floating."""
+    x = jnp.asarray(x)
+    return x if jnp.issubdtype(x.dtype, jnp.floating) else x.astype(jnp.result_type(float))
+
+
+def _fmt(shape) -> str:
+    return (
+        "("
+        + ", ".join("*" if s is None else str(s) for s in shape)
+        + ("," if len(shape) == 1 else "")
+        + ")"
+    )
+
+
+def check_shape(name: str, x, shape: tuple) -> Array:
+    """``x`` as a JAX array; raise ``ValueError`` naming ``name`` unless its shape is ``shape``
+    (``None`` in ``shape`` matches any length)."""
+    x = jnp.asarray(x)
+    if x.ndim != len(shape) or any(s is not None and s != t for s, t in zip(shape, x.shape)):
+        raise ValueError(f"`{name}` must have shape {_fmt(shape)}, got {tuple(x.shape)}")
+    return x
+
+
+def check_points(name: str, x, dim: int) -> Array:
+    """``x`` as a JAX array of points ``(..., dim)``; ``ValueError`` naming ``name`` if not."""
+    x = jnp.asarray(x)
+    if x.ndim < 1 or x.shape[-1] != dim:
+        raise ValueError(f"`{name}` must have shape (..., {dim}), got {tuple(x.shape)}")
+    return x

@@ -1,0 +1,504 @@
+"""Grasp matrix, null space, particular solution and constraint rows (paper eqs. 1–11).
+
+Conventions: the contact vector C stacks each contact's components in the paper's order
+(``c_x, c_y, c_normal[, c_torsion]``, see :mod:`kerrjax._contacts`); rows of W are
+(force, moment) about the object's reference point, so that ``-F = W C`` (eq. 1). Constraint rows
+are always returned as a pair ``(A, P)`` meaning ``A C >= P`` (eq. 10).
+"""
+
+import functools
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._core.types import Array, ArrayLike, Float
+from .._core.validation import as_float as _as_float
+from .._core.validation import check_shape as _check_shape
+from .contacts import FORCE_AXES, contact_models, contact_slices, normal_index, num_components
+
+__all__ = [
+    "constraint_polygon",
+    "friction_constraints",
+    "grasp_matrix",
+    "hand_jacobian",
+    "normal_force_limits",
+    "null_space",
+    "particular_solution",
+    "stack_constraints",
+    "torque_constraints",
+]
+
+
+def grasp_matrix(
+    positions: Float[ArrayLike, "k 3"],
+    frames: Float[ArrayLike, "k 3 3"],
+    model: str | Sequence[str] = "soft",
+) -> Float[Array, "6 n"]:
+    """The grasp matrix W of eq. 1, ``-F = W C``.
+
+    **Arguments:**
+
+    - ``positions``: (k, 3) contact points in the object frame, relative to the reference point
+      about which moments are taken (length units).
+    - ``frames``: (k, 3, 3) contact frames whose columns are ``(t_x, t_y, n)``, ``n`` the inward
+      surface normal (unit columns; right-handedness is not required but is conventional).
+    - ``model``: a contact model name for every contact, or a sequence of k names
+      (``"frictionless"``, ``"point"``, ``"soft"``); static.
+
+    **Returns:** W of shape (6, n), n the total number of contact components. Column j is the
+    object wrench (force; moment) produced by a unit value of component j: a force along ``u`` at
+    ``p`` gives ``(u, p × u)``; a soft finger's torsion gives ``(0, n)``.
+    """
+    p = _as_float(positions)
+    R = _as_float(frames)
+    _check_shape("positions", p, (None, 3))
+    k = p.shape[0]
+    if k == 0:
+        raise ValueError("positions: expected at least one contact, got shape (0, 3)")
+    _check_shape("frames", R, (k, 3, 3))
+    models = contact_models(model, k)
+    cols = []
+    for i, name in enumerate(models):
+        for a in FORCE_AXES[name]:
+            u = R[i, :, a]
+            cols.append(jnp.concatenate([u, jnp.cross(p[i], u)]))
+        if name == "soft":
+            cols.append(jnp.concatenate([jnp.zeros_like(p[i]), R[i, :, 2]]))
+    return jnp.stack(cols, axis=1)
+
+
+def _default_rtol(W) -> float:
+    return float(max(W.shape) * jnp.finfo(W.dtype).eps * 10.0)
+
+
+def _svd_decompose(W, dim: int, rtol: float):
+    """``(N, W⁺, rank)`` from one SVD of W, with the rank tolerance ``rtol · σ_max``."""
+    r, n = W.shape
+    U, sv, Vt = jnp.linalg.svd(W, full_matrices=True)
+    sv = jnp.concatenate([sv, jnp.zeros((max(n - sv.shape[0], 0),), W.dtype)])[:n]
+    tol = rtol * jnp.maximum(sv[0], jnp.finfo(W.dtype).tiny)
+    keep = sv > tol
+    inv = jnp.where(keep, 1.0 / jnp.where(keep, sv, 1.0), 0.0)[: min(r, n)]
+    pinv = (Vt[: min(r, n)].T * inv) @ U[:, : min(r, n)].T
+    cols = Vt[n - dim :].T  # the `dim` right singular vectors of the smallest singular values
+    N = jnp.where(keep[n - dim :][None, :], 0.0, cols)
+    return N, pinv, jnp.sum(keep).astype(W.dtype)
+
+
+def _qr_batch(W, rtol: float):
+    """Householder QR of Wᵀ for a batch-last stack W of shape (r, n, B), r <= n.
+
+    With ``Wᵀ = Q R`` (Q: n × n orthogonal, R: r × r upper triangular), ``W = Rᵀ Q₁ᵀ``: the last
+    n - r columns of Q are an orthonormal basis of null(W) and ``W⁺ = Q₁ R⁻ᵀ`` when R is
+    invertible. Every step is an elementwise operation over the batch (cheap and fused on the
+    CPU, where a batched LAPACK SVD of a 6 × 12 matrix costs several microseconds a call).
+
+    Returns ``(N, W⁺, certified)``: ``certified`` is True where W provably has full row rank at
+    the rank tolerance (``1/‖R⁻¹‖_F``, a lower bound of σ_min, exceeds ``rtol`` times ``‖R‖_F``,
+    an upper bound of σ_max); elsewhere the caller uses the SVD.
+    """
+    r, n, B = W.shape
+    A = jnp.swapaxes(W, 0, 1)  # (n, r, B)
+    rows = jnp.arange(n)[:, None]
+    reflectors = []
+    for k in range(r):
+        x = jnp.where(rows >= k, A[:, k, :], 0.0)  # (n, B)
+        alpha = -jnp.where(A[k, k] >= 0, 1.0, -1.0) * jnp.sqrt(jnp.sum(x * x, 0))
+        v = x.at[k].add(-alpha)
+        vv = jnp.sum(v * v, 0)
+        beta = jnp.where(vv > 0, 2.0 / jnp.where(vv > 0, vv, 1.0), 0.0)
+        A = A - v[:, None, :] * (beta * jnp.sum(v[:, None, :] * A, 0))[None]
+        reflectors.append((v, beta))
+    R = A[:r]  # (r, r, B), upper triangular
+    Q = jnp.broadcast_to(jnp.eye(n, dtype=W.dtype)[:, :, None], (n, n, B))
+    for v, beta in reversed(reflectors):  # Q = H_0 H_1 ... H_{r-1}
+        Q = Q - v[:, None, :] * (beta * jnp.sum(v[:, None, :] * Q, 0))[None]
+    # R⁻¹ by back substitution, one row of X = R⁻¹ at a time (X[i] = (e_i - R[i, i+1:] X[i+1:])
+    # / R[i, i]), each an operation over the whole (r, B) row: few, small ops to compile.
+    diag = jnp.stack([R[i, i] for i in range(r)])  # (r, B)
+    inv_diag = 1.0 / jnp.where(diag != 0, diag, 1.0)
+    eye = jnp.eye(r, dtype=W.dtype)
+    X = [None] * r
+    for i in reversed(range(r)):
+        acc = jnp.broadcast_to(eye[i][:, None], (r, B))
+        if i + 1 < r:
+            acc = acc - jnp.sum(R[i, i + 1 :, None, :] * jnp.stack(X[i + 1 :]), axis=0)
+        X[i] = acc * inv_diag[i]
+    Rinv = jnp.stack(X)  # (r, r, B)
+    pinv = jnp.sum(Q[:, :r, None, :] * Rinv[None, :, :, :].swapaxes(1, 2), axis=1)  # Q₁ R⁻ᵀ
+    lo = 1.0 / jnp.sqrt(jnp.sum(Rinv * Rinv, (0, 1)))
+    hi = jnp.sqrt(jnp.sum(R * R, (0, 1)))
+    nonsingular = jnp.all(diag != 0, axis=0)
+    certified = nonsingular & jnp.isfinite(lo) & jnp.isfinite(hi) & (lo > rtol * hi)
+    return Q[:, r:], pinv, certified
+
+
+#: W matrices per chunk of a vmapped QR: small enough that a chunk's working set (Q is n × n per
+#: element) stays in L1/L2. Measured on 10,000 6 × 12 grasp matrices: 50–100 per chunk about
+#: 3 us each with the transposes; 1,000 per chunk 2.3× slower, one unchunked batch 9× slower.
+_QR_CHUNK = 64
+
+
+@functools.cache
+def _qr_decomposer(dim: int, rtol: float):
+    """``W -> (N, W⁺, rank)`` by the QR of Wᵀ where W certifiably has full row rank, else by the
+    SVD; with a batching rule that runs the QR in batch-last chunks and the SVD only for the
+    (rare) uncertified elements of a chunk."""
+
+    def qr(Wb):  # (r, n, B) -> batch-last (N, W⁺, certified)
+        return _qr_batch(Wb, rtol)
+
+    @jax.custom_batching.custom_vmap
+    def decompose(W):
+        N, pinv, ok = (v[..., 0] for v in qr(W[..., None]))
+        rank = jnp.asarray(W.shape[0], W.dtype)
+        return jax.lax.cond(ok, lambda: (N, pinv, rank), lambda: _svd_decompose(W, dim, rtol))
+
+    @decompose.def_vmap
+    def decompose_vmap(axis_size, in_batched, W):
+        (batched,) = in_batched
+        if not batched:
+            out = decompose(W)
+            return out, jax.tree.map(lambda _: False, out)
+
+        def run(Wc):
+            N, pinv, ok = qr(jnp.moveaxis(Wc, 0, -1))
+            N, pinv = jnp.moveaxis(N, -1, 0), jnp.moveaxis(pinv, -1, 0)
+            rank = jnp.full(ok.shape, W.shape[1], W.dtype)
+            fast = (N, pinv, rank)
+
+            def fallback():
+                slow = jax.vmap(lambda w: _svd_decompose(w, dim, rtol))(Wc)
+                return jax.tree.map(
+                    lambda a, b: jnp.where(ok.reshape(-1, *[1] * (a.ndim - 1)), a, b), fast, slow
+                )
+
+            return jax.lax.cond(jnp.all(ok), lambda: fast, fallback)
+
+        chunk = min(axis_size, _QR_CHUNK)
+        k = -(-axis_size // chunk)
+        pad = k * chunk - axis_size
+        Wp = jnp.concatenate([W, jnp.repeat(W[-1:], pad, 0)], 0) if pad else W
+        out = jax.lax.map(run, Wp.reshape(k, chunk, *W.shape[1:]))
+        out = jax.tree.map(lambda v: v.reshape(k * chunk, *v.shape[2:])[:axis_size], out)
+        return out, (True, True, True)
+
+    return decompose
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(1, 2))
+def _decompose(W, dim: int, rtol: float):
+    """``(N, W⁺, rank)``: a ``dim``-column orthonormal null-space basis (columns past the true
+    null dimension are zero), the pseudo-inverse and the numerical rank at tolerance
+    ``rtol · σ_max``.
+
+    Where W (r × n, r <= n) has full row rank and ``dim = n - r`` (the common case: a grasp that
+    can resist every wrench), N and W⁺ come from a Householder QR of Wᵀ, certified full rank by
+    a lower bound of σ_min; otherwise from one SVD. Both are exact bases of the same null space;
+    d* and C* do not depend on which (λ* is expressed in it)."""
+    r, n = W.shape
+    if r <= n and dim == n - r and r > 0:
+        return _qr_decomposer(dim, rtol)(W)
+    return _svd_decompose(W, dim, rtol)
+
+
+@_decompose.defjvp
+def _decompose_jvp(dim, rtol, primals, tangents):
+    # Not the factorisation's own derivative (undefined for the repeated zero singular values):
+    # any smooth orthonormal basis of null(W) gives the same d* and C*, and dN = -W⁺ dW N keeps
+    # W N = 0 and NᵀN = I to first order. The pseudo-inverse has the classical derivative
+    # (Golub & Pereyra); the rank is piecewise constant and gets no tangent.
+    (W,), (dW,) = primals, tangents
+    N, Wp, rank = _decompose(W, dim, rtol)
+    dN = -Wp @ (dW @ N)
+    eye_r, eye_n = jnp.eye(W.shape[0], dtype=W.dtype), jnp.eye(W.shape[1], dtype=W.dtype)
+    dWp = -Wp @ dW @ Wp + Wp @ Wp.T @ dW.T @ (eye_r - W @ Wp) + (eye_n - Wp @ W) @ dW.T @ Wp.T @ Wp
+    return (N, Wp, rank), (dN, dWp, jnp.zeros_like(rank))
+
+
+def _null_dim(W, dim: int | None, rtol: float, name: str = "dim") -> int:
+    n = W.shape[1]
+    if dim is None:
+        if isinstance(W, jax.core.Tracer):
+            dim = n - min(6, n)
+        else:
+            W = np.asarray(W)
+            if not np.isfinite(W).all():
+                raise ValueError("W: expected finite entries (got NaN/inf), or pass dim")
+            sv = np.linalg.svd(W, compute_uv=False)
+            rank = int(np.sum(sv > rtol * max(sv[0], np.finfo(sv.dtype).tiny))) if sv.size else 0
+            dim = n - rank
+    dim = int(dim)
+    if not 0 <= dim <= n:
+        raise ValueError(f"{name}: expected 0 <= {name} <= n = {n}, got {dim}")
+    return dim
+
+
+def null_space(
+    W: Float[ArrayLike, "6 n"], *, dim: int | None = None, rtol: float | None = None
+) -> Float[Array, "n dim"]:
+    """An orthonormal basis N of null(W), with a rank tolerance (eq. 4).
+
+    The numerical rank is decided at the tolerance below as by an SVD. Where W provably has full
+    row rank at that tolerance (a lower bound of σ_min from the triangular factor exceeds
+    ``rtol`` times an upper bound of σ_max) and ``dim = n - 6``, the basis comes from a
+    Householder QR of Wᵀ, several times cheaper under ``vmap`` on the CPU; otherwise (rank
+    deficient or nearly so, or a ``dim`` other than ``n - 6``) from the SVD. ``vmap`` gives the
+    same basis as a loop.
+
+    **Arguments:**
+
+    - ``W``: (6, n) grasp matrix.
+    - ``dim``: static number of columns. ``None`` means: the exact null dimension when W is a
+      concrete array (computed from the singular values), or ``n - min(6, n)`` when W is traced
+      (under ``jit``/``vmap`` shapes must be static). If ``dim`` exceeds the true null dimension,
+      the surplus columns are exactly zero, which leaves every downstream answer (d*, C*)
+      unchanged: pass an upper bound when W may be rank deficient (two point contacts: rank 5).
+    - ``rtol``: singular values at most ``rtol * σ_max`` count as zero
+      (default ``10 · max(6, n) · eps``).
+
+    **Returns:** N of shape (n, dim) with ``W N = 0``; its nonzero columns are orthonormal.
+
+    Derivatives: ``dN = -W⁺ dW N``, the derivative of a smooth basis of the moving null space
+    (the SVD's own basis is not differentiable there). Where W loses rank under the perturbation
+    the null space jumps and no derivative exists; the formula then differentiates the basis of
+    the current null space.
+    """
+    W = _as_float(W)
+    _check_shape("W", W, (6, None))
+    rtol = _default_rtol(W) if rtol is None else float(rtol)
+    return _decompose(W, _null_dim(W, dim, rtol), rtol)[0]
+
+
+def particular_solution(
+    W: Float[ArrayLike, "6 n"], F: Float[ArrayLike, "6"], *, rtol: float | None = None
+) -> tuple[Float[Array, " n"], Float[Array, ""]]:
+    """The particular solution ``C_p = -W⁺ F`` (eq. 3) and its balance residual.
+
+    **Returns:** ``(C_p, residual)`` where ``residual = |W C_p + F| / max(1, |F|)``. A residual
+    above the solver's tolerance means F is not in the range of W: the grasp cannot balance it
+    (``internal_forces`` reports ``RESULTS.unbalanced`` rather than a least-squares answer).
+    """
+    W = _as_float(W)
+    F = _as_float(F)
+    _check_shape("W", W, (6, None))
+    _check_shape("F", F, (6,))
+    rtol = _default_rtol(W) if rtol is None else float(rtol)
+    # W⁺ does not depend on the null-space width; n - min(6, n) takes the QR path when it can.
+    return _particular(_decompose(W, W.shape[1] - min(6, W.shape[1]), rtol)[1], W, F)
+
+
+def _particular(Wp, W, F):
+    C_p = -Wp @ F
+    return C_p, jnp.linalg.norm(W @ C_p + F) / jnp.maximum(1.0, jnp.linalg.norm(F))
+
+
+def _models(model, num_contacts) -> tuple[str, ...]:
+    if isinstance(model, str):
+        if num_contacts is None:
+            raise ValueError("num_contacts: required when model is a single name")
+        return contact_models(model, int(num_contacts))
+    return contact_models(model, len(model))
+
+
+def _per_contact(name: str, value, k: int):
+    v = _as_float(value)
+    if v.ndim == 0:
+        return jnp.broadcast_to(v, (k,))
+    if v.shape != (k,):
+        raise ValueError(f"{name}: expected a scalar or shape ({k},), got {tuple(v.shape)}")
+    return v
+
+
+def friction_constraints(
+    model: str | Sequence[str],
+    mu: Float[ArrayLike, "*k"],
+    mu_t: Float[ArrayLike, "*k"] = 0.0,
+    *,
+    num_contacts: int | None = None,
+    facets: int | None = None,
+) -> tuple[Float[Array, "rows n"], Float[Array, " rows"]]:
+    """Rows ``A C >= P`` for eqs. 5, 7 and 8.
+
+    **Arguments:**
+
+    - ``model``: contact model(s), one name or a sequence of k names (static).
+    - ``mu``: Coulomb friction coefficient, scalar or (k,).
+    - ``mu_t``: torsional friction coefficient of soft fingers (eq. 8), scalar or (k,)
+      (length units: it bounds a moment by a force).
+    - ``num_contacts``: k, needed only when ``model`` is a single name.
+    - ``facets``: ``None`` (default) gives the paper's four planes of eq. 7,
+      ``±c_x + μ c_n >= 0``, ``±c_y + μ c_n >= 0``, which are tangent to the cone (they admit
+      slightly more than the exact cone; the paper suggests lowering μ). An integer ``K >= 3``
+      gives instead the K-facet pyramid *inscribed* in the exact cone (conservative): rows
+      ``μ cos(π/K) c_n - cos(2πj/K) c_x - sin(2πj/K) c_y >= 0``.
+
+    **Returns:** ``(A, P)``, P all zeros. Per contact, in order: eq. 5 (``c_n >= 0``), then for
+    ``point``/``soft`` contacts the pyramid rows, then for ``soft`` contacts the two torsion rows
+    ``±c_t + μ_t c_n >= 0``.
+    """
+    models = _models(model, num_contacts)
+    k = len(models)
+    mu = _per_contact("mu", mu, k)
+    mu_t = _per_contact("mu_t", mu_t, k)
+    if facets is not None and int(facets) < 3:
+        raise ValueError(f"facets: expected an integer >= 3 or None, got {facets}")
+    n = num_components(models)
+    rows = []
+    for i, (name, (start, _)) in enumerate(zip(models, contact_slices(models))):
+        inormal = normal_index(name, start)
+
+        def row(entries, i=i):
+            r = jnp.zeros((n,), mu.dtype)
+            for col, val in entries:
+                r = r.at[col].add(val)
+            return r
+
+        rows.append(row([(inormal, 1.0)]))  # eq. 5
+        if name in ("point", "soft"):
+            if facets is None:  # eq. 7
+                for col in (start, start + 1):
+                    for sign in (1.0, -1.0):
+                        rows.append(row([(col, sign), (inormal, mu[i])]))
+            else:
+                K = int(facets)
+                for j in range(K):
+                    phi = 2 * np.pi * j / K
+                    rows.append(
+                        row(
+                            [
+                                (start, -np.cos(phi)),
+                                (start + 1, -np.sin(phi)),
+                                (inormal, mu[i] * np.cos(np.pi / K)),
+                            ]
+                        )
+                    )
+        if name == "soft":  # eq. 8
+            for sign in (1.0, -1.0):
+                rows.append(row([(start + 3, sign), (inormal, mu_t[i])]))
+    A = jnp.stack(rows)
+    return A, jnp.zeros((A.shape[0],), A.dtype)
+
+
+def torque_constraints(
+    J: Float[ArrayLike, "n j"], tau_min: Float[ArrayLike, "*j"], tau_max: Float[ArrayLike, "*j"]
+) -> tuple[Float[Array, "2j n"], Float[Array, " 2j"]]:
+    """Rows for the joint-torque limits of eq. 9, ``τ_min <= 𝒥ᵀ C <= τ_max``.
+
+    **Arguments:** ``J`` the hand Jacobian 𝒥 of shape (n, n_joints), so that the joint torques are
+    ``τ = 𝒥ᵀ C`` (torque units per contact-component unit); ``tau_min``, ``tau_max`` scalars or
+    (n_joints,).
+
+    **Returns:** ``(A, P)`` with ``A = [𝒥ᵀ; -𝒥ᵀ]``, ``P = [τ_min; -τ_max]``.
+    """
+    J = _as_float(J)
+    _check_shape("J", J, (None, None))
+    nj = J.shape[1]
+    lo = _per_contact("tau_min", tau_min, nj)
+    hi = _per_contact("tau_max", tau_max, nj)
+    return jnp.concatenate([J.T, -J.T]), jnp.concatenate([lo, -hi])
+
+
+def normal_force_limits(
+    model: str | Sequence[str], c_max: Float[ArrayLike, "*k"], *, num_contacts: int | None = None
+) -> tuple[Float[Array, "k n"], Float[Array, " k"]]:
+    """Upper bounds on the normal forces, ``c_normal <= c_max`` (crushing, sensor range).
+
+    **Returns:** ``(A, P)`` with one row ``-c_normal >= -c_max`` per contact.
+    """
+    models = _models(model, num_contacts)
+    k = len(models)
+    c_max = _per_contact("c_max", c_max, k)
+    n = num_components(models)
+    A = np.zeros((k, n))
+    for i, (name, (start, _)) in enumerate(zip(models, contact_slices(models))):
+        A[i, normal_index(name, start)] = -1.0
+    return jnp.asarray(A, c_max.dtype), -c_max
+
+
+def stack_constraints(
+    *pairs: tuple[Float[ArrayLike, "r n"], Float[ArrayLike, " r"]],
+) -> tuple[Float[Array, "rows n"], Float[Array, " rows"]]:
+    """Stack several ``(A, P)`` pairs (friction, torque, normal limits, any user rows) into the
+    single inequality ``A C >= P`` of eq. 10."""
+    if not pairs:
+        raise ValueError("stack_constraints: expected at least one (A, P) pair")
+    As, Ps = [], []
+    n = None
+    for i, (A, P) in enumerate(pairs):
+        A, P = _as_float(A), _as_float(P)
+        _check_shape(f"pairs[{i}][0] (A)", A, (None, None if n is None else n))
+        _check_shape(f"pairs[{i}][1] (P)", P, (A.shape[0],))
+        n = A.shape[1]
+        As.append(A)
+        Ps.append(P)
+    return jnp.concatenate(As), jnp.concatenate(Ps)
+
+
+def constraint_polygon(
+    W: Float[ArrayLike, "6 n"],
+    F: Float[ArrayLike, "6"],
+    A: Float[ArrayLike, "r n"],
+    P: Float[ArrayLike, " r"],
+    *,
+    null_dim: int | None = None,
+) -> tuple[Float[Array, "r m"], Float[Array, " r"]]:
+    """The λ-space constraint polygon of eq. 11, ``(A N) λ >= P - A C_p``.
+
+    **Returns:** ``(AN, b)`` with ``b = P - A C_p``; N from :func:`null_space` (``null_dim`` is its
+    ``dim``) and C_p from :func:`particular_solution`.
+    """
+    W, F, A, P = map(_as_float, (W, F, A, P))
+    _check_shape("W", W, (6, None))
+    _check_shape("F", F, (6,))
+    _check_shape("A", A, (None, W.shape[1]))
+    _check_shape("P", P, (A.shape[0],))
+    # One factorisation gives both N and W⁺ (null_space and particular_solution would each
+    # factorise W).
+    rtol = _default_rtol(W)
+    N, Wp, _ = _decompose(W, _null_dim(W, null_dim, rtol, "null_dim"), rtol)
+    C_p, _ = _particular(Wp, W, F)
+    return A @ N, P - A @ C_p
+
+
+def hand_jacobian(
+    positions: Float[ArrayLike, "k 3"],
+    frames: Float[ArrayLike, "k 3 3"],
+    model: str | Sequence[str],
+    joint_points: Float[ArrayLike, "k j 3"],
+    joint_axes: Float[ArrayLike, "k j 3"],
+) -> Float[Array, "n kj"]:
+    """The hand Jacobian 𝒥 of eq. 9 for fingers of revolute joints, ``τ = 𝒥ᵀ C``.
+
+    Finger i touches the object at contact i; its joint j is a revolute joint through
+    ``joint_points[i, j]`` with unit axis ``joint_axes[i, j]`` (object frame, the configuration
+    of the grasp). The torque joint j must exert so that its fingertip applies contact
+    components C_i to the object is ``a · ((p_i - o_j) × f_i + m_i)``, with f_i the contact force
+    and m_i the soft-finger torsion moment in the object frame.
+
+    **Returns:** 𝒥 of shape (n, k · j): column ``i * j + jj`` belongs to joint jj of finger i,
+    and is zero outside finger i's components.
+    """
+    p = _as_float(positions)
+    R = _as_float(frames)
+    _check_shape("positions", p, (None, 3))
+    k = p.shape[0]
+    _check_shape("frames", R, (k, 3, 3))
+    o = _as_float(joint_points)
+    _check_shape("joint_points", o, (k, None, 3))
+    nj = o.shape[1]
+    a = _as_float(joint_axes)
+    _check_shape("joint_axes", a, (k, nj, 3))
+    models = contact_models(model, k)
+    n = num_components(models)
+    J = jnp.zeros((n, k * nj), jnp.result_type(p, R, o, a))
+    for i, (name, (start, _)) in enumerate(zip(models, contact_slices(models))):
+        lever = p[i][None, :] - o[i]  # (nj, 3)
+        for r, col in enumerate(FORCE_AXES[name]):
+            u = R[i, :, col]
+            J = J.at[start + r, i * nj : (i + 1) * nj].set(jnp.sum(a[i] * jnp.cross(lever, u), -1))
+        if name == "soft":
+            J = J.at[start + 3, i * nj : (i + 1) * nj].set(a[i] @ R[i, :, 2])
+    return J

@@ -1,0 +1,530 @@
+"""A jittable, batchable, differentiable dense LP solver (for eqs. 14–15).
+
+Problem: ``min cᵀx  subject to  G x >= h,  A x = b``, x free.
+
+Method: a primal–dual interior-point method on the homogeneous self-dual embedding (Ye, Todd &
+Mizuno 1994; the variant of CVXOPT/ECOS) with Mehrotra's predictor–corrector, inside a bounded
+``lax.while_loop``. The embedding finds an optimum when one exists and otherwise a Farkas
+certificate of infeasibility or an improving ray, so both are *detected*, not guessed. Each Newton
+system is reduced to normal equations ``Gᵀ (Z/S) G`` (plus a Schur complement for equality rows),
+factored by the unrolled Cholesky of :mod:`kerrjax._linalg` so that a ``vmap`` batch of small LPs
+runs as elementwise operations over the batch.
+
+Derivatives come from the implicit function theorem on the optimality (KKT) conditions, not from
+the loop: see :func:`solve_lp`.
+"""
+
+import functools
+from typing import Literal
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._core.linalg import spd_solver
+from .._core.results import raise_if, result_from_code
+from .._core.types import Array, ArrayLike, Float
+from .._core.validation import check_shape
+from .active_set import FAILED as _AS_FAILED
+from .active_set import OPTIMAL as _AS_OPTIMAL
+from .active_set import active_set_kernel
+from .results import GraspResults
+
+__all__ = ["LPSolution", "solve_lp"]
+
+_OK = GraspResults.successful._value
+_INFEAS = GraspResults.infeasible._value
+_UNBND = GraspResults.unbounded._value
+_MAXS = GraspResults.max_steps_reached._value
+_NONF = GraspResults.nonfinite._value
+
+
+class LPSolution(eqx.Module):
+    """The answer of :func:`solve_lp`.
+
+    - ``x`` (n,): the minimizer. For ``unbounded`` it is a unit improving ray (``cᵀx < 0``,
+      ``G x >= 0``, ``A x = 0``); for ``infeasible`` and ``nonfinite`` it is zero.
+    - ``z`` (m,): multipliers of ``G x >= h`` (``z >= 0``, ``c = Gᵀz + Aᵀy``); for
+      ``infeasible`` a unit Farkas certificate (``Gᵀz + Aᵀy = 0``, ``hᵀz + bᵀy > 0``).
+    - ``y`` (p,): multipliers of ``A x = b``.
+    - ``value``: ``cᵀx`` at the optimum; ``-inf`` if unbounded, ``+inf`` if infeasible or
+      nonfinite. Never NaN.
+    - ``result``: a :class:`kerrjax.GraspResults` code.
+    - ``stats``: ``num_steps``, relative duality ``gap``, relative ``primal_residual`` and
+      ``dual_residual`` at the returned point.
+    """
+
+    x: Float[Array, " n"]
+    z: Float[Array, " m"]
+    y: Float[Array, " p"]
+    value: Float[Array, ""]
+    result: GraspResults
+    stats: dict[str, Array]
+
+
+def _default_tol(dtype) -> float:
+    return 1e-10 if jnp.finfo(dtype).bits >= 64 else 2e-5
+
+
+class _State(eqx.Module):
+    x: Array
+    y: Array
+    z: Array
+    s: Array
+    tau: Array
+    kappa: Array
+    step: Array
+    code: Array
+    done: Array
+    gap: Array
+    pres: Array
+    dres: Array
+
+
+# Batch-last linear algebra: every array carries a trailing batch axis of size B, so that each
+# scalar operation of the small dense algebra is one contiguous vector operation over the batch.
+# XLA:CPU reduces over a non-minor axis slowly, so small contractions are unrolled into sums of
+# elementwise products (which XLA fuses); large ones use einsum.
+_UNROLL = 64
+
+
+def _mv(M, v):  # (r, c, B), (c, B) -> (r, B)
+    if M.shape[1] > _UNROLL or M.shape[1] == 0:
+        return jnp.einsum("rcb,cb->rb", M, v)
+    return functools.reduce(jnp.add, [M[:, j] * v[j] for j in range(M.shape[1])])
+
+
+def _mtv(M, v):  # (r, c, B), (r, B) -> (c, B)
+    if M.shape[0] > _UNROLL or M.shape[0] == 0:
+        return jnp.einsum("rcb,rb->cb", M, v)
+    return functools.reduce(jnp.add, [M[i] * v[i] for i in range(M.shape[0])])
+
+
+# Per-LP scalars (shape (B,)) come from real reduce ops, not unrolled sums: XLA does not fuse (and
+# so recompute) a reduce into its consumers, whereas an unrolled sum would be recomputed once per
+# row of every (m, B) consumer.
+def _dot(u, v):  # (k, B), (k, B) -> (B,)
+    return jnp.sum(u * v, axis=0)
+
+
+def _norm(v):
+    return jnp.sqrt(jnp.sum(v * v, axis=0))
+
+
+def _gram(M, d):
+    """``Mᵀ diag(d) M`` for M (r, c, B), d (r, B), as a nested list ``H[i][j]`` of (B,) arrays.
+
+    An einsum (a dot, whose result XLA materializes): the unrolled factorisation reads each
+    entry many times, and an elementwise-fused gram would be recomputed inside every reader
+    (measured: about 2x slower per iteration; a plain reduce over rows is slower still).
+    """
+    full = jnp.einsum("rib,rjb->ijb", M, d[:, None] * M)
+    return [[full[i, j] for j in range(M.shape[1])] for i in range(M.shape[1])]
+
+
+def _ipm(c, G, h, A, b, x0, max_steps: int, tol: float, warm: bool) -> _State:
+    """The interior-point loop on row-equilibrated, batch-last data.
+
+    Shapes: c (n, B), G (m, n, B), h (m, B), A (p, n, B), b (p, B). Internally uses the CVXOPT
+    sign convention ``Gc x + s = hc`` with ``Gc = -G``, ``hc = -h``. Each iteration first
+    evaluates the current point from its residuals (which the Newton step needs anyway), then
+    steps; elements that have finished are frozen while the others iterate.
+    """
+    n, m, p, B = c.shape[0], G.shape[0], A.shape[0], c.shape[-1]
+    dt = c.dtype
+    eps = jnp.finfo(dt).eps
+    feas_tol = 10.0 * tol
+    tol_inf = 100.0 * tol
+    Gc, hc = -G, -h
+    nh, nb, nc = (1.0 + _norm(v) for v in (hc, b, c))
+
+    def body(st: _State) -> _State:
+        x, y, z, s, tau, kappa = st.x, st.y, st.z, st.s, st.tau, st.kappa
+        # Residuals of the embedding (they also give the termination measures).
+        Aty, Gtz = _mtv(A, y), _mtv(Gc, z)
+        Ax, Gx = _mv(A, x), _mv(Gc, x)
+        cx, by, hz_ = _dot(c, x), _dot(b, y), _dot(hc, z)
+        rx = Aty + Gtz + c * tau
+        ry = -Ax + b * tau
+        rz = -Gx + hc * tau - s
+        rt = -cx - by - hz_ - kappa
+        sz = _dot(s, z)
+        # Termination tests at the current point.
+        pres = jnp.maximum(_norm(rz) / nh, _norm(ry) / nb) / tau
+        dres = _norm(rx) / nc / tau
+        pcost, dcost = cx / tau, -(hz_ + by) / tau
+        gap = jnp.minimum(
+            jnp.abs(sz) / tau**2 / (1.0 + jnp.minimum(jnp.abs(pcost), jnp.abs(dcost))),
+            jnp.abs(pcost - dcost) / (1.0 + jnp.abs(pcost)),
+        )
+        # Converged; or (degenerate problems, where the normal equations limit the attainable
+        # dual residual) the gap is far below tol, the primal residual within 10 tol and the
+        # dual residual within 1000 tol: more steps would not help.
+        optimal = ((pres < tol) & (dres < tol) & (gap < tol)) | (
+            (pres < feas_tol) & (dres < 100 * feas_tol) & (gap < 1e-2 * tol)
+        )
+        hzby = hz_ + by
+        pinf = (hzby < 0) & (_norm(Aty + Gtz) / nc < -hzby * tol_inf)
+        dinf = (cx < 0) & (jnp.maximum(_norm(Gx + s) / nh, _norm(Ax) / nb) < -cx * tol_inf)
+        finite = jnp.isfinite(pres) & jnp.isfinite(dres) & jnp.isfinite(gap) & jnp.isfinite(sz)
+        code = jnp.where(optimal, _OK, jnp.where(pinf, _INFEAS, jnp.where(dinf, _UNBND, -1)))
+        code = jnp.where(finite, code, _NONF)
+        code = jnp.where((code == -1) & (st.step >= max_steps), _MAXS, code)
+
+        # Newton system, reduced to normal equations H = Gcᵀ diag(z/s) Gc (+ tiny shift).
+        Dinv = z / s
+        H = _gram(Gc, Dinv)
+        shift = eps * 10.0 * (1.0 + functools.reduce(jnp.maximum, [H[i][i] for i in range(n)]))
+        H_solve = spd_solver(H, shift)
+        if p:
+            HiAt = H_solve(jnp.swapaxes(A, 0, 1))  # (n, p, B)
+            S = jnp.einsum("pnb,nqb->pqb", A, HiAt)  # (p, p, B)
+            S = [[S[i, j] for j in range(p)] for i in range(p)]
+            sshift = eps * 10.0 * (1.0 + functools.reduce(jnp.maximum, [S[i][i] for i in range(p)]))
+            S_solve = spd_solver(S, sshift)
+
+        def solve_K(r1, r2, r3):
+            g = r1 - _mtv(Gc, Dinv * r3)
+            if p:
+                Hg = H_solve(g)
+                dy = S_solve(_mv(A, Hg) + r2)
+                dx = Hg - _mv(HiAt, dy)
+            else:
+                dy = jnp.zeros((0, B), dt)
+                dx = H_solve(g)
+            dz = Dinv * (r3 + _mv(Gc, dx))
+            return dx, dy, dz
+
+        dxv, dyv, dzv = solve_K(c, b, hc)
+        den = _dot(c, dxv) + _dot(b, dyv) + _dot(hc, dzv) + kappa / tau
+        mu = (sz + tau * kappa) / (m + 1)
+
+        def direction(sigma, xi_s, xi_k):
+            f = 1.0 - sigma
+            dxq, dyq, dzq = solve_K(-f * rx, -f * ry, -f * rz + xi_s / z)
+            q4 = -f * rt + xi_k / tau
+            dtau = (q4 + _dot(c, dxq) + _dot(b, dyq) + _dot(hc, dzq)) / den
+            dx, dy, dz = dxq - dtau * dxv, dyq - dtau * dyv, dzq - dtau * dzv
+            ds = (xi_s - s * dz) / z
+            dkappa = (xi_k - kappa * dtau) / tau
+            return dx, dy, dz, ds, dtau, dkappa
+
+        def max_step(ds, dz, dtau, dkappa):
+            v = jnp.concatenate([s, z, tau[None], kappa[None]])
+            dv = jnp.concatenate([ds, dz, dtau[None], dkappa[None]])
+            ratio = jnp.where(dv < 0, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
+            return jnp.minimum(1.0, jnp.min(ratio, axis=0))
+
+        # Predictor (affine scaling), then corrector (centring + second-order term).
+        _, _, dz_a, ds_a, dtau_a, dkappa_a = direction(0.0, -s * z, -tau * kappa)
+        sigma = (1.0 - max_step(ds_a, dz_a, dtau_a, dkappa_a)) ** 3
+        xi_s = -s * z + sigma * mu - ds_a * dz_a
+        xi_k = -tau * kappa + sigma * mu - dtau_a * dkappa_a
+        dx, dy, dz, ds, dtau, dkappa = direction(sigma, xi_s, xi_k)
+        alpha = 0.99 * max_step(ds, dz, dtau, dkappa)
+        stepped = _State(
+            x + alpha * dx,
+            y + alpha * dy,
+            z + alpha * dz,
+            s + alpha * ds,
+            tau + alpha * dtau,
+            kappa + alpha * dkappa,
+            st.step + 1,
+            code,
+            st.done,
+            gap,
+            pres,
+            dres,
+        )
+        # A point that passed a test (or an element already done) is kept, not stepped.
+        stop = st.done | (code != -1)
+        held = _State(x, y, z, s, tau, kappa, st.step, code, stop, gap, pres, dres)
+        held = jax.tree.map(lambda a, b: jnp.where(st.done, a, b), st, held)
+        return jax.tree.map(lambda a, b: jnp.where(stop, a, b), held, stepped)
+
+    ones = jnp.ones((B,), dt)
+    # Cold start: x = 0, s = 1. Warm start: x0 with its slacks where they are positive, else 1.
+    if warm:
+        s0 = _mv(G, x0) - h
+        s0 = jnp.where(s0 > 1e-3, s0, 1.0)
+    else:
+        s0 = jnp.ones((m, B), dt)
+    st0 = _State(
+        x0,
+        jnp.zeros((p, B), dt),
+        jnp.ones((m, B), dt),
+        s0,
+        ones,
+        ones,
+        jnp.zeros((B,), jnp.int32),
+        jnp.full((B,), -1, jnp.int32),
+        jnp.zeros((B,), bool),
+        jnp.full((B,), jnp.inf, dt),
+        jnp.full((B,), jnp.inf, dt),
+        jnp.full((B,), jnp.inf, dt),
+    )
+    return jax.lax.while_loop(lambda st: ~jnp.all(st.done), body, st0)
+
+
+def _solve_batch(c, G, h, A, b, x0, max_steps, tol, warm, method):
+    """Equilibrate rows, run the solver, map back to the caller's problem (batch-last)."""
+    finite = jnp.ones(c.shape[-1:], bool)
+    for v in (c, G, h, A, b):
+        if v.size:
+            finite &= jnp.isfinite(v).reshape(-1, v.shape[-1]).all(0)
+    c0, G0, h0, A0, b0 = (jnp.where(finite, v, 0.0) for v in (c, G, h, A, b))
+    gnorm = jnp.sqrt(jnp.sum(G0 * G0, axis=1))  # (m, B)
+    w = jnp.where(gnorm > 0, 1.0 / jnp.where(gnorm > 0, gnorm, 1.0), 1.0)
+    x0 = jnp.where(finite & jnp.isfinite(x0).all(0), x0, 0.0)
+    Gw, hw = G0 * w[:, None], h0 * w
+    if method == "active_set" and A.shape[0] == 0:
+        return _active_set_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol)
+    return _ipm_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol, warm)
+
+
+def _ipm_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol, warm):
+    m = Gw.shape[0]
+    st = _ipm(c0, Gw, hw, A0, b0, x0, max_steps, tol, warm)
+    code = jnp.where(finite, st.code, _NONF)
+    ok = (code == _OK) | (code == _MAXS)
+    unb = code == _UNBND
+    inf = code == _INFEAS
+
+    def unit(v):
+        nv = _norm(v)
+        return v / jnp.where(nv > 0, nv, 1.0)
+
+    safe_tau = jnp.where(st.tau > 0, st.tau, 1.0)
+    zy_cert = unit(jnp.concatenate([w * st.z, -st.y]))
+    x = jnp.where(ok, st.x / safe_tau, jnp.where(unb, unit(st.x), 0.0))
+    z = jnp.where(ok, w * st.z / safe_tau, jnp.where(inf, zy_cert[:m], 0.0))
+    y = jnp.where(ok, -st.y / safe_tau, jnp.where(inf, zy_cert[m:], 0.0))
+    x, z, y = (jnp.where(jnp.isfinite(v), v, 0.0) for v in (x, z, y))
+    stats = dict(num_steps=st.step, gap=st.gap, primal_residual=st.pres, dual_residual=st.dres)
+    return x, z, y, code, stats
+
+
+def _active_set_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol):
+    """The active-set kernel from a feasible ``x0``; the IPM for any element it does not verify
+    (infeasible start, max steps, failed checks), run only if the chunk has one."""
+    B = c0.shape[-1]
+    dt = c0.dtype
+    x, z, _, kcode, steps, (gap, pres, dres) = active_set_kernel(c0, Gw, hw, x0, 4 * max_steps, tol)
+    use_ipm = ~finite | (kcode == _AS_FAILED)
+    code = jnp.where(kcode == _AS_OPTIMAL, _OK, _UNBND)
+    z = w * z
+    stats = dict(num_steps=steps, gap=gap, primal_residual=pres, dual_residual=dres)
+    out = (x, z, jnp.zeros((0, B), dt), code, stats)
+    ipm = jax.lax.cond(
+        jnp.any(use_ipm),
+        lambda: _ipm_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol, True),
+        lambda: out,
+    )
+    return jax.tree.map(lambda a, b: jnp.where(use_ipm, a, b), ipm, out)
+
+
+#: Target number of LP-data entries (G is m x n per LP) per chunk of a vmapped batch. Measured
+#: on 10,000 LPs of 39 x 7: chunks of 32 LPs cost 53 us/LP, 240 to 960 about 37 us/LP, one
+#: unchunked batch 81 us/LP (cache misses, and every element waits for the slowest).
+_CHUNK_ENTRIES = 2**16
+#: The active-set kernel is lighter per iteration and prefers small chunks (measured on the same
+#: LPs: 32 LPs per chunk about 11 us/LP, 256 about 19, 512 about 24; each chunk's data then
+#: stays in L1/L2 and fewer elements wait for the slowest one).
+_CHUNK_ENTRIES_AS = 2**13
+
+
+def _chunk_size(batch: int, entries_per_lp: int, method: str = "ipm") -> int:
+    target = _CHUNK_ENTRIES_AS if method == "active_set" else _CHUNK_ENTRIES
+    return max(32, min(batch, target // max(entries_per_lp, 1)))
+
+
+@functools.cache
+def _raw_solver(max_steps: int, tol: float, warm: bool, method: str):
+    """The un-differentiated solve for one LP, with a batching rule into the batch-last kernel."""
+
+    @jax.custom_batching.custom_vmap
+    def solve(c, G, h, A, b, x0):
+        args = (v[..., None] for v in (c, G, h, A, b, x0))
+        out = _solve_batch(*args, max_steps, tol, warm, method)
+        return jax.tree.map(lambda v: v[..., 0], out)
+
+    @solve.def_vmap
+    def solve_vmap(axis_size, in_batched, c, G, h, A, b, x0):
+        # The kernel is batch-last. Large batches run in chunks (sequentially, by lax.map) so
+        # that each chunk's data stays in cache and each chunk iterates only until its own
+        # slowest element has converged; each chunk is transposed on its own (in cache), not
+        # the whole batch at once.
+        args = [
+            v if batched else jnp.broadcast_to(v, (axis_size, *v.shape))
+            for v, batched in zip((c, G, h, A, b, x0), in_batched)
+        ]
+
+        def run(chunk_args):
+            out = _solve_batch(
+                *(jnp.moveaxis(v, 0, -1) for v in chunk_args), max_steps, tol, warm, method
+            )
+            return jax.tree.map(lambda v: jnp.moveaxis(v, -1, 0), out)
+
+        chunk = _chunk_size(axis_size, G.shape[-2] * G.shape[-1], method)
+        if chunk >= axis_size:
+            out = run(args)
+        else:
+            k = -(-axis_size // chunk)
+            pad = k * chunk - axis_size
+            # Padding repeats the last element (a valid LP), then is dropped.
+            args = [jnp.concatenate([v, jnp.repeat(v[-1:], pad, 0)], 0) for v in args]
+            args = [v.reshape(k, chunk, *v.shape[1:]) for v in args]
+            out = jax.lax.map(run, args)
+            out = jax.tree.map(lambda v: v.reshape(k * chunk, *v.shape[2:])[:axis_size], out)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return solve
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(6, 7, 8, 9))
+def _solve(c, G, h, A, b, x0, max_steps, tol, warm, method):
+    return _raw_solver(max_steps, tol, warm, method)(c, G, h, A, b, x0)
+
+
+@_solve.defjvp
+def _solve_jvp(max_steps, tol, warm, method, primals, tangents):
+    c, G, h, A, b, x0 = primals
+    dc, dG, dh, dA, db, _ = tangents  # the starting point does not change the answer
+    x, z, y, code, stats = _solve(c, G, h, A, b, x0, max_steps, tol, warm, method)
+    # Non-finite data (result nonfinite, zero tangents) must not leak NaN into the masked solve.
+    c, G, h, A, b = (jnp.where(jnp.isfinite(v), v, 0.0) for v in (c, G, h, A, b))
+    n, m, p = c.shape[0], G.shape[0], A.shape[0]
+    # Linearised KKT conditions (c = Gᵀz + Aᵀy, G x - s = h, A x = b, z∘s = 0):
+    #   Gᵀ dz + Aᵀ dy             = dc - dGᵀ z - dAᵀ y
+    #   z∘(G dx) + s∘dz           = -z∘(dG x - dh)
+    #   A dx                      = db - dA x
+    # Eliminating dz = -D (G dx + dG x - dh), D = z/s, leaves normal equations in dx (the same
+    # structure as the interior-point steps): exact dx at a non-degenerate optimum, where D is
+    # huge on the active rows and negligible on the others; finite at degenerate ones (the
+    # shift regularizes directions no active row pins). dz is then accurate to about
+    # eps·max(D), which is why only x (and what is computed from x) should be differentiated
+    # to high accuracy.
+    dt = c.dtype
+    eps = jnp.finfo(dt).eps
+    s = jnp.maximum(G @ x - h, eps * (1.0 + jnp.abs(h)))
+    D = z / s
+    r1 = dc - dG.T @ z - dA.T @ y
+    r2 = dG @ x - dh
+    r3 = db - dA @ x
+    H = G.T @ (D[:, None] * G)
+    H = H + eps * 10.0 * (1.0 + jnp.max(jnp.abs(jnp.diag(H)))) * jnp.eye(n, dtype=dt)
+    factor = jax.scipy.linalg.cho_factor(H, lower=True)
+    g = -r1 - G.T @ (D * r2)
+    if p:
+        HiAt = jax.scipy.linalg.cho_solve(factor, A.T)
+        S = A @ HiAt
+        S = S + eps * 10.0 * (1.0 + jnp.max(jnp.abs(jnp.diag(S)))) * jnp.eye(p, dtype=dt)
+        Hg = jax.scipy.linalg.cho_solve(factor, g)
+        dnu = jnp.linalg.solve(S, r3 - A @ Hg)
+        dxs = Hg + HiAt @ dnu
+    else:
+        dnu = jnp.zeros((0,), dt)
+        dxs = jax.scipy.linalg.cho_solve(factor, g)
+    sol = jnp.concatenate([dxs, -D * (G @ dxs + r2), dnu])
+    ok = code == _OK
+    dx = jnp.where(ok, sol[:n], 0.0)
+    dz = jnp.where(ok, sol[n : n + m], 0.0)
+    dy = jnp.where(ok, sol[n + m :], 0.0)
+    zero_stats = {
+        k: np.zeros(np.shape(v), jax.dtypes.float0)
+        if jnp.issubdtype(v.dtype, jnp.integer)
+        else jnp.zeros_like(v)
+        for k, v in stats.items()
+    }
+    dcode = np.zeros(np.shape(code), jax.dtypes.float0)
+    return (x, z, y, code, stats), (dx, dz, dy, dcode, zero_stats)
+
+
+# Jitted so that eager (notebook) calls reuse one compilation per shape instead of re-tracing
+# the while loop each time; under an outer jit/vmap/grad it simply inlines.
+_solve_jit = jax.jit(_solve, static_argnums=(6, 7, 8, 9))
+
+
+def solve_lp(
+    c: Float[ArrayLike, " n"],
+    G: Float[ArrayLike, "m n"],
+    h: Float[ArrayLike, " m"],
+    A: Float[ArrayLike, "p n"] | None = None,
+    b: Float[ArrayLike, " p"] | None = None,
+    *,
+    x0: Float[ArrayLike, " n"] | None = None,
+    max_steps: int = 100,
+    tol: float | None = None,
+    method: Literal["ipm", "active_set"] = "ipm",
+    throw: bool = False,
+) -> LPSolution:
+    """Solve ``min cᵀx  s.t.  G x >= h,  A x = b`` (x free) by a homogeneous self-dual
+    interior-point method.
+
+    **Arguments:**
+
+    - ``c`` (n,), ``G`` (m, n), ``h`` (m,): objective and inequality rows.
+    - ``A`` (p, n), ``b`` (p,): optional equality rows.
+    - ``x0`` (n,): optional starting point (default 0). It need not be feasible; a strictly
+      feasible one (``G x0 > h``) typically saves an iteration or two. It does not change the
+      answer, and gets no derivative.
+    - ``max_steps``: iteration bound of the ``lax.while_loop`` (static).
+    - ``tol``: relative tolerance on primal and dual residuals and on the duality gap
+      (default 1e-10 in float64, 2e-5 in float32; infeasibility certificates use ``100 * tol``).
+    - ``method``: ``"ipm"`` (default) or ``"active_set"``: a primal simplex (revised, with
+      free variables and an explicit basis inverse) started from ``x0``, which must then be
+      feasible (``G x0 >= h``). For a few variables it needs far less work per LP than the
+      interior-point method (one ratio test and a rank-one update per vertex). Any element
+      it cannot finish and verify — no feasible ``x0``, equality rows, ``4 max_steps`` pivots
+      — is solved by the interior-point method instead (under ``vmap``, the IPM runs only for
+      chunks that contain such an element). Same results, codes and derivatives.
+    - ``throw``: raise (after the solve, via ``eqx.error_if``) if the result is not
+      ``successful``. Under ``vmap`` one failing element raises for the whole batch. Default
+      ``False``: read ``result`` instead.
+
+    **Returns:** an :class:`LPSolution`.
+
+    **Batching:** write for one LP and ``jax.vmap``; each element stops when it converges
+    (finished elements are frozen and stay finite while the others iterate).
+
+    **Derivatives** (``jax.jvp``/``jax.grad`` w.r.t. c, G, h, A, b) come from the implicit
+    function theorem on the KKT conditions at the returned point, not from the loop. At a
+    non-degenerate optimum (unique primal and dual solutions, strict complementarity) they are the
+    exact derivatives of x, z, y and so of ``value``. At degenerate optima (ties between active
+    sets, where the solution map has a kink) the derivative does not exist; the returned tangent
+    is the minimum-norm least-squares solution of the linearized KKT system, finite.
+    For results other than ``successful`` the tangents are zero.
+    """
+    c = jnp.asarray(c)
+    dt = jnp.result_type(c, G, h, float) if A is None else jnp.result_type(c, G, h, A, b, float)
+    c = c.astype(dt)
+    G = jnp.asarray(G, dt)
+    h = jnp.asarray(h, dt)
+    check_shape("c", c, (None,))
+    n = c.shape[0]
+    check_shape("G", G, (None, n))
+    check_shape("h", h, (G.shape[0],))
+    if (A is None) != (b is None):
+        raise ValueError("A, b: give both equality arguments or neither")
+    if A is None:
+        A = jnp.zeros((0, n), dt)
+        b = jnp.zeros((0,), dt)
+    A = jnp.asarray(A, dt)
+    b = jnp.asarray(b, dt)
+    check_shape("A", A, (None, n))
+    check_shape("b", b, (A.shape[0],))
+    tol = _default_tol(dt) if tol is None else float(tol)
+    warm = x0 is not None
+    x0 = jnp.asarray(x0, dt) if warm else jnp.zeros((n,), dt)
+    check_shape("x0", x0, (n,))
+    if method not in ("ipm", "active_set"):
+        raise ValueError(f"method: expected 'ipm' or 'active_set', got {method!r}")
+    x, z, y, code, stats = _solve_jit(c, G, h, A, b, x0, int(max_steps), tol, warm, method)
+    has_point = (code == _OK) | (code == _MAXS)
+    value = jnp.where(has_point, c @ x, jnp.where(code == _UNBND, -jnp.inf, jnp.inf))
+    result = result_from_code(code, GraspResults)
+    sol = LPSolution(x=x, z=z, y=y, value=value, result=result, stats=stats)
+    if throw:
+        sol = raise_if(result, sol, result != GraspResults.successful)
+    return sol

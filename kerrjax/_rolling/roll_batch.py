@@ -1,0 +1,408 @@
+"""Batched rolling: many trajectories of eq. 30 at about the cost of their own steps.
+
+A plain ``vmap`` of the solve is one batched ``while`` loop in which every element steps until
+the slowest one has finished: a batch costs ``max(steps) × batch``, and step counts of random
+trajectories are skewed (the benchmark's 1,024 at rtol 1e-8: mean 5.8, max 12). :func:`roll_batch`
+runs the same loop on *lanes* that narrow as trajectories finish: all B trajectories step
+together until no more than ``widths[0]`` are unfinished; those are gathered into
+``widths[0]`` lanes and step on until no more than ``widths[1]`` are left; and so on, the last
+lanes running to the end. Finished trajectories are written out as they end, so a narrow level
+costs only its own width.
+
+The step loop is written here (diffrax's ``diffeqsolve`` runs one fixed batch from start to
+end), from diffrax's own parts: the solver's ``init``/``step`` and dense interpolation, the
+``PIDController``'s ``init``/``adapt_step_size``. It follows ``diffeqsolve``'s loop step for step
+(time normalized to increase, the clip to ``t1``, saving at ``ts`` by interpolation, event
+conditions after every step, ``max_steps``), so every trajectory takes the steps it takes in
+``roll`` and agrees with it to rounding (tested). What it does not have: adjoints (it is the
+forward pass only) and locating an event's time by root finding (``roll``'s ``root_finder``);
+``kerrjax.roll``'s batching rule runs those batches lockstep.
+"""
+
+import inspect
+
+import equinox as eqx
+import equinox.internal as eqxi
+import jax
+import jax.numpy as jnp
+import numpy as np
+from diffrax import RESULTS, ODETerm
+
+from .._core.results import raise_if, result_from_code
+from .._core.types import ArrayLike, Float
+from .solve import RollResults, RollSolution, _check_ts, _roll, _Solve
+
+__all__ = ["roll_batch"]
+
+_STATS = ("num_steps", "num_accepted_steps", "num_rejected_steps")
+
+
+def _leading(tree, name):
+    sizes = {np.shape(v)[0] if np.ndim(v) else None for v in jax.tree.leaves(tree)}
+    if None in sizes or len(sizes) > 1:
+        raise ValueError(
+            f"`{name}`: batched (in_axes 0) leaves need one common leading axis, "
+            f"got leading sizes {sorted(s for s in sizes if s is not None)}"
+        )
+    return sizes.pop() if sizes else None
+
+
+@jax.custom_jvp
+def _no_derivative(x):
+    return x
+
+
+@_no_derivative.defjvp
+def _no_derivative_jvp(primals, tangents):
+    raise TypeError(
+        "roll_batch is not differentiable (its step loop is its own, with no adjoint); for "
+        "gradients use jax.vmap(kerrjax.roll), whose reverse mode is diffrax's adjoint"
+    )
+
+
+class _Lane(eqx.Module):
+    """One lane of :func:`roll_batch`'s loop: trajectory ``idx`` and diffeqsolve's loop state
+    for it (internal time ``τ = direction × t``)."""
+
+    idx: jax.Array  # the trajectory in this lane
+    active: jax.Array  # its trajectory has not ended yet
+    tprev: jax.Array
+    tnext: jax.Array
+    y: jax.Array
+    solver_state: object
+    controller_state: object
+    margin: jax.Array  # last value of the margin event's condition
+    mask: dict  # diffrax's event mask {"margin", "nonfinite"}
+    result: jax.Array  # diffrax.RESULTS value
+    num_steps: jax.Array
+    num_accepted_steps: jax.Array
+    num_rejected_steps: jax.Array
+    save_index: jax.Array  # next entry of ts to save
+
+
+def _check_fractions(fractions, name):
+    """The levels' fractions (of :func:`roll_batch` and :class:`kerrjax.Compaction`): numbers
+    in (0, 1), else a ValueError naming ``name``."""
+    try:
+        good = all(isinstance(f, (int, float)) and 0 < f < 1 for f in fractions)
+    except TypeError:
+        good = False
+    if not good:
+        raise ValueError(f"{name} must be numbers in (0, 1), got {fractions!r}")
+
+
+def _widths(B, fractions, min_width):
+    """The lane widths of the levels after the first (static): ``ceil(f · B)`` for each
+    fraction, decreasing, at least ``min_width``."""
+    out = []
+    for f in fractions:
+        w = max(int(np.ceil(f * B)), int(min_width))
+        if w < (out[-1] if out else B):
+            out.append(w)
+    return tuple(out)
+
+
+def roll_batch(
+    fk,
+    tip,
+    obj,
+    motion,
+    y0: Float[ArrayLike, "B m"],
+    ts: Float[ArrayLike, " T"],
+    *,
+    in_axes=(None, None, None, 0),
+    fractions: tuple = (0.6, 0.15, 0.04),
+    min_width: int = 8,
+    max_steps: int = 4096,
+    start_tol: float = 1e-8,
+    throw: bool = False,
+    **roll_options,
+) -> RollSolution:
+    """``jax.vmap(roll)`` over a batch of starts, on lanes that narrow as trajectories finish.
+
+    ``jax.vmap(kerrjax.roll)`` runs batches of ``Compaction.min_batch`` or more through this
+    function (its batching rule); call it directly to pass ``in_axes`` explicitly. Every
+    trajectory takes the steps it takes in ``roll``, so the answers are the lockstep
+    ``jax.vmap(roll, in_axes=(*in_axes, 0, None))(fk, tip, obj, motion, y0, ts)``'s to rounding,
+    with the same ``stats``. Wrap it in ``jax.jit``.
+
+    Arguments:
+        fk, tip, obj, motion: as in :func:`kerrjax.roll`; batched where ``in_axes`` says 0 (a
+            pytree whose every array leaf has leading axis B, e.g. ``jax.vmap(kj.Sphere)(radii)``
+            for B fingertip radii), shared where it says ``None``.
+        y0: (B, n_joints + 4) starts, each satisfying eqs. 23-24 (as in :func:`roll`).
+        ts: (T,) save times, shared by the batch.
+        in_axes: ``0`` or ``None`` for each of ``(fk, tip, obj, motion)``.
+        fractions: the levels (static): when no more than ``ceil(f · B)`` trajectories are
+            unfinished, they move to that many lanes, for each ``f`` in turn. Each level is one
+            more compiled loop. The default (0.6, 0.15, 0.04) was the fastest of those tried for
+            the benchmark's 1,024 on a 2-core CPU.
+        min_width: the narrowest level (static; narrower lanes cost more per trajectory).
+        max_steps: the step budget of each trajectory (``max_steps_reached`` past it).
+        start_tol: the start check of eqs. 23-24.
+        throw: raise (at run time) if any trajectory's result is not successful.
+        roll_options: every other keyword of :func:`roll` (``rtol``, ``atol``, ``solver``,
+            ``singular_tol``, ``events``, ``stabilize``, ``project``, ``dt0``, ``dtmax``, ...)
+            except ``adjoint``, ``compaction`` and ``root_finder``.
+
+    Returns:
+        A :class:`RollSolution` with a leading batch axis on every field (as from ``vmap``).
+
+    Not differentiable: under ``jax.grad``/``jax.jvp`` it raises a ``TypeError``; use
+    ``jax.vmap(roll)`` for gradients.
+
+    Raises:
+        ValueError: (at trace time) wrong ``y0``/``ts``/``in_axes`` shapes, batched leaves whose
+        leading axis is not B, fractions outside (0, 1), an ``adjoint``, ``compaction`` or
+        ``root_finder`` option other than ``None``.
+    """
+    for bad in ("adjoint", "root_finder", "compaction"):
+        if roll_options.get(bad) is not None:
+            raise ValueError(f"roll_batch: `{bad}` is not an option (see its docstring)")
+    roll_options = {
+        k: v for k, v in roll_options.items() if k not in ("adjoint", "compaction", "root_finder")
+    }
+    y0 = jnp.asarray(y0, dtype=float)
+    if y0.ndim != 2:
+        raise ValueError(f"`y0` must have shape (B, n_joints + 4), got {y0.shape}")
+    B = y0.shape[0]
+    # (checked here: inside, each trajectory's save times are traced, so roll cannot)
+    ts = _check_ts(ts)
+    in_axes = tuple(in_axes)
+    if len(in_axes) != 4 or any(a not in (0, None) for a in in_axes):
+        raise ValueError(f"`in_axes` must be four entries, each 0 or None, got {in_axes}")
+    for name, arg, ax in zip(("fk", "tip", "obj", "motion"), (fk, tip, obj, motion), in_axes):
+        if ax == 0 and _leading(arg, name) not in (None, B):
+            raise ValueError(f"`{name}`: batched leaves must have leading axis B = {B} (y0)")
+    _check_fractions(fractions, "`fractions`")
+    widths = _widths(B, fractions, min_width)
+    guard = lambda v: _no_derivative(v) if eqx.is_inexact_array(v) else v  # noqa: E731
+    fk, tip, obj, motion, y0, ts = jax.tree.map(guard, (fk, tip, obj, motion, y0, ts))
+    batched_args = (fk, tip, obj, motion)
+
+    def take(idx):
+        return tuple(
+            jax.tree.map(lambda v: v[idx], a) if ax == 0 else a
+            for a, ax in zip(batched_args, in_axes)
+        )
+
+    first = take(0)  # one trajectory's arguments, for the checks of the options
+    p = _Solve(
+        first[0], first[1], first[2], y0[0], ts, root_finder=None, **{**_DEFAULTS, **roll_options}
+    )
+
+    # diffeqsolve's normalized time: tau = direction * t increases from t0 to t1
+    direction = p.direction
+    taus = direction * ts
+    t0, t1 = taus[0], taus[-1]
+    t1_floor = t1  # (diffrax's threshold for the clip to t1: 100 ULPs below it)
+    for _ in range(100):
+        t1_floor = eqxi.prevbefore(t1_floor)
+    term = ODETerm(lambda tau, y, args: direction * p.field(direction * tau, y, args))
+    solver, controller = p.solver, p.controller(ts)
+    error_order = solver.error_order(term)
+    event = p.events
+    ok = RESULTS.successful._value
+
+    margin = p.margin_condition  # (at the normalized time tau, as diffrax calls it)
+
+    def nonfinite(y):
+        return p.nonfinite_condition(None, y, None)
+
+    def start(idx):
+        """Trajectory ``idx``'s lane at its start, as diffeqsolve initializes its loop."""
+        args, y = take(idx), y0[idx]
+        dt0 = p.first_step(ts, y, args)
+        dt0 = None if dt0 is None else direction * dt0
+        tnext, cstate = controller.init(term, t0, t1, y, dt0, args, solver.func, error_order)
+        tnext = jnp.minimum(tnext, t1)
+        false = jnp.zeros((), bool)
+        mask = {"margin": false, "nonfinite": nonfinite(y) if event else false}
+        result = jnp.where(mask["nonfinite"], RESULTS.event_occurred._value, ok)
+        zero = jnp.zeros((), jnp.int32)
+        return _Lane(
+            idx=jnp.asarray(idx, jnp.int32),
+            active=jnp.ones((), bool),
+            tprev=t0,
+            tnext=tnext,
+            y=y,
+            solver_state=solver.init(term, t0, tnext, y, args),
+            controller_state=cstate,
+            margin=margin(t0, y, args) if event else jnp.zeros(()),
+            mask=mask,
+            result=result.astype(jnp.int32),
+            num_steps=zero,
+            num_accepted_steps=zero,
+            num_rejected_steps=zero,
+            save_index=zero,
+        )
+
+    def going(lane):  # diffeqsolve's loop condition
+        return (lane.tprev < t1) & (lane.result == ok) & (lane.num_steps < max_steps)
+
+    def step(lane):
+        """diffeqsolve's loop body for this lane; also the rows it saves at ``ts``."""
+        args = take(lane.idx)
+        # (made_jump: always False, as the PID controller without jump_ts returns it; the
+        # projecting solver ignores it)
+        y1, y_error, dense_info, sstate, sresult = solver.step(
+            term, lane.tprev, lane.tnext, lane.y, args, lane.solver_state, False
+        )
+        y_error = jnp.where(jnp.isnan(y_error), jnp.inf, y_error)
+        keep, tprev, tnext, _, cstate, cresult = controller.adapt_step_size(
+            lane.tprev, lane.tnext, lane.y, y1, args, y_error, error_order, lane.controller_state
+        )
+        tprev = jnp.minimum(tprev, t1)
+        tnext = jnp.where(tnext > t1_floor, jnp.where(keep, t1, tprev + 0.5 * (t1 - tprev)), tnext)
+        y = jnp.where(keep, y1, lane.y)
+        sstate = jax.tree.map(lambda a, b: jnp.where(keep, a, b), sstate, lane.solver_state)
+        result = jnp.where(lane.result == ok, jnp.where(keep, sresult._value, ok), lane.result)
+        result = jnp.where(result == ok, cresult._value, result)
+
+        # ts in this step (from save_index on, up to its end), by dense interpolation
+        interp = solver.interpolation_cls(t0=lane.tprev, t1=lane.tnext, **dense_info)
+        j = jnp.arange(taus.shape[0])
+        save = keep & (j >= lane.save_index) & (taus <= lane.tnext)
+        rows = jax.vmap(interp.evaluate)(taus)
+
+        mask, mg = lane.mask, lane.margin
+        if event:
+            # (at the candidate step end: the new state where the step is kept, else the
+            # margin stays)
+            mg = jnp.where(keep, margin(lane.tnext, y1, args), lane.margin)
+            m_hit = (jnp.sign(lane.margin) > 0) & (jnp.sign(mg) <= 0)
+            nf_hit = nonfinite(y) & ~m_hit
+            mask = {"margin": m_hit, "nonfinite": nf_hit}
+            result = jnp.where(m_hit | nf_hit, RESULTS.event_occurred._value, result)
+        new = eqx.tree_at(
+            lambda s: (
+                s.tprev,
+                s.tnext,
+                s.y,
+                s.solver_state,
+                s.controller_state,
+                s.margin,
+                s.mask,
+                s.result,
+                s.num_steps,
+                s.num_accepted_steps,
+                s.num_rejected_steps,
+                s.save_index,
+            ),
+            lane,
+            (
+                tprev,
+                tnext,
+                y,
+                sstate,
+                cstate,
+                mg,
+                mask,
+                result.astype(jnp.int32),
+                lane.num_steps + 1,
+                lane.num_accepted_steps + keep,
+                lane.num_rejected_steps + ~keep,
+                (lane.save_index + jnp.sum(save)).astype(jnp.int32),
+            ),
+        )
+        return new, rows, save
+
+    def where(c, a, b):
+        return jax.tree.map(
+            lambda u, v: jnp.where(c.reshape(c.shape + (1,) * (u.ndim - 1)), u, v), a, b
+        )
+
+    def iterate(carry):
+        lanes, out = carry
+        live = lanes.active & jax.vmap(going)(lanes)
+        stepped, rows, save = jax.vmap(step)(lanes)
+        lanes = where(live, stepped, lanes)
+        save &= live[:, None]
+        idx = jnp.where(lanes.active, lanes.idx, B)  # (B: out of range, dropped)
+        out["ys"] = (
+            out["ys"]
+            .at[idx]
+            .set(jnp.where(save[..., None], rows, out["ys"].at[idx].get(mode="clip")), mode="drop")
+        )
+        # trajectories that have ended: write them out, free their lanes
+        ended = lanes.active & ~jax.vmap(going)(lanes)
+        done = jnp.where(ended, lanes.idx, B)
+        res = jnp.where(
+            (lanes.tprev < t1) & (lanes.result == ok),
+            RESULTS.max_steps_reached._value,
+            lanes.result,
+        )
+        for key, val in (
+            ("t_final", direction * lanes.tprev),
+            ("y_final", lanes.y),
+            ("result", res),
+            ("margin", lanes.mask["margin"]),
+            ("nonfinite", lanes.mask["nonfinite"]),
+            *((k, getattr(lanes, k)) for k in _STATS),
+        ):
+            out[key] = out[key].at[done].set(val.astype(out[key].dtype), mode="drop")
+        return eqx.tree_at(lambda s: s.active, lanes, lanes.active & ~ended), out
+
+    m = y0.shape[1]
+    out = dict(
+        ys=jnp.full((B, ts.shape[0], m), jnp.inf),
+        t_final=jnp.zeros((B,)),
+        y_final=jnp.zeros((B, m)),
+        result=jnp.zeros((B,), jnp.int32),
+        margin=jnp.zeros((B,), bool),
+        nonfinite=jnp.zeros((B,), bool),
+        **{k: jnp.zeros((B,), jnp.int32) for k in _STATS},
+    )
+    lanes = jax.vmap(start)(jnp.arange(B))  # level 0: every trajectory in its own lane
+    for w in (*widths, 0):
+        lanes, out = jax.lax.while_loop(
+            lambda c, w=w: jnp.sum(c[0].active) > w, iterate, (lanes, out)
+        )
+        if w:  # the (at most w) unfinished ones move to w lanes
+            order = jnp.argsort(~lanes.active, stable=True)[:w]
+            lanes = jax.tree.map(lambda v, order=order: v[order], lanes)
+
+    # diagnostics and result codes of every trajectory, at full width (as roll's own)
+    def finish(idx, ys, t_final, y_final, result, margin_hit, nonfinite_hit, stats):
+        mask = {"margin": margin_hit, "nonfinite": nonfinite_hit} if event else None
+        return p.finish(
+            take(idx),
+            y0[idx],
+            ts,
+            ys,
+            t_final,
+            y_final,
+            result_from_code(result, RESULTS),
+            mask,
+            stats,
+            start_tol,
+        )
+
+    sol = jax.vmap(finish)(
+        jnp.arange(B),
+        out["ys"],
+        out["t_final"],
+        out["y_final"],
+        out["result"],
+        out["margin"],
+        out["nonfinite"],
+        {k: out[k] for k in _STATS},
+    )
+    sol = eqx.tree_at(lambda s: s.stats, sol, {**sol.stats, "max_steps": max_steps})
+    if throw:
+        sol = eqx.tree_at(
+            lambda s: s.y_final,
+            sol,
+            raise_if(sol.result, sol.y_final, sol.result != RollResults.successful),
+        )
+    return sol
+
+
+# roll's defaults for the options that configure one solve (`_Solve`)
+_DEFAULTS = {
+    k: v.default
+    for k, v in inspect.signature(_roll).parameters.items()
+    if k in inspect.signature(_Solve.__init__).parameters
+    and k != "root_finder"
+    and v.default is not inspect.Parameter.empty
+}

@@ -1,0 +1,505 @@
+"""Exact workspaces of planar two-finger hands with circular fingertip workspaces (paper sec. 3).
+
+Notation (paper, section 3 and fig. 6-9): finger i's fingertip workspace V_i is the disk of radius
+r_i about O_i (palm frame). The object touches finger i at the contact point c_i (object frame);
+q is a point fixed in the object (default: the center of the contact points). With the object at
+angle phi and q at the palm point p, contact i sits at ``p + R(phi) u_i`` with ``u_i = c_i - q``.
+
+For a fixed p every condition ``|p + R(phi) u_i - O_i| <= r_i`` is
+
+    e_i(phi) = r_i^2 - d_i^2 - rho_i^2 + Re(z_i e^{i phi}) >= 0,   z_i = 2 conj(O_i - p) u_i,
+
+(complex numbers for planar vectors; d_i = |u_i|, rho_i = |O_i - p|): a sinusoid in phi. It holds
+on an arc of object angles, so p is in the workspace W iff the two arcs overlap. The *margin*
+
+    m(p) = max_phi min_i e_i(phi) / (2 r_i)
+
+is computed in closed form (the maximum of the minimum of two sinusoids is at a peak of one of
+them or at one of their two crossings). Each normalized term ``e_i / (2 r_i)`` has the sign of the
+distance margin ``r_i - |c_i - O_i|`` and agrees with it to first order at the disk boundary, so
+m >= 0 iff p in W and the zero level set of m is the workspace boundary.
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._core.safe_math import safe_div, safe_norm, safe_sqrt
+from .._core.types import Array, ArrayLike, Bool, Float, PRNGKeyArray
+from .._core.validation import check_points, check_shape
+
+__all__ = [
+    "planar_workspace_member",
+    "planar_workspace_margin",
+    "planar_orientation_range",
+    "planar_workspace_sample",
+    "planar_workspace_area_smooth",
+]
+
+
+def _cmul(a, b):
+    return jnp.stack(
+        [
+            a[..., 0] * b[..., 0] - a[..., 1] * b[..., 1],
+            a[..., 0] * b[..., 1] + a[..., 1] * b[..., 0],
+        ],
+        axis=-1,
+    )
+
+
+def _conj(a):
+    return jnp.stack([a[..., 0], -a[..., 1]], axis=-1)
+
+
+def _unit(v):
+    """v/|v|, and (1, 0) for the zero vector (finite gradients there)."""
+    n = safe_norm(v, keepdims=True)
+    pos = n > 0
+    return jnp.where(pos, v / jnp.where(pos, n, 1.0), jnp.array([1.0, 0.0], v.dtype))
+
+
+def prepare_hand(centers, radii, contacts, q, n_fingers: int = 2, dim: int = 2):
+    """Validate shapes; return (centers, radii, offsets u_i = c_i - q)."""
+    centers = check_shape("centers", centers, (n_fingers, dim))
+    radii = check_shape("radii", radii, (n_fingers,))
+    contacts = check_shape("contacts", contacts, (n_fingers, dim))
+    if q is None:
+        q = jnp.mean(contacts, axis=0)
+    q = check_shape("q", q, (dim,))
+    dtype = jnp.result_type(centers, radii, contacts, q, float)
+    return (centers.astype(dtype), radii.astype(dtype), (contacts - q).astype(dtype))
+
+
+def _sinusoids(p, centers, radii, u):
+    """Coefficients of the normalized margins m_i(phi) = a_i + Re(z_i e^{i phi}).
+
+    Division by 2 r_i uses max(r_i, tiny) so that a zero radius gives a (very) negative margin
+    rather than a NaN.
+    """
+    w = centers - p  # (2, 2)
+    rr = jnp.maximum(radii, jnp.finfo(radii.dtype).tiny ** 0.25)
+    a = (radii**2 - jnp.sum(u * u, -1) - jnp.sum(w * w, -1)) / (2 * rr)
+    z = 2 * _cmul(_conj(w), u) / (2 * rr)[:, None]
+    return a, z
+
+
+def _eval(a, z, e):
+    """m_i at the unit complex number e (both fingers)."""
+    return a + z[:, 0] * e[0] - z[:, 1] * e[1]
+
+
+def _margin_one(p, centers, radii, u):
+    a, z = _sinusoids(p, centers, radii, u)
+    cands = []
+    # Peaks of each sinusoid: e^{i phi} = conj(z_i)/|z_i|.
+    for i in range(2):
+        e = _unit(_conj(z[i]))
+        cands.append(jnp.min(_eval(a, z, e)))
+    # Crossings m_1 = m_2: (a1 - a2) + Re(Z e^{i phi}) = 0 with Z = z1 - z2.
+    zd = z[0] - z[1]
+    nz = safe_norm(zd)
+    pos = nz > 0
+    c = jnp.where(pos, -(a[0] - a[1]) / jnp.where(pos, nz, 1.0), 2.0)
+    ok = pos & (jnp.abs(c) <= 1)
+    cc = jnp.clip(c, -1.0, 1.0)
+    s = safe_sqrt(1 - cc * cc)
+    base = _unit(_conj(zd))
+    for sgn in (1.0, -1.0):
+        e = _cmul(base, jnp.stack([cc, sgn * s]))
+        v = jnp.min(_eval(a, z, e))
+        cands.append(jnp.where(ok, v, -jnp.inf))
+    return jnp.max(jnp.stack(cands))
+
+
+def _arcs_one(p, centers, radii, u):
+    """Feasible arc of object angles of each finger: (center (2,2) unit complex, half-width (2,),
+    nonempty (2,)). Half-width pi means every angle is feasible."""
+    a, z = _sinusoids(p, centers, radii, u)
+    nz = safe_norm(z)
+    pos = nz > 0
+    kappa = jnp.where(pos, -a / jnp.where(pos, nz, 1.0), jnp.where(a >= 0, -2.0, 2.0))
+    nonempty = kappa <= 1
+    kc = jnp.clip(kappa, -1.0, 1.0)
+    # arccos with finite gradient at +-1.
+    inner = jnp.abs(kc) < 1
+    half = jnp.where(inner, jnp.arccos(jnp.where(inner, kc, 0.0)), jnp.where(kc > 0, 0.0, jnp.pi))
+    center = jax.vmap(lambda zz: _unit(_conj(zz)))(z)
+    return center, half, nonempty
+
+
+def _member_one(p, centers, radii, u):
+    """Arc overlap without transcendentals: with cos h_i = kappa_i (arc half-widths h_i) and
+    delta the angle between the arc centers, the arcs overlap iff h1 + h2 >= pi (i.e.
+    kappa_1 + kappa_2 <= 0) or cos(delta) >= cos(h1 + h2) = k1 k2 - sqrt(1 - k1^2) sqrt(1 - k2^2).
+    """
+    a, z = _sinusoids(p, centers, radii, u)
+    nz = safe_norm(z)
+    pos = nz > 0
+    kappa = jnp.where(pos, -a / jnp.where(pos, nz, 1.0), jnp.where(a >= 0, -2.0, 2.0))
+    nonempty = jnp.all(kappa <= 1)
+    k = jnp.clip(kappa, -1.0, 1.0)
+    s = jnp.sqrt(1 - k * k)
+    both = pos[0] & pos[1]
+    cos_delta = jnp.where(both, jnp.dot(z[0], z[1]) / jnp.where(both, nz[0] * nz[1], 1.0), 1.0)
+    overlap = (k[0] + k[1] <= 0) | (cos_delta >= k[0] * k[1] - s[0] * s[1])
+    return nonempty & overlap
+
+
+def _member_soa(px, py, centers, radii, u):
+    """``_member_one`` written on flat coordinate arrays (structure of arrays), so XLA fuses it
+    into one vectorized loop; same formulas."""
+    rr = jnp.maximum(radii, jnp.finfo(radii.dtype).tiny ** 0.25)
+    ks, zs, nzs, poss = [], [], [], []
+    for i in range(2):
+        wx, wy = centers[i, 0] - px, centers[i, 1] - py
+        a = (radii[i] ** 2 - (u[i, 0] ** 2 + u[i, 1] ** 2) - (wx * wx + wy * wy)) / (2 * rr[i])
+        # z = 2 conj(w) u / (2 r)
+        zr = (wx * u[i, 0] + wy * u[i, 1]) / rr[i]
+        zi = (wx * u[i, 1] - wy * u[i, 0]) / rr[i]
+        nz2 = zr * zr + zi * zi
+        pos = nz2 > 0
+        nz = jnp.sqrt(jnp.where(pos, nz2, 1.0))
+        kappa = jnp.where(pos, -a / nz, jnp.where(a >= 0, -2.0, 2.0))
+        ks.append(kappa)
+        zs.append((zr, zi))
+        nzs.append(nz)
+        poss.append(pos)
+    nonempty = (ks[0] <= 1) & (ks[1] <= 1)
+    k0, k1 = jnp.clip(ks[0], -1.0, 1.0), jnp.clip(ks[1], -1.0, 1.0)
+    s0s1 = jnp.sqrt((1 - k0 * k0) * (1 - k1 * k1))
+    both = poss[0] & poss[1]
+    dot = zs[0][0] * zs[1][0] + zs[0][1] * zs[1][1]
+    cos_delta = jnp.where(both, dot / (nzs[0] * nzs[1]), 1.0)
+    return nonempty & ((k0 + k1 <= 0) | (cos_delta >= k0 * k1 - s0s1))
+
+
+def _margin_soa(px, py, centers, radii, u):
+    """``_margin_one`` on flat coordinate arrays (structure of arrays): same closed form."""
+    rr = jnp.maximum(radii, jnp.finfo(radii.dtype).tiny ** 0.25)
+    a, zr, zi, nz = [], [], [], []
+    for i in range(2):
+        wx, wy = centers[i, 0] - px, centers[i, 1] - py
+        a.append(
+            (radii[i] ** 2 - (u[i, 0] ** 2 + u[i, 1] ** 2) - (wx * wx + wy * wy)) / (2 * rr[i])
+        )
+        zr.append((wx * u[i, 0] + wy * u[i, 1]) / rr[i])
+        zi.append((wx * u[i, 1] - wy * u[i, 0]) / rr[i])
+        n2 = zr[i] * zr[i] + zi[i] * zi[i]
+        pos = n2 > 0
+        nz.append(jnp.where(pos, jnp.sqrt(jnp.where(pos, n2, 1.0)), 0.0))
+
+    def at(er, ei):
+        return jnp.minimum(a[0] + zr[0] * er - zi[0] * ei, a[1] + zr[1] * er - zi[1] * ei)
+
+    cands = []
+    for i in range(2):
+        pos = nz[i] > 0
+        er = jnp.where(pos, safe_div(zr[i], nz[i]), 1.0)
+        ei = jnp.where(pos, safe_div(-zi[i], nz[i]), 0.0)
+        cands.append(at(er, ei))
+    Zr, Zi = zr[0] - zr[1], zi[0] - zi[1]
+    n2 = Zr * Zr + Zi * Zi
+    pos = n2 > 0
+    nZ = jnp.where(pos, jnp.sqrt(jnp.where(pos, n2, 1.0)), 0.0)
+    c = jnp.where(pos, safe_div(-(a[0] - a[1]), nZ), 2.0)
+    ok = pos & (jnp.abs(c) <= 1)
+    cc = jnp.clip(c, -1.0, 1.0)
+    s2 = 1 - cc * cc
+    sp = s2 > 0
+    sn = jnp.where(sp, jnp.sqrt(jnp.where(sp, s2, 1.0)), 0.0)
+    br = jnp.where(pos, safe_div(Zr, nZ), 1.0)
+    bi = jnp.where(pos, safe_div(-Zi, nZ), 0.0)
+    for sg in (1.0, -1.0):
+        er = br * cc - bi * sg * sn
+        ei = br * sg * sn + bi * cc
+        cands.append(jnp.where(ok, at(er, ei), -jnp.inf))
+    return jnp.maximum(jnp.maximum(cands[0], cands[1]), jnp.maximum(cands[2], cands[3]))
+
+
+@jax.jit
+def _margin_flat(points, centers, radii, u):
+    return _margin_soa(points[..., 0], points[..., 1], centers, radii, u)
+
+
+@jax.jit
+def _member_flat(points, centers, radii, u):
+    return _member_soa(points[..., 0], points[..., 1], centers, radii, u)
+
+
+def _overlap_one(p, centers, radii, u):
+    center, half, nonempty = _arcs_one(p, centers, radii, u)
+    prod = _cmul(center[1], _conj(center[0]))
+    delta = jnp.arctan2(prod[1], prod[0])
+    h1, h2 = half[0], half[1]
+    tot = 0.0
+    for k in (-1, 0, 1):
+        lo = jnp.maximum(-h1, delta + 2 * jnp.pi * k - h2)
+        hi = jnp.minimum(h1, delta + 2 * jnp.pi * k + h2)
+        tot = tot + jnp.maximum(hi - lo, 0.0)
+    return jnp.where(nonempty[0] & nonempty[1], jnp.minimum(tot, 2 * jnp.pi), 0.0)
+
+
+@functools.cache
+def _vjit(fn):
+    return jax.jit(jax.vmap(fn, in_axes=(0, None, None, None)))
+
+
+def _batched(fn, points, centers, radii, u):
+    flat = points.reshape(-1, 2)
+    out = _vjit(fn)(flat, centers, radii, u)
+    return out.reshape(points.shape[:-1])
+
+
+def planar_workspace_member(
+    points: Float[ArrayLike, "... 2"],
+    centers: Float[ArrayLike, "2 2"],
+    radii: Float[ArrayLike, "2"],
+    contacts: Float[ArrayLike, "2 2"],
+    q: Float[ArrayLike, "2"] | None = None,
+) -> Bool[Array, "..."]:
+    """Exact membership of palm points in the total workspace of a planar two-finger hand.
+
+    Paper section 3, "planar-hand workspaces": for the point q of the object at each of ``points``
+    the set of object angles keeping contact i in its fingertip disk is an arc; the point is in the
+    workspace iff the two arcs overlap.
+
+    Arguments:
+        points: (..., 2) palm positions of q [length], any batch shape.
+        centers: (2, 2) centers O_i of the fingertip workspaces [length].
+        radii: (2,) radii r_i of the fingertip workspaces [length], >= 0.
+        contacts: (2, 2) contact points c_i in the object frame [length].
+        q: (2,) the tracked object point in the object frame [length]; default: the center of the
+            contacts.
+
+    Returns:
+        bool array of shape ``points.shape[:-1]``. Degenerate hands (zero radii, coincident
+        contacts, q at a contact) are handled exactly; nothing is NaN.
+
+    Raises:
+        ValueError: at trace time, if a shape is wrong.
+    """
+    points = check_points("points", points, 2)
+    centers, radii, u = prepare_hand(centers, radii, contacts, q)
+    return _member_flat(points.astype(radii.dtype), centers, radii, u)
+
+
+def planar_workspace_margin(
+    points: Float[ArrayLike, "... 2"],
+    centers: Float[ArrayLike, "2 2"],
+    radii: Float[ArrayLike, "2"],
+    contacts: Float[ArrayLike, "2 2"],
+    q: Float[ArrayLike, "2"] | None = None,
+) -> Float[Array, "..."]:
+    """Signed margin ``m(p) = max_phi min_i (r_i^2 - |p + R(phi) u_i - O_i|^2) / (2 r_i)``.
+
+    Closed form (peaks and crossings of two sinusoids in phi), so it is exact, jittable and
+    differentiable almost everywhere in the points and in every hand parameter (it is a maximum of
+    smooth candidates; its gradient is that of the active candidate). ``m >= 0`` iff the point is
+    in the workspace (up to rounding at the boundary); near the boundary m agrees to first order
+    with the distance margin ``max_phi min_i (r_i - |c_i - O_i|)`` [length].
+
+    Arguments are as for :func:`planar_workspace_member`. Returns an array of shape
+    ``points.shape[:-1]`` [length]. Zero radii give a large negative margin, never NaN.
+    """
+    points = check_points("points", points, 2)
+    centers, radii, u = prepare_hand(centers, radii, contacts, q)
+    return _margin_flat(points.astype(radii.dtype), centers, radii, u)
+
+
+def planar_orientation_range(
+    points: Float[ArrayLike, "... 2"],
+    centers: Float[ArrayLike, "2 2"],
+    radii: Float[ArrayLike, "2"],
+    contacts: Float[ArrayLike, "2 2"],
+    q: Float[ArrayLike, "2"] | None = None,
+) -> Float[Array, "..."]:
+    """Exact measure [rad] of the set of feasible object angles with q at each of ``points``.
+
+    This is the length of the overlap of the two feasible arcs (it can be two pieces), in
+    [0, 2 pi]; 0 outside the workspace. Beyond the paper: its discussion (section 4) asks for the
+    range of orientations at each point of the workspace. Differentiable where the range is
+    positive. Arguments as for :func:`planar_workspace_member`.
+    """
+    points = check_points("points", points, 2)
+    centers, radii, u = prepare_hand(centers, radii, contacts, q)
+    return _batched(_overlap_one, points.astype(radii.dtype), centers, radii, u)
+
+
+def planar_workspace_sample(
+    key: PRNGKeyArray,
+    n: int,
+    centers: Float[ArrayLike, "2 2"],
+    radii: Float[ArrayLike, "2"],
+    contacts: Float[ArrayLike, "2 2"],
+    q: Float[ArrayLike, "2"] | None = None,
+) -> tuple[Float[Array, "n 2"], Float[Array, " n"], Bool[Array, " n"]]:
+    """Sample feasible hand configurations and map them to palm positions of q.
+
+    Contact 1 is drawn uniformly in its disk; the direction from contact 1 to contact 2 is then
+    drawn uniformly on the arc of directions that puts contact 2 in its disk (the arc is computed
+    exactly, so there is no rejection unless the arc is empty). The object angle follows, and so
+    does q.
+
+    Arguments:
+        key: a JAX PRNG key.
+        n: number of samples (static).
+        centers, radii, contacts, q: the hand, as for :func:`planar_workspace_member`.
+
+    Returns:
+        ``(points, angles, valid)``: (n, 2) palm positions of q, (n,) object angles [rad] and (n,)
+        a mask of the samples whose configuration exists (invalid rows are 0).
+    """
+    centers, radii, u = prepare_hand(centers, radii, contacts, q)
+    k1, k2, k3 = jax.random.split(key, 3)
+    dtype = radii.dtype
+    rad = radii[0] * jnp.sqrt(jax.random.uniform(k1, (n,), dtype))
+    ang = 2 * jnp.pi * jax.random.uniform(k2, (n,), dtype)
+    c1 = centers[0] + rad[:, None] * jnp.stack([jnp.cos(ang), jnp.sin(ang)], -1)
+    link = u[1] - u[0]
+    length = safe_norm(link)
+    # Directions t (unit) with |c1 + L t - O2| <= r2: an arc about (O2 - c1), cos >= kappa.
+    w = centers[1] - c1
+    rho = safe_norm(w)
+    num = length**2 + rho**2 - radii[1] ** 2
+    den = 2 * length * rho
+    pos = den > 0
+    kappa = jnp.where(pos, num / jnp.where(pos, den, 1.0), jnp.where(num <= 0, -2.0, 2.0))
+    valid = kappa <= 1
+    # arccos with a finite gradient at and beyond +-1 (double where): invalid rows must not
+    # send NaN into the gradient through the masked points.
+    kc = jnp.clip(kappa, -1.0, 1.0)
+    inner = jnp.abs(kc) < 1
+    half = jnp.where(inner, jnp.arccos(jnp.where(inner, kc, 0.0)), jnp.where(kc > 0, 0.0, jnp.pi))
+    base = jnp.arctan2(w[:, 1], w[:, 0])
+    t_ang = base + half * (2 * jax.random.uniform(k3, (n,), dtype) - 1)
+    # Object rotation maps the body direction of link to t.
+    link_ang = jnp.arctan2(link[1], link[0])
+    phi = t_ang - link_ang
+    rot_u1 = _rotate(u[0], phi)
+    pts = c1 - rot_u1
+    pts = jnp.where(valid[:, None], pts, 0.0)
+    return pts, jnp.where(valid, jnp.mod(phi, 2 * jnp.pi), 0.0), valid
+
+
+def _rotate(v, phi):
+    c, s = jnp.cos(phi), jnp.sin(phi)
+    return jnp.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]], -1)
+
+
+# ---------------------------------------------------------------------------------------------
+# Bounding geometry, and an independent area reference.
+
+
+def annulus_bounds(centers, radii, u) -> tuple[np.ndarray, np.ndarray]:
+    """Inner and outer radii of the annuli about O_i that contain W (paper: S1, S2)."""
+    d = np.linalg.norm(np.asarray(u), axis=1)
+    r = np.asarray(radii)
+    return np.maximum(d - r, 0.0), d + r
+
+
+def bounding_box(centers, radii, u) -> tuple[np.ndarray, np.ndarray] | None:
+    """Axis-aligned box containing W (intersection of the boxes of the outer disks), or None."""
+    c = np.asarray(centers)
+    _, outer = annulus_bounds(centers, radii, u)
+    lo = np.max(c - outer[:, None], axis=0)
+    hi = np.min(c + outer[:, None], axis=0)
+    if np.any(hi <= lo):
+        return None
+    return lo, hi
+
+
+def reference_area(
+    centers,
+    radii,
+    contacts,
+    q=None,
+    n_rows: int = 4000,
+    n_cols: int = 2000,
+    max_crossings: int = 16,
+    bisections: int = 48,
+) -> float:
+    """Area of W by exact row integration (a reference independent of marching squares).
+
+    For each of ``n_rows`` horizontal lines (midpoint rule in y) the crossings of the boundary
+    are bracketed on ``n_cols`` samples and located by bisection on the margin to machine
+    precision; the row integrand is the total length of the member intervals. The error is that
+    of the midpoint rule on a function with square-root end behavior, O(h^1.5).
+    """
+    centers, radii, u = prepare_hand(centers, radii, contacts, q)
+    box = bounding_box(centers, radii, u)
+    if box is None:
+        return 0.0
+    lo, hi = box
+    hy = (hi[1] - lo[1]) / n_rows
+    ys = lo[1] + hy * (np.arange(n_rows) + 0.5)
+    xs = np.linspace(lo[0], hi[0], n_cols)
+    total = 0.0
+    fn = _row_lengths(n_cols, max_crossings, bisections)
+    for s in range(0, n_rows, 512):
+        total += float(
+            jnp.sum(fn(jnp.asarray(ys[s : s + 512]), jnp.asarray(xs), centers, radii, u))
+        )
+    return total * hy
+
+
+@functools.cache
+def _row_lengths(n_cols, max_crossings, bisections):
+    def one_row(y, xs, centers, radii, u):
+        def m(x):
+            return _margin_soa(x, jnp.broadcast_to(y, x.shape), centers, radii, u)
+
+        vals = m(xs)
+        inside = vals >= 0
+        change = inside[1:] != inside[:-1]
+        (idx,) = jnp.nonzero(change, size=max_crossings, fill_value=n_cols - 2)
+        used = jnp.arange(max_crossings) < jnp.sum(change)
+        a, b = xs[idx], xs[idx + 1]
+        ina = inside[idx]
+
+        def step(_, ab):
+            a, b = ab
+            mid = 0.5 * (a + b)
+            inm = m(mid) >= 0
+            same = inm == ina
+            return jnp.where(same, mid, a), jnp.where(same, b, mid)
+
+        a, b = jax.lax.fori_loop(0, bisections, step, (a, b))
+        root = 0.5 * (a + b)
+        # Entering (outside->inside) crossings subtract, leaving crossings add.
+        sign = jnp.where(ina, 1.0, -1.0)
+        length = jnp.sum(jnp.where(used, sign * root, 0.0))
+        # A row that starts inside (cannot happen: the box is padded by the outer disks) or ends
+        # inside is closed at the box edge.
+        length = length + jnp.where(inside[-1], xs[-1], 0.0) - jnp.where(inside[0], xs[0], 0.0)
+        return length
+
+    return jax.jit(jax.vmap(one_row, in_axes=(0, None, None, None, None)))
+
+
+def planar_workspace_area_smooth(
+    centers: Float[ArrayLike, "2 2"],
+    radii: Float[ArrayLike, "2"],
+    contacts: Float[ArrayLike, "2 2"],
+    q: Float[ArrayLike, "2"] | None = None,
+    *,
+    x: Float[ArrayLike, " nx"],
+    y: Float[ArrayLike, " ny"],
+    temperature: float | None = None,
+) -> Float[Array, ""]:
+    """Smoothed workspace area ``sum sigmoid(m / tau) hx hy`` over the grid ``x`` by ``y``.
+
+    A differentiable surrogate of the area for hand design: its gradient with respect to the hand
+    (centers, radii, contacts, q) is smooth. ``tau`` (``temperature``, [length]) defaults to the
+    grid spacing; as tau and the spacing go to 0 it tends to the area. Jittable; x and y must be
+    uniform grids [length] covering the workspace.
+    """
+    centers, radii, u = prepare_hand(centers, radii, contacts, q)
+    x = check_shape("x", x, (None,)).astype(radii.dtype)
+    y = check_shape("y", y, (None,)).astype(radii.dtype)
+    hx, hy = x[1] - x[0], y[1] - y[0]
+    tau = jnp.maximum(hx, hy) if temperature is None else temperature
+    gx, gy = jnp.meshgrid(x, y, indexing="xy")
+    m = _margin_soa(gx, gy, centers, radii, u)
+    return jnp.sum(jax.nn.sigmoid(m / tau)) * hx * hy

@@ -1,0 +1,175 @@
+"""The surface S7 of a spatial three-finger workspace, from the mechanism of the paper's Fig. 13.
+
+Paper, section 3: S7 "is formed when all three of the fingertips move on their respective
+workspace boundaries ... S7 can be formed by the equivalent mechanism shown in figure 13, where
+each joint is a spherical joint. When q lies on S7, it will only be able to move locally with
+two degrees of freedom. This defines a singular condition for the mechanism".
+
+The mechanism: three links O_i C_i of lengths r_i (spherical joints at O_i and C_i) carry the
+object, a rigid body holding C_1, C_2, C_3 and q. With the object at rotation R and q at p, link
+i is ``s_i = p + v_i - O_i`` (``v_i = R u_i``), and the loop closes when ``|s_i| = r_i`` for all
+i: for each R, p is where three spheres (centers ``O_i - v_i``, radii r_i) meet, so the mechanism
+has three degrees of freedom (R) and two assemblies (the two trilateration points).
+
+Singular condition. A motion (dp, dw) (dw the object's angular velocity) keeps the loop closed
+iff ``s_i . (dp + dw x v_i) = 0``, i.e. ``s_i . dp + dw . (v_i x s_i) = 0`` for i = 1, 2, 3.
+The map from the 3-dimensional space of such motions to dp loses rank iff some dw != 0 is
+allowed with dp = 0, i.e. iff
+
+    D = det[v_1 x s_1, v_2 x s_2, v_3 x s_3] = 0
+
+(the moments of the three link lines about q are linearly dependent: some axis through q meets
+all three link lines, and the object can turn about it with q fixed). S7 is the set of p with
+D = 0 on the closed mechanism. Where S7 bounds W, the dependency ``sum_i mu_i (v_i x s_i) = 0``
+has all mu_i of one sign (they are the KKT multipliers of the margin divided by r_i) and
+``-sum_i mu_i s_i`` is the inward normal (the direction of the margin's gradient in p, which is
+``-sum_i lam_i s_i / r_i``); each S7 point is in W (its configuration is feasible), and on the
+boundary of W iff the margin vanishes there.
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._core.rotations import rotation_grid
+from .._core.rotations import so3_exp as exp
+from .._core.safe_math import safe_div, safe_norm
+from .._core.types import ArrayLike, Float
+from .planar import prepare_hand
+
+__all__ = ["s7_mechanism", "s7_surface"]
+
+
+def s7_mechanism(R, centers, radii, u):
+    """The Fig. 13 mechanism at object rotation R (3, 3).
+
+    Returns ``(p, ok, D, mu)``: (2, 3) the two assemblies of q (trilateration of the spheres of
+    radii r_i about ``O_i - R u_i``, sign +1 and -1 of the normal of their centers' plane),
+    (2,) whether each exists, (2,) the normalized singularity function
+    ``det[v_i x s_i] / prod_i (|v_i| r_i)``, and (2, 3) the unit null vector mu of the moment
+    matrix (its dependency coefficients; meaningful where D = 0). Jittable and vmappable; no NaN
+    (degenerate triangles give ok = False).
+    """
+    v = u @ R.T
+    a = centers - v
+    e1 = a[1] - a[0]
+    d = safe_norm(e1)
+    ex = safe_div(e1, d)
+    w3 = a[2] - a[0]
+    i = jnp.dot(ex, w3)
+    ey_raw = w3 - i * ex
+    j = safe_norm(ey_raw)
+    ey = safe_div(ey_raw, j)
+    ez = jnp.cross(ex, ey)
+    x = safe_div(radii[0] ** 2 - radii[1] ** 2 + d**2, 2 * d)
+    y = safe_div(radii[0] ** 2 - radii[2] ** 2 + i**2 + j**2, 2 * j) - safe_div(i, j) * x
+    z2 = radii[0] ** 2 - x**2 - y**2
+    ok1 = (d > 0) & (j > 0) & (z2 >= 0)
+    z = jnp.sqrt(jnp.where(z2 > 0, z2, 0.0))
+    base = a[0] + x * ex + y * ey
+    ps = jnp.stack([base + z * ez, base - z * ez])
+    ok = jnp.stack([ok1, ok1])
+
+    def sing(p):
+        s = p + v - centers
+        m = jnp.cross(v, s)  # rows: moments of the link lines about q
+        scale = jnp.prod(safe_norm(v) * radii)
+        D = safe_div(jnp.linalg.det(m), scale)
+        # Null vector of m^T (sum_i mu_i m_i = 0): the cross product of two columns of the
+        # cofactor structure; take the largest of the three candidates.
+        cands = jnp.stack(
+            [jnp.cross(m[:, 0], m[:, 1]), jnp.cross(m[:, 0], m[:, 2]), jnp.cross(m[:, 1], m[:, 2])]
+        )
+        best = cands[jnp.argmax(jnp.sum(cands**2, -1))]
+        mu = safe_div(best, safe_norm(best))
+        return D, mu
+
+    D, mu = jax.vmap(sing)(ps)
+    return ps, ok, D, mu
+
+
+@functools.cache
+def _s7_roots(n_rot, n_t, bisections):
+    rots = rotation_grid(n_rot)
+    half = (8 * np.pi**2 / n_rot) ** (1 / 3)
+    ts = np.linspace(-half, half, n_t)
+    axes = np.eye(3)
+
+    def on_line(R0, axis, centers, radii, u):
+        def at(t):
+            return s7_mechanism(exp(t * axis) @ R0, centers, radii, u)
+
+        _, ok, D, _ = jax.vmap(at)(jnp.asarray(ts, radii.dtype))  # (n_t, 2)
+        change = ok[1:] & ok[:-1] & (jnp.sign(D[1:]) != jnp.sign(D[:-1]))  # (n_t - 1, 2)
+        lo = jnp.broadcast_to(jnp.asarray(ts[:-1], radii.dtype)[:, None], change.shape)
+        hi = jnp.broadcast_to(jnp.asarray(ts[1:], radii.dtype)[:, None], change.shape)
+        br = jnp.broadcast_to(jnp.arange(2), change.shape)
+        d_lo = D[:-1]
+
+        def bis(_, st):
+            lo, hi, d_lo = st
+            mid = 0.5 * (lo + hi)
+            dm = jax.vmap(jax.vmap(lambda t, b: at(t)[2][b]))(mid, br)
+            left = jnp.sign(dm) == jnp.sign(d_lo)
+            return jnp.where(left, mid, lo), jnp.where(left, hi, mid), jnp.where(left, dm, d_lo)
+
+        lo, hi, _ = jax.lax.fori_loop(0, bisections, bis, (lo, hi, d_lo))
+        t = 0.5 * (lo + hi)
+
+        def out(t, b):
+            R = exp(t * axis) @ R0
+            ps, okk, D, mu = s7_mechanism(R, centers, radii, u)
+            return ps[b], okk[b], D[b], mu[b], R
+
+        p, okr, D, mu, R = jax.vmap(jax.vmap(out))(t, br)
+        return p, change & okr, D, mu, R
+
+    def run(centers, radii, u):
+        f = jax.vmap(
+            jax.vmap(on_line, in_axes=(None, 0, None, None, None)),
+            in_axes=(0, None, None, None, None),
+        )
+        return f(jnp.asarray(rots, radii.dtype), jnp.asarray(axes, radii.dtype), centers, radii, u)
+
+    return jax.jit(run)
+
+
+def s7_surface(
+    centers: Float[ArrayLike, "3 3"],
+    radii: Float[ArrayLike, "3"],
+    contacts: Float[ArrayLike, "3 3"],
+    q: Float[ArrayLike, "3"] | None = None,
+    *,
+    n_rotations: int = 4096,
+    n_t: int = 12,
+    bisections: int = 48,
+) -> dict:
+    """Points of the surface S7, derived from the Fig. 13 mechanism (see the module docstring).
+
+    The rotation space is scanned along short segments ``exp(t a) R_k`` (``n_rotations``
+    super-Fibonacci rotations R_k, the three coordinate axes a, ``n_t`` samples over one seed
+    spacing either side), on both assemblies; every sign change of the singularity function D
+    is bisected to rounding. Independent of the margin optimizer.
+
+    Returns a dict of numpy arrays: ``points`` (m, 3) positions of q on S7 [length], ``R``
+    (m, 3, 3) the object rotations, ``D`` (m,) the residual singularity function, ``mu`` (m, 3)
+    the unit dependency coefficients of the link moments (sign fixed by the largest component)
+    and ``normal`` (m, 3) the unit vector ``-sum_i mu_i s_i`` (the inward normal of W where S7
+    bounds it). Not jittable (the number
+    of points is data dependent); the jittable core is :func:`s7_mechanism`.
+    """
+    centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
+    p, ok, D, mu, R = (
+        np.asarray(a) for a in _s7_roots(n_rotations, n_t, bisections)(centers, radii, u)
+    )
+    ok = ok.reshape(-1)
+    p, D, mu, R = (a.reshape(-1, *a.shape[4:])[ok] for a in (p, D, mu, R))
+    v = np.einsum("nab,ib->nia", R, np.asarray(u))
+    s = p[:, None, :] + v - np.asarray(centers)[None]
+    sign = np.sign(mu[np.arange(len(mu)), np.argmax(np.abs(mu), 1)])[:, None]
+    mu = mu * sign
+    normal = -np.einsum("ni,nia->na", mu, s)
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+    return dict(points=p, R=R, D=D, mu=mu, normal=normal)

@@ -1,0 +1,751 @@
+"""Workspaces of spatial three-finger hands with spherical fingertip workspaces (paper sec. 3).
+
+The palm point p is in the total workspace W iff some object rotation R puts every contact
+``p + R u_i`` (``u_i = c_i - q``) inside ball i (center O_i, radius r_i). We decide it by
+maximizing the smallest distance margin
+
+    M(p) = max_{R in SO(3)} min_i  f_i(R),   f_i(R) = r_i - |p + R u_i - O_i|,
+
+so that p is in W iff M(p) >= 0. The maximization has three stages:
+
+1. seeds: a fixed near-uniform set of rotations (super-Fibonacci spiral); the best
+   ``n_starts`` of them are refined;
+2. ascent: a proximal bundle (SQP) method for the max-min. Each step maximizes the linearized
+   ``min_i (f_i + g_i.w) - mu |w|^2 / 2`` (a 3-variable simplex QP in the dual) and is accepted
+   only if the true minimum improves; mu adapts like a trust region. It finds the basin and the
+   active fingers, but converges only linearly at the kinks (two or three fingers active);
+3. Newton: on the KKT system of the active fingers A (chosen by the minimum-norm multipliers at
+   the ascent's end): ``f_i(R) = t`` (i in A), ``sum_i lam_i grad f_i = 0``, ``sum lam_i = 1``,
+   with the exact Hessians of the ``f_i`` pulled back by ``exp(w) R``, and a primal-dual
+   active-set rule. It converges quadratically; where a finger is only weakly active (its
+   multiplier ~1e-4) it needs up to ~8 steps, hence the default of 10.
+
+Every rotation visited is feasible for the value it gives, and the answer is the best value
+actually attained, so M is never overestimated: a point reported inside is inside.
+
+Derivatives use Danskin's theorem: dM = sum_i lambda_i df_i(R*) with the KKT multipliers lambda
+of the active constraints at the maximizer (the minimum-norm convex combination of their
+rotation gradients) -- exact where the maximizer is unique, and no differentiation through the
+loop.
+"""
+
+import functools
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._core.rotations import rotation_grid
+from .._core.rotations import so3_exp as exp
+from .._core.safe_math import safe_norm
+from .._core.types import Array, ArrayLike, Float
+from .._core.validation import check_points, check_shape
+from .extract import grid_axes
+from .planar import prepare_hand
+from .results import WorkspaceResults
+
+__all__ = [
+    "SpatialWorkspace",
+    "spatial_workspace",
+    "spatial_workspace_margin",
+    "spatial_workspace_member",
+    "spatial_shell_bounds",
+    "spatial_workspace_volume_smooth",
+]
+
+
+def _fvals(R, p, centers, radii, u):
+    """f_i for rotation R (3, 3): (3,) margins and (3, 3) rotation gradients (space frame)."""
+    v = u @ R.T  # rows R u_i
+    w = p - centers
+    s = w + v
+    n = safe_norm(s)
+    f = radii - n
+    pos = n > 0
+    g = -jnp.cross(v, w) / jnp.where(pos, n, 1.0)[:, None]
+    g = jnp.where(pos[:, None], g, 0.0)
+    return f, g
+
+
+def _fvals_hess(R, p, centers, radii, u):
+    """f_i, their gradients g_i (3, 3) and Hessians H_i (3, 3, 3) of ``w -> f_i(exp(w) R)`` at
+    w = 0. With s = p - O_i + exp(w) v (v = R u_i), exp(w) v = v + w x v + w x (w x v) / 2 + ...,
+    so the second-order part of |s| is ``s^.(w x (w x v)) / 2 + (|w x v|^2 - (s^.(w x v))^2) /
+    (2 |s|)`` (s^ = s / |s|); H = minus its Hessian. Zero where s = 0 (no NaN)."""
+    v = u @ R.T
+    w = p - centers
+    s = w + v
+    n = safe_norm(s)
+    f = radii - n
+    pos = n > 0
+    ns = jnp.where(pos, n, 1.0)
+    sh = s / ns[:, None]
+    g = jnp.where(pos[:, None], -jnp.cross(v, w) / ns[:, None], 0.0)
+    vxs = jnp.cross(v, sh)
+    eye = jnp.eye(3, dtype=R.dtype)
+    outer = sh[:, :, None] * v[:, None, :]
+    hn = (
+        0.5 * (outer + jnp.swapaxes(outer, 1, 2))
+        - jnp.sum(sh * v, -1)[:, None, None] * eye
+        + (
+            jnp.sum(v * v, -1)[:, None, None] * eye
+            - v[:, :, None] * v[:, None, :]
+            - vxs[:, :, None] * vxs[:, None, :]
+        )
+        / ns[:, None, None]
+    )
+    return f, g, jnp.where(pos[:, None, None], -hn, 0.0)
+
+
+def _min_norm_hull(G, active):
+    """Convex weights lam (3,) over the rows of G (3, 3) restricted to ``active`` whose
+    combination has minimum norm (Wolfe's problem for <= 3 points, by enumeration)."""
+    big = jnp.inf
+    cands, norms = [], []
+    for i in range(3):
+        lam = jnp.zeros(3).at[i].set(1.0)
+        cands.append(lam)
+        norms.append(jnp.where(active[i], jnp.sum(G[i] ** 2), big))
+    for i, j in ((0, 1), (0, 2), (1, 2)):
+        d = G[i] - G[j]
+        dd = jnp.sum(d * d)
+        t = jnp.where(dd > 0, -jnp.dot(G[j], d) / jnp.where(dd > 0, dd, 1.0), 0.0)
+        ok = active[i] & active[j] & (t > 0) & (t < 1)
+        lam = jnp.zeros(3).at[i].set(t).at[j].set(1 - t)
+        x = lam @ G
+        cands.append(lam)
+        norms.append(jnp.where(ok, jnp.sum(x * x), big))
+    # Triangle: lam = (1 - a - b, a, b) minimizing |G0 + a (G1 - G0) + b (G2 - G0)|^2 (Cramer).
+    e1, e2 = G[1] - G[0], G[2] - G[0]
+    a11, a12, a22 = jnp.dot(e1, e1), jnp.dot(e1, e2), jnp.dot(e2, e2)
+    b1, b2 = -jnp.dot(G[0], e1), -jnp.dot(G[0], e2)
+    det = a11 * a22 - a12 * a12
+    okd = det > 1e-12 * (a11 * a22 + 1e-300)
+    dets = jnp.where(okd, det, 1.0)
+    al = (b1 * a22 - b2 * a12) / dets
+    be = (a11 * b2 - a12 * b1) / dets
+    lam = jnp.stack([1 - al - be, al, be])
+    ok = jnp.all(active) & okd & jnp.all(lam > 0)
+    x = lam @ G
+    cands.append(jnp.where(ok, lam, 0.0))
+    norms.append(jnp.where(ok, jnp.sum(x * x), big))
+    norms = jnp.stack(norms)
+    return jnp.stack(cands)[jnp.argmin(norms)]
+
+
+class _Opts(eqx.Module):
+    n_seeds: int = eqx.field(static=True, default=128)
+    n_starts: int = eqx.field(static=True, default=2)
+    n_iter: int = eqx.field(static=True, default=20)
+    n_newton: int = eqx.field(static=True, default=10)
+
+
+def _simplex_qp(c, Q):
+    """argmin over the probability simplex of c.lam + lam^T Q lam / 2 for 3 variables, by
+    enumerating the supports (the problem is convex: the best feasible stationary point wins)."""
+    big = jnp.inf
+    cands, vals = [], []
+
+    def obj(lam):
+        return jnp.dot(c, lam) + 0.5 * lam @ Q @ lam
+
+    for i in range(3):
+        lam = jnp.zeros(3).at[i].set(1.0)
+        cands.append(lam)
+        vals.append(obj(lam))
+    for i, j in ((0, 1), (0, 2), (1, 2)):
+        den = Q[i, i] - 2 * Q[i, j] + Q[j, j]
+        num = Q[j, j] - Q[i, j] - c[i] + c[j]
+        okd = den > 0
+        t = jnp.where(okd, num / jnp.where(okd, den, 1.0), 0.0)
+        ok = okd & (t > 0) & (t < 1)
+        lam = jnp.zeros(3).at[i].set(t).at[j].set(1 - t)
+        cands.append(lam)
+        vals.append(jnp.where(ok, obj(lam), big))
+    # lam = (1 - a - b, a, b): 2x2 normal equations.
+    e = jnp.array([[-1.0, 1.0, 0.0], [-1.0, 0.0, 1.0]])
+    A = e @ Q @ e.T
+    rhs = -(e @ c + e @ Q[:, 0])
+    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    okd = det > 1e-13 * (A[0, 0] * A[1, 1] + 1e-300)
+    dets = jnp.where(okd, det, 1.0)
+    al = (rhs[0] * A[1, 1] - rhs[1] * A[0, 1]) / dets
+    be = (A[0, 0] * rhs[1] - A[1, 0] * rhs[0]) / dets
+    lam = jnp.stack([1 - al - be, al, be])
+    ok = okd & jnp.all(lam > 0)
+    cands.append(jnp.where(ok, lam, 0.0))
+    vals.append(jnp.where(ok, obj(lam), big))
+    return jnp.stack(cands)[jnp.argmin(jnp.stack(vals))]
+
+
+def _refine(R0, p, centers, radii, u, step0, n_iter):
+    """Proximal bundle (SQP) ascent of min_i f_i(exp(w) R): each step maximizes the linearized
+    min_i (f_i + g_i.w) - mu |w|^2 / 2 (a 3-variable simplex QP in the dual), accepted only if
+    the true minimum improves; mu adapts like a trust region."""
+    scale = jnp.max(radii) + jnp.max(safe_norm(u)) + 1e-30
+
+    def body(_, st):
+        R, f, g, mu = st
+        fmin = jnp.min(f)
+        lam = _simplex_qp(f - fmin, g @ g.T / mu)
+        w = (lam @ g) / mu
+        Rn = exp(w) @ R
+        fn, gn = _fvals(Rn, p, centers, radii, u)
+        acc = jnp.min(fn) > fmin
+        R = jnp.where(acc, Rn, R)
+        f = jnp.where(acc, fn, f)
+        g = jnp.where(acc, gn, g)
+        mu = jnp.where(acc, jnp.maximum(mu * 0.5, 1e-6 * scale), mu * 4.0)
+        mu = jnp.minimum(mu, 1e30)
+        return R, f, g, mu
+
+    f0, g0 = _fvals(R0, p, centers, radii, u)
+    mu0 = (jnp.max(safe_norm(g0)) + 1e-12 * scale) / step0
+    R, f, _, _ = jax.lax.fori_loop(0, n_iter, body, (R0, f0, g0, mu0))
+    return R, jnp.min(f)
+
+
+def _newton(R0, p, centers, radii, u, n_newton):
+    """Newton's method on the KKT system of the active fingers, started at the ascent's end R0.
+
+    Unknowns: a rotation step w (3), the common value t and the multipliers lam (3); the
+    fingers outside the active set A keep lam_i = 0. The linearized system (rechartered at
+    each iterate R, rotations ``exp(w) R``) is
+
+        (sum_i lam_i H_i - eps I) w + sum_{i in A} g_i dlam_i = -sum_i lam_i g_i
+        sum_{i in A} dlam_i = 1 - sum_i lam_i
+        g_i . w - dt = t - f_i  (i in A),   dlam_i = -lam_i  (i not in A),
+
+    a 7 x 7 solve (eps = 1e-10 x hand size regularizes the one-finger case, whose maximizers
+    form a circle). A starts as the support of the minimum-norm multipliers at R0; after each
+    step a finger whose multiplier turned negative leaves it and a finger below the active
+    ones joins it (a primal-dual active-set rule: the ascent's end can miss a third finger that
+    is still ~1e-2 above the others). Returns the best rotation visited (R0 included) and its
+    value.
+    """
+    scale = jnp.max(radii) + jnp.max(safe_norm(u)) + 1e-30
+    f, g, _ = _fvals_hess(R0, p, centers, radii, u)
+    fmin = jnp.min(f)
+    lam = _min_norm_hull(g, f - fmin <= 1e-3 * scale)
+    dt = R0.dtype
+    eye3 = jnp.eye(3, dtype=dt)
+    rows_out = jnp.concatenate([jnp.zeros((3, 4), dt), eye3], 1)
+
+    def body(_, st):
+        R, lam, act, t, best_R, best_v = st
+        f, g, H = _fvals_hess(R, p, centers, radii, u)
+        top = jnp.concatenate(
+            [
+                jnp.einsum("i,iab->ab", lam, H) - 1e-10 * scale * eye3,
+                jnp.zeros((3, 1), dt),
+                jnp.where(act[None, :], g.T, 0.0),
+            ],
+            1,
+        )
+        mid = jnp.concatenate([jnp.zeros(4, dt), jnp.where(act, 1.0, 0.0)])[None]
+        rows_in = jnp.concatenate([g, -jnp.ones((3, 1), dt), jnp.zeros((3, 3), dt)], 1)
+        M = jnp.concatenate([top, mid, jnp.where(act[:, None], rows_in, rows_out)], 0)
+        rhs = jnp.concatenate(
+            [-(g.T @ lam), (1.0 - jnp.sum(lam))[None], jnp.where(act, t - f, -lam)]
+        )
+        x = jnp.linalg.solve(M, rhs)
+        x = jnp.where(jnp.all(jnp.isfinite(x)), x, 0.0)
+        Rn = exp(x[:3]) @ R
+        fn = radii - safe_norm(p - centers + u @ Rn.T)
+        vn = jnp.min(fn)
+        lam_n = lam + x[4:]
+        # Active-set update: drop negative multipliers, add fingers below the active ones.
+        keep = act & (lam_n > 0)
+        keep = jnp.where(jnp.any(keep), keep, fn <= vn)
+        f_act = jnp.min(jnp.where(keep, fn, jnp.inf))
+        act_n = keep | (fn < f_act)
+        lam_n = jnp.where(keep, lam_n, 0.0)
+        better = vn > best_v
+        return (
+            Rn,
+            lam_n,
+            act_n,
+            t + x[3],
+            jnp.where(better, Rn, best_R),
+            jnp.where(better, vn, best_v),
+        )
+
+    st = jax.lax.fori_loop(0, n_newton, body, (R0, lam, lam > 0, fmin, R0, fmin))
+    return st[4], st[5]
+
+
+def _solve_one(p, centers, radii, u, seeds_u, opts):
+    """(M, R*) for one point: seeds_u (K, 3, 3) are the seed rotations applied to the u_i."""
+    w = p - centers
+    vals = radii - safe_norm(w[None] + seeds_u)  # (K, 3)
+    vmin = jnp.min(vals, -1)
+    top, idx = jax.lax.top_k(vmin, opts.n_starts)
+    del top
+    return idx
+
+
+def _optimize(p, centers, radii, u, seeds, opts):
+    seeds_u = jnp.einsum("kab,ib->kia", seeds, u)
+    idx = _solve_one(p, centers, radii, u, seeds_u, opts)
+    step0 = (8 * jnp.pi**2 / seeds.shape[0]) ** (1 / 3) / 2
+
+    def one(R0):
+        R, _ = _refine(R0, p, centers, radii, u, step0, opts.n_iter)
+        return _newton(R, p, centers, radii, u, opts.n_newton)
+
+    Rs, fs = jax.vmap(one)(seeds[idx])
+    best = jnp.argmax(fs)
+    return fs[best], Rs[best]
+
+
+def _active_lambda(R, p, centers, radii, u):
+    f, g = _fvals(R, p, centers, radii, u)
+    scale = jnp.max(radii) + jnp.max(safe_norm(u)) + 1e-30
+    active = f - jnp.min(f) <= 1e-6 * scale
+    return _min_norm_hull(g, active), f
+
+
+def _margin_core(p, centers, radii, u, seeds_key, opts):
+    """M(p) with Danskin derivatives: the optimizer runs on stop-gradient inputs (so no
+    derivative is traced through its loops, and ``grad`` compiles it once, not twice), and
+    the derivative comes from ``sum_i lam_i f_i(R*)`` at the fixed maximizer R* and KKT
+    multipliers lam, whose value is replaced by the optimizer's (equal at the optimum)."""
+    sg = jax.lax.stop_gradient
+    seeds = _seed_cache(seeds_key, radii.dtype)
+    args = (sg(p), sg(centers), sg(radii), sg(u))
+    m, R = _optimize(*args, seeds, opts)
+    lam, _ = _active_lambda(R, *args)
+    lin = jnp.dot(lam, _fvals(R, p, centers, radii, u)[0])
+    return m + (lin - sg(lin))
+
+
+@functools.cache
+def _seed_cache_np(n):
+    return rotation_grid(n)
+
+
+def _seed_cache(n, dtype=None):
+    arr = _seed_cache_np(n)
+    return jnp.asarray(arr if dtype is None else arr.astype(dtype))
+
+
+def spatial_workspace_margin(
+    points: Float[ArrayLike, "... 3"],
+    centers: Float[ArrayLike, "3 3"],
+    radii: Float[ArrayLike, "3"],
+    contacts: Float[ArrayLike, "3 3"],
+    q: Float[ArrayLike, "3"] | None = None,
+    *,
+    n_seeds: int = 128,
+    n_starts: int = 2,
+    n_iter: int = 20,
+    n_newton: int = 10,
+) -> Float[Array, "..."]:
+    """Workspace margin ``max_R min_i (r_i - |p + R u_i - O_i|)`` [length] at palm points p.
+
+    Paper section 3, "spatial-hand workspaces": p (the palm position of the object point q) is
+    in the total workspace iff the margin is >= 0.
+
+    Arguments:
+        points: (..., 3) palm points [length], any batch shape.
+        centers: (3, 3) centers O_i of the spherical fingertip workspaces [length].
+        radii: (3,) their radii r_i [length].
+        contacts: (3, 3) contact points c_i in the object frame [length].
+        q: (3,) the tracked object point [length]; default the center of the contacts.
+        n_seeds: rotations of the seeding grid (static); n_starts: seeds refined (static);
+            n_iter: ascent iterations per seed (static); n_newton: Newton steps on the active
+            fingers' KKT system after the ascent (static; 0 turns the polish off).
+
+    Returns:
+        (...) margins. Never above the true maximum (the value is attained by a rotation). With
+        the defaults it agrees with an independent SLSQP-polished brute force to ~1e-15 on
+        random points (hand size ~2.5; tests/test_workspace_spatial.py); without the Newton
+        stage the ascent alone can stop ~1e-4 short where two fingers are active.
+        Differentiable in the points and in every hand parameter (Danskin's theorem; see the
+        module docstring). Never NaN: zero radii and coincident contacts are fine.
+    """
+    points = check_points("points", points, 3)
+    centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
+    opts = _Opts(n_seeds, n_starts, n_iter, n_newton)
+    flat = points.reshape(-1, 3).astype(radii.dtype)
+    out = _vmargin(opts)(flat, centers, radii, u)
+    return out.reshape(points.shape[:-1])
+
+
+@functools.cache
+def _vmargin(opts):
+    return jax.jit(
+        jax.vmap(
+            lambda p, c, r, u: _margin_core(p, c, r, u, opts.n_seeds, opts),
+            in_axes=(0, None, None, None),
+        )
+    )
+
+
+def spatial_workspace_member(points, centers, radii, contacts, q=None, **kwargs):
+    """``spatial_workspace_margin(...) >= 0`` (see there): bool array of shape points[:-1]."""
+    return spatial_workspace_margin(points, centers, radii, contacts, q, **kwargs) >= 0
+
+
+def spatial_shell_bounds(points, centers, radii, contacts, q=None):
+    """Upper bound ``min_i (r_i - | |p - O_i| - d_i |)`` of the margin: the shells S1-S3.
+
+    Each term is finger i's best margin ignoring the others (q, C_i, O_i collinear), so W lies
+    inside every spherical shell ``d_i - r_i <= |p - O_i| <= d_i + r_i``. Cheap; used to skip
+    grid points far outside W.
+    """
+    centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
+    p = jnp.asarray(points)[..., None, :]
+    d = safe_norm(u)
+    return jnp.min(radii - jnp.abs(safe_norm(p - centers) - d), -1)
+
+
+def spatial_workspace_volume_smooth(
+    centers: Float[ArrayLike, "3 3"],
+    radii: Float[ArrayLike, "3"],
+    contacts: Float[ArrayLike, "3 3"],
+    q: Float[ArrayLike, "3"] | None = None,
+    *,
+    x: Float[ArrayLike, " nx"],
+    y: Float[ArrayLike, " ny"],
+    z: Float[ArrayLike, " nz"],
+    temperature: float | None = None,
+    chunk: int = 4096,
+    n_seeds: int = 128,
+    n_starts: int = 2,
+    n_iter: int = 20,
+    n_newton: int = 10,
+) -> Float[Array, ""]:
+    """Smoothed workspace volume ``sum_p sigmoid(M(p) / tau) hx hy hz`` [length^3] over the grid
+    ``x`` by ``y`` by ``z`` (M the margin of :func:`spatial_workspace_margin`).
+
+    A differentiable surrogate of the volume of W for hand design (paper section 3; the paper
+    has no design objective). Jittable, vmappable and differentiable in every hand parameter
+    (centers O_i, radii r_i, contacts c_i, q): the gradient of each grid margin is Danskin's
+    (KKT multipliers of the active fingers at the optimal rotation), so no derivative goes
+    through the optimizer's loop. As tau and the spacing go to 0 it tends to the volume of W
+    (at a fixed grid, tau -> 0 gives the voxel count h^3 #{M >= 0}; with tau proportional to h
+    the bias falls like h^2; measured in the tests and the benchmark).
+
+    Arguments:
+        centers, radii, contacts, q: the hand, as for :func:`spatial_workspace_margin`.
+        x, y, z: uniform grid axes [length] covering W with a few cells to spare (e.g. the
+            axes of :func:`spatial_workspace`); their lengths fix the shapes (static).
+        temperature: tau [length]; default a quarter of the largest grid spacing h (then the
+            sigmoid's slope at the boundary, 1 / (4 tau) = 1 / h, is that of the fraction of
+            a cell inside W). Spatial workspaces are thin (the hand of the tests is ~0.4 thick
+            at most, in margin units), so tau = h is strongly biased on coarse grids (+100 % at
+            16 cells, measured), tau = h / 4 is within ~7 % there and ~0.7 % at 48 cells.
+        chunk: grid points per batch (``lax.map``), which bounds the memory.
+        n_seeds, n_starts, n_iter, n_newton: the margin's optimizer (static).
+
+    Returns:
+        Scalar volume [length^3]. Degenerate hands give finite values and gradients (an empty
+        workspace gives ~0, a zero radius only far-negative margins).
+    """
+    centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
+    dt = radii.dtype
+    axes = [check_shape(n, a, (None,)).astype(dt) for n, a in (("x", x), ("y", y), ("z", z))]
+    for name, a in zip("xyz", axes, strict=True):
+        if a.shape[0] < 2:
+            raise ValueError(f"`{name}` must have at least 2 points, got {a.shape[0]}")
+    hs = [a[1] - a[0] for a in axes]
+    hmax = jnp.maximum(jnp.maximum(hs[0], hs[1]), hs[2])
+    tau = hmax / 4 if temperature is None else jnp.asarray(temperature, dt)
+    opts = _Opts(n_seeds, n_starts, n_iter, n_newton)
+    return _smooth_volume(opts, int(chunk))(centers, radii, u, *axes, tau)
+
+
+@functools.cache
+def _smooth_volume(opts, chunk):
+    """Jitted core of the smoothed volume (cached, so eager calls reuse the compilation)."""
+
+    def run(centers, radii, u, x, y, z, tau):
+        grid = jnp.stack(jnp.meshgrid(x, y, z, indexing="ij"), -1).reshape(-1, 3)
+
+        def one(p):
+            return jax.nn.sigmoid(_margin_core(p, centers, radii, u, opts.n_seeds, opts) / tau)
+
+        vals = jax.lax.map(one, grid, batch_size=min(chunk, grid.shape[0]))
+        return jnp.sum(vals) * (x[1] - x[0]) * (y[1] - y[0]) * (z[1] - z[0])
+
+    return jax.jit(run)
+
+
+def _optimize_batch_impl(pts, centers, radii, u, opts):
+    seeds = _seed_cache(opts.n_seeds, radii.dtype)
+
+    def one(p):
+        m, R = _optimize(p, centers, radii, u, seeds, opts)
+        lam, f = _active_lambda(R, p, centers, radii, u)
+        return m, R, f
+
+    return jax.vmap(one)(pts)
+
+
+_optimize_batch = jax.jit(_optimize_batch_impl, static_argnums=(4,))
+
+
+class SpatialWorkspace(eqx.Module):
+    """A spatial hand workspace on a grid.
+
+    Fields:
+        volume: volume of W [length^3] from the closed marching-cubes mesh (divergence theorem).
+        verts: (nv, 3) mesh vertices [length]; faces: (nf, 3) triangles (outward normals).
+        x, y, z: grid axes [length]; margin: (nx, ny, nz) margin grid (indexing "ij") [length];
+            far-outside points hold the shell upper bound instead of the exact margin.
+        member: (nx, ny, nz) bool, margin >= 0.
+        n_exact: number of grid points whose margin was computed by optimization.
+        result: :class:`WorkspaceResults` code.
+    """
+
+    volume: float
+    verts: np.ndarray
+    faces: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    margin: np.ndarray
+    member: np.ndarray
+    n_exact: int
+    result: WorkspaceResults
+
+
+def spatial_bounding_box(centers, radii, u):
+    c = np.asarray(centers)
+    outer = np.linalg.norm(np.asarray(u), axis=1) + np.asarray(radii)
+    lo = np.max(c - outer[:, None], axis=0)
+    hi = np.min(c + outer[:, None], axis=0)
+    if np.any(hi <= lo):
+        return None
+    return lo, hi
+
+
+def _margin_on_grid(lo, hi, resolution, padding, chunk, centers, radii, u, opts):
+    """Margin on a padded cubic grid over [lo, hi]; far-outside points keep the shell bound."""
+    (x, y, z), h = grid_axes(lo, hi, resolution, padding)
+    shape = (len(x), len(y), len(z))
+    margin = np.empty(shape).reshape(-1)
+    need_idx = []
+    # Shell bound, chunked over x-slabs.
+    c_np, r_np = np.asarray(centers), np.asarray(radii)
+    d_np = np.linalg.norm(np.asarray(u), axis=1)
+    gy, gz = np.meshgrid(y, z, indexing="ij")
+    slab = len(y) * len(z)
+    for ix, xv in enumerate(x):
+        pts = np.stack([np.full(gy.size, xv), gy.ravel(), gz.ravel()], -1)
+        dist = np.linalg.norm(pts[:, None, :] - c_np[None], axis=-1)
+        ub = np.min(r_np - np.abs(dist - d_np), -1)
+        margin[ix * slab : (ix + 1) * slab] = ub
+        need_idx.append(ix * slab + np.flatnonzero(ub >= -2 * np.sqrt(3) * h))
+    need = np.concatenate(need_idx)
+    # Batches of 2^10, 2^13 or 2^16 points, at most ``chunk`` (few compilations: each batch
+    # size compiles the optimizer once, ~4 s).
+    size = next((s for s in (1 << 10, 1 << 13, 1 << 16) if s >= len(need)), 1 << 16)
+    size = int(min(chunk, size))
+    for s in range(0, len(need), size):
+        idx = need[s : s + size]
+        n_real = len(idx)
+        pad = np.concatenate([idx, np.full(size - n_real, idx[0])]) if n_real < size else idx
+        ii, jj, kk = np.unravel_index(pad, shape)
+        pts = jnp.asarray(np.stack([x[ii], y[jj], z[kk]], -1))
+        m, _, _ = _optimize_batch(pts, centers, radii, u, opts)
+        margin[idx] = np.asarray(m)[:n_real]
+    return (x, y, z), h, margin.reshape(shape), len(need)
+
+
+def spatial_workspace(
+    centers: Float[ArrayLike, "3 3"],
+    radii: Float[ArrayLike, "3"],
+    contacts: Float[ArrayLike, "3 3"],
+    q: Float[ArrayLike, "3"] | None = None,
+    *,
+    resolution: int = 48,
+    padding: int = 2,
+    chunk: int = 32768,
+    n_seeds: int = 128,
+    n_starts: int = 2,
+    n_iter: int = 20,
+    n_newton: int = 10,
+) -> SpatialWorkspace:
+    """Total workspace of a spatial three-finger hand with spherical fingertip workspaces.
+
+    The margin (:func:`spatial_workspace_margin`) is evaluated on a cubic grid over the
+    intersection of the outer balls (radius d_i + r_i about O_i), padded by ``padding`` cells.
+    Grid points whose shell bound (:func:`spatial_shell_bounds`) is below ``-2 sqrt(3) h`` cannot
+    be next to the boundary (the margin is 1-Lipschitz) and keep the bound; the rest are solved
+    in chunks of ``chunk`` points, so memory is bounded by the chunk, not the grid (10^7 grid
+    points need ~80 MB per float field). Marching cubes (scikit-image) gives a closed mesh and
+    the divergence theorem its volume.
+
+    Arguments:
+        centers, radii, contacts, q: the hand (see :func:`spatial_workspace_margin`).
+        resolution: cells along the longest side of the box. padding: extra cells each side.
+        chunk: points per optimization batch. n_seeds, n_starts, n_iter, n_newton: see the
+            margin.
+
+    Returns:
+        :class:`SpatialWorkspace`; an empty workspace gives volume 0, an empty mesh and
+        ``WorkspaceResults.empty``.
+
+    Not jittable: the grid box, the set of points that need the optimizer and the mesh (number
+    of vertices and faces) all depend on the data, and marching cubes runs in numpy. The
+    jittable, vmappable, differentiable cores are :func:`spatial_workspace_margin` (on any
+    fixed batch of points) and, for a differentiable volume, :func:`spatial_workspace_volume_smooth`
+    on a fixed grid (e.g. this function's ``x, y, z``).
+    """
+    from skimage import measure
+
+    centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
+    opts = _Opts(n_seeds, n_starts, n_iter, n_newton)
+    box = spatial_bounding_box(centers, radii, u)
+    empty = SpatialWorkspace(
+        0.0,
+        np.zeros((0, 3)),
+        np.zeros((0, 3), int),
+        np.zeros(0),
+        np.zeros(0),
+        np.zeros(0),
+        np.zeros((0, 0, 0)),
+        np.zeros((0, 0, 0), bool),
+        0,
+        WorkspaceResults.empty,
+    )
+    if box is None:
+        return empty
+    # Coarse pass on the box of the outer balls, then the fine grid on the box of the points
+    # that can be within reach of W (the margin is 1-Lipschitz in p).
+    coarse = max(12, min(24, resolution // 3))
+    lo, hi = box
+    for _ in range(4):
+        (xc, yc, zc), hc, mc, _ = _margin_on_grid(lo, hi, coarse, 1, chunk, centers, radii, u, opts)
+        near = mc >= -np.sqrt(3) * hc
+        if not near.any():
+            return empty
+        ii, jj, kk = np.nonzero(near)
+        lo_n = np.array([xc[ii.min()], yc[jj.min()], zc[kk.min()]]) - hc
+        hi_n = np.array([xc[ii.max()], yc[jj.max()], zc[kk.max()]]) + hc
+        shrink = np.prod(hi_n - lo_n) / np.prod(hi - lo)
+        lo, hi = np.maximum(lo, lo_n), np.minimum(hi, hi_n)
+        if shrink > 0.5:
+            break
+    (x, y, z), h, margin, n_exact = _margin_on_grid(
+        lo, hi, resolution, padding, chunk, centers, radii, u, opts
+    )
+    member = margin >= 0
+    if not member.any():
+        return SpatialWorkspace(
+            0.0,
+            np.zeros((0, 3)),
+            np.zeros((0, 3), int),
+            x,
+            y,
+            z,
+            margin,
+            member,
+            n_exact,
+            WorkspaceResults.empty,
+        )
+    verts, faces, _, _ = measure.marching_cubes(margin, 0.0, spacing=(h, h, h))
+    verts = verts + np.array([x[0], y[0], z[0]])
+    volume = mesh_volume(verts, faces)
+    return SpatialWorkspace(
+        abs(volume), verts, faces, x, y, z, margin, member, n_exact, WorkspaceResults.successful
+    )
+
+
+def mesh_volume(verts: np.ndarray, faces: np.ndarray) -> float:
+    """Signed volume of a closed triangle mesh (divergence theorem)."""
+    a, b, c = verts[faces[:, 0]], verts[faces[:, 1]], verts[faces[:, 2]]
+    return float(np.sum(np.einsum("ij,ij->i", a, np.cross(b, c))) / 6.0)
+
+
+def spatial_boundary_labels(
+    verts,
+    centers,
+    radii,
+    contacts,
+    q=None,
+    tol=1e-6,
+    n_seeds=128,
+    n_starts=2,
+    n_iter=20,
+    n_newton=10,
+):
+    """Which of the paper's surfaces S1-S7 each boundary point lies on, from the active
+    constraints at the optimal rotation: one active finger i -> S_i (i = 1, 2, 3); two active
+    fingers j, k -> S_4 (2, 3), S_5 (1, 3), S_6 (1, 2); all three -> S_7.
+
+    ``tol`` is relative to the hand size. Returns (labels (n,) int in 1..7, R* (n, 3, 3),
+    f (n, 3) the finger margins at R*) as numpy arrays. Not jittable (numpy output for mesh
+    vertices); the S7 surface derived from the Fig. 13 mechanism is :func:`s7_surface`.
+    """
+    centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
+    verts = np.asarray(verts, float).reshape(-1, 3)
+    if len(verts) == 0:
+        return np.zeros(0, int), np.zeros((0, 3, 3)), np.zeros((0, 3))
+    opts = _Opts(n_seeds, n_starts, n_iter, n_newton)
+    _, R, f = _optimize_batch(jnp.asarray(verts), centers, radii, u, opts)
+    f = np.asarray(f)
+    scale = float(np.max(np.asarray(radii)) + np.max(np.linalg.norm(np.asarray(u), axis=1)))
+    act = f - f.min(1, keepdims=True) <= tol * scale
+    code = act[:, 0] * 1 + act[:, 1] * 2 + act[:, 2] * 4
+    table = np.array([0, 1, 2, 6, 3, 5, 4, 7])
+    return table[code], np.asarray(R), f
+
+
+_PAIR_LABEL = {(1, 2): 4, (0, 2): 5, (0, 1): 6}
+
+
+def pair_surface_meridian(centers, radii, contacts, q=None, pair=(1, 2), n: int = 2000):
+    """Meridian curve of the surface S_k (k = 4, 5, 6) of the paper (fig. 12).
+
+    With contacts i and j on their spheres and the third ignored, the bounding surface is swept
+    when O_i, O_j, C_i, C_j and q are coplanar: q then traces the coupler curve of the planar
+    four-bar (ground |O_iO_j|, cranks r_i, r_j, coupler |C_iC_j|) with q on either side of the
+    line C_iC_j (the "near" and "far" curves), revolved about the line O_iO_j.
+
+    Returns ``(curves, label)``: a list of (m, 2) polylines of (axial coordinate along O_i -> O_j
+    measured from O_i, distance from the axis) [length], NaN where the linkage cannot be
+    assembled (NaN rows separate pieces; nothing else is NaN), and the paper's index k. Not
+    jittable (numpy output); the jittable core is :func:`coupler_curve`.
+    """
+    from .fourbar import coupler_curve
+
+    centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
+    i, j = pair
+    oi, oj = np.asarray(centers[i]), np.asarray(centers[j])
+    g = float(np.linalg.norm(oj - oi))
+    ui, uj = np.asarray(u[i]), np.asarray(u[j])
+    L = float(np.linalg.norm(uj - ui))
+    ec = (uj - ui) / max(L, 1e-300)
+    a = float(np.dot(-ui, ec))
+    h = float(np.linalg.norm(-ui - a * ec))
+    curves = []
+    for side in (1.0, -1.0):
+        cen2 = jnp.array([[0.0, 0.0], [g, 0.0]])
+        rad2 = jnp.array([float(radii[i]), float(radii[j])])
+        con2 = jnp.array([[0.0, 0.0], [L, 0.0]])
+        q2 = jnp.array([a, side * h])
+        for crank in (0, 1):
+            pts, ok, _ = coupler_curve(cen2, rad2, con2, q2, n=n, crank=crank)
+            pts = np.where(np.asarray(ok)[..., None], np.asarray(pts), np.nan)
+            for b in range(2):
+                curves.append(np.stack([pts[b, :, 0], np.abs(pts[b, :, 1])], -1))
+    return curves, _PAIR_LABEL[(min(i, j), max(i, j))]
+
+
+def distance_to_pair_surface(points, centers, radii, contacts, q=None, pair=(1, 2), n: int = 1500):
+    """Distance of points (m, 3) to the revolved coupler surface S_k of ``pair`` [length]
+    (the distance to a surface of revolution is the distance in the meridian half-plane)."""
+    from .polylines import point_segment_distance
+
+    curves, _ = pair_surface_meridian(centers, radii, contacts, q, pair, n)
+    c = np.asarray(centers)
+    e = (c[pair[1]] - c[pair[0]]) / np.linalg.norm(c[pair[1]] - c[pair[0]])
+    rel = np.asarray(points) - c[pair[0]]
+    zp = rel @ e
+    rp = np.linalg.norm(rel - zp[:, None] * e, axis=1)
+    dist = point_segment_distance(np.stack([zp, rp], -1), curves)
+    return dist
