@@ -78,8 +78,10 @@ from ._rolling import surface_normal as surface_normal
 # --- section 3: workspaces ---
 from ._workspace import DexterousWorkspace as DexterousWorkspace
 from ._workspace import GrashofClass as GrashofClass
+from ._workspace import PlanarHand as PlanarHand
 from ._workspace import PlanarWorkspace as PlanarWorkspace
 from ._workspace import SpatialDexterousWorkspace as SpatialDexterousWorkspace
+from ._workspace import SpatialHand as SpatialHand
 from ._workspace import SpatialWorkspace as SpatialWorkspace
 from ._workspace import WorkspaceResults as WorkspaceResults
 from ._workspace import analytic_boundary as analytic_boundary

@@ -7,6 +7,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import jaxtyping
 import numpy as np
 import pytest
 
@@ -41,6 +42,10 @@ def hand(name):
     return (np.array(c), np.array(r), np.array(k), None if q is None else np.array(q))
 
 
+def H(c, r, k, q=None):
+    return kj.PlanarHand(c, r, k, q)
+
+
 def _power(points, phi, centers, radii, u):
     """(m, n) min over fingers of the power margins at angles phi (m, n) or (n,)."""
     phi = np.broadcast_to(phi, (len(points), np.shape(phi)[-1]))
@@ -67,14 +72,14 @@ def brute(points, centers, radii, contacts, q=None, n=3600):
 def workspace(name, resolution=200):
     c, r, k, q = hand(name)
     return kj.planar_workspace(
-        c, r, k, q, resolution=resolution, analytic=True, analytic_samples=2000
+        H(c, r, k, q), resolution=resolution, analytic=True, analytic_samples=2000
     )
 
 
 @functools.cache
 def ref_area(name):
     c, r, k, q = hand(name)
-    return reference_area(c, r, k, q, n_rows=3000, n_cols=1500)
+    return reference_area(H(c, r, k, q), n_rows=3000, n_cols=1500)
 
 
 def random_points(name, n, seed=0):
@@ -88,9 +93,9 @@ def random_points(name, n, seed=0):
 def test_member_margin_range_match_brute_force(name):
     c, r, k, q = hand(name)
     pts = random_points(name, 400)
-    mem = np.asarray(kj.planar_workspace_member(pts, c, r, k, q))
-    mar = np.asarray(kj.planar_workspace_margin(pts, c, r, k, q))
-    rng = np.asarray(kj.planar_orientation_range(pts, c, r, k, q))
+    mem = np.asarray(kj.planar_workspace_member(pts, H(c, r, k, q)))
+    mar = np.asarray(kj.planar_workspace_margin(pts, H(c, r, k, q)))
+    rng = np.asarray(kj.planar_orientation_range(pts, H(c, r, k, q)))
     bm, bmar, brng = brute(pts, c, r, k, q)
     clear = np.abs(bmar) > 1e-5
     assert mem.any() and (~mem).any()
@@ -106,16 +111,20 @@ def test_member_margin_range_match_brute_force(name):
 def test_batch_shapes_and_transforms():
     c, r, k, q = hand("double_rocker")
     pts = random_points("double_rocker", 24).reshape(2, 3, 4, 2)
-    assert kj.planar_workspace_member(pts, c, r, k).shape == (2, 3, 4)
-    m = kj.planar_workspace_margin(pts, c, r, k)
-    mj = jax.jit(kj.planar_workspace_margin)(pts, c, r, k)
-    mv = jax.vmap(lambda p: kj.planar_workspace_margin(p, c, r, k))(pts.reshape(-1, 2))
+    assert kj.planar_workspace_member(pts, H(c, r, k)).shape == (2, 3, 4)
+    m = kj.planar_workspace_margin(pts, H(c, r, k))
+    mj = jax.jit(kj.planar_workspace_margin)(pts, H(c, r, k))
+    mv = jax.vmap(lambda p: kj.planar_workspace_margin(p, H(c, r, k)))(pts.reshape(-1, 2))
     np.testing.assert_allclose(mj, m, atol=1e-14)
     np.testing.assert_allclose(mv, m.reshape(-1), atol=1e-14)
     with pytest.raises(ValueError, match="centers"):
-        kj.planar_workspace_member(pts, np.zeros((3, 2)), r, k)
-    with pytest.raises(ValueError, match="points"):
-        kj.planar_workspace_member(np.zeros((4, 3)), c, r, k)
+        H(np.zeros((3, 2)), r, k)
+    with pytest.raises(ValueError, match=r"`radii` must have shape \(2,\), got \(2, 3\)"):
+        H(c, np.ones((2, 3)), k)
+    with pytest.raises(ValueError, match=r"`q` must have shape \(2,\), got \(3,\)"):
+        H(c, r, k, np.zeros(3))
+    with pytest.raises((ValueError, jaxtyping.TypeCheckError), match="points"):
+        kj.planar_workspace_member(np.zeros((4, 3)), H(c, r, k))
 
 
 def _fd(f, x, eps=1e-6):
@@ -134,7 +143,7 @@ def test_margin_gradients_match_finite_differences():
     q = np.array([1.1, 0.2])  # the tracked point q, off the contact line
 
     def m(p, c, r, k, q):
-        return kj.planar_workspace_margin(p, c, r, k, q)
+        return kj.planar_workspace_margin(p, H(c, r, k, q))
 
     grads = jax.jit(jax.grad(m, argnums=(0, 1, 2, 3, 4)))(p, c, r, k, q)
     args = [p, c, r, k, q]
@@ -153,7 +162,9 @@ def test_margin_gradients_match_finite_differences():
 
 
 _grad_all = {
-    fn: jax.jit(jax.grad(lambda p, c, r, k, q, fn=fn: fn(p, c, r, k, q), argnums=(0, 1, 2, 3, 4)))
+    fn: jax.jit(
+        jax.grad(lambda p, c, r, k, q, fn=fn: fn(p, H(c, r, k, q)), argnums=(0, 1, 2, 3, 4))
+    )
     for fn in (kj.planar_workspace_margin, kj.planar_orientation_range)
 }
 
@@ -172,26 +183,26 @@ def test_degenerate_hands_are_finite():
     ]
     for args in cases:
         for fn, g in _grad_all.items():
-            assert np.isfinite(float(fn(*args)))
+            assert np.isfinite(float(fn(args[0], H(*args[1:]))))
             assert all(np.all(np.isfinite(x)) for x in g(*args))
     # Zero radius: (almost) empty, no NaN. Unreachable disks: empty result.
-    W0 = kj.planar_workspace(c, np.array([0.0, 2.2]), k, resolution=64)
+    W0 = kj.planar_workspace(H(c, np.array([0.0, 2.2]), k), resolution=64)
     assert W0.area < 1e-9 and np.all(np.isfinite(W0.margin))
-    far = kj.planar_workspace(np.array([[0.0, 0], [30, 0]]), r, k, resolution=64)
+    far = kj.planar_workspace(H(np.array([[0.0, 0], [30, 0]]), r, k), resolution=64)
     assert far.area == 0.0 and far.result == kj.WorkspaceResults.empty and far.boundary == []
 
 
 def test_sampler_agrees_with_exact_test():
     c, r, k, q = hand("double_rocker")
-    pts, ang, ok = kj.planar_workspace_sample(jax.random.PRNGKey(0), 20000, c, r, k)
+    pts, ang, ok = kj.planar_workspace_sample(jax.random.PRNGKey(0), H(c, r, k), 20000)
     pts, ok = np.asarray(pts), np.asarray(ok)
     assert ok.mean() > 0.3
-    m = np.asarray(kj.planar_workspace_margin(pts[ok], c, r, k))
+    m = np.asarray(kj.planar_workspace_margin(pts[ok], H(c, r, k)))
     assert np.all(m >= -1e-12)
     # Coverage: every grid member lies near a sample.
     W = workspace("double_rocker")
     grid = np.stack(np.meshgrid(W.x[::6], W.y[::6]), -1).reshape(-1, 2)
-    inside = np.asarray(kj.planar_workspace_margin(grid, c, r, k)) > 0.05
+    inside = np.asarray(kj.planar_workspace_margin(grid, H(c, r, k))) > 0.05
     from scipy.spatial import cKDTree
 
     d, _ = cKDTree(pts[ok]).query(grid[inside])
@@ -210,7 +221,7 @@ def test_parallelogram_gives_the_disk():
     pts = np.random.default_rng(1).uniform(-1.6, 1.6, (4000, 2))
     disk = np.linalg.norm(pts, axis=1) <= 1.0
     clear = np.abs(np.linalg.norm(pts, axis=1) - 1) > 1e-9
-    mem = np.asarray(kj.planar_workspace_member(pts, c, r, k))
+    mem = np.asarray(kj.planar_workspace_member(pts, H(c, r, k)))
     np.testing.assert_array_equal(mem[clear], disk[clear])
     W = workspace("change_point")
     h = W.x[1] - W.x[0]
@@ -267,19 +278,19 @@ def test_labels_and_inner_circles():
 def test_sextic_vanishes_on_coupler_curve():
     c, r, k, q = hand("triple_rocker")
     for crank in (0, 1):
-        pts, ok, _ = kj.coupler_curve(c, r, k, n=500, crank=crank)
+        pts, ok, _ = kj.coupler_curve(H(c, r, k), n=500, crank=crank)
         pts = np.asarray(pts)[np.asarray(ok)]
-        F = np.asarray(kj.coupler_sextic(pts, c, r, k))
-        Foff = np.asarray(kj.coupler_sextic(pts + np.array([0.05, 0.0]), c, r, k))
+        F = np.asarray(kj.coupler_sextic(pts, H(c, r, k)))
+        Foff = np.asarray(kj.coupler_sextic(pts + np.array([0.05, 0.0]), H(c, r, k)))
         assert np.abs(F).max() < 1e-9 * np.abs(Foff).mean()
         # Both contacts on their boundaries at S3 points: the margin is >= 0 there.
-        assert np.all(np.asarray(kj.planar_workspace_margin(pts, c, r, k)) >= -1e-12)
+        assert np.all(np.asarray(kj.planar_workspace_margin(pts, H(c, r, k))) >= -1e-12)
 
 
 def test_area_converges_with_grid():
     c, r, k, q = hand("triple_rocker")
     ref = ref_area("triple_rocker")
-    errs = [abs(kj.planar_workspace(c, r, k, resolution=n).area - ref) for n in (50, 100, 200)]
+    errs = [abs(kj.planar_workspace(H(c, r, k), resolution=n).area - ref) for n in (50, 100, 200)]
     assert errs[0] > errs[1] > errs[2]
     assert errs[2] < 2e-4 * ref
     assert errs[0] / errs[2] > 6  # second order: ideally 16
@@ -289,7 +300,7 @@ def test_workspace_in_annuli():
     for name in ("double_crank", "inner_hole", "triple_rocker"):
         c, r, k, q = hand(name)
         pts = random_points(name, 3000, seed=3)
-        mem = np.asarray(kj.planar_workspace_member(pts, c, r, k, q))
+        mem = np.asarray(kj.planar_workspace_member(pts, H(c, r, k, q)))
         u = k - (k.mean(0) if q is None else q)
         d = np.linalg.norm(u, axis=1)
         for i in range(2):
@@ -312,30 +323,30 @@ def test_grashof_classification():
 
 def test_orientation_range_and_dexterous_workspace():
     c, r, k, q = hand("double_rocker")
-    D0 = kj.planar_dexterous_workspace(c, r, k, min_range=0.0, resolution=200)
-    W = kj.planar_workspace(c, r, k, resolution=200)
+    D0 = kj.planar_dexterous_workspace(H(c, r, k), min_range=0.0, resolution=200)
+    W = kj.planar_workspace(H(c, r, k), resolution=200)
     np.testing.assert_allclose(D0.area, W.area, rtol=1e-9)
     areas = [
-        kj.planar_dexterous_workspace(c, r, k, min_range=a, resolution=200).area
+        kj.planar_dexterous_workspace(H(c, r, k), min_range=a, resolution=200).area
         for a in (0.5, 1.5, 3.0)
     ]
     assert W.area > areas[0] > areas[1] > areas[2] > 0
     # Dexterous boundary points have exactly the required range (brute force).
-    D = kj.planar_dexterous_workspace(c, r, k, min_range=1.5, resolution=200)
+    D = kj.planar_dexterous_workspace(H(c, r, k), min_range=1.5, resolution=200)
     pts = np.concatenate(D.boundary)[::7]
     _, _, brng = brute(pts, c, r, k)
     np.testing.assert_allclose(brng, 1.5, atol=0.03)
-    g = jax.grad(lambda p: kj.planar_orientation_range(p, c, r, k))(jnp.array([1.5, 0.3]))
-    fd = _fd(lambda p: float(kj.planar_orientation_range(p, c, r, k)), np.array([1.5, 0.3]))
+    g = jax.grad(lambda p: kj.planar_orientation_range(p, H(c, r, k)))(jnp.array([1.5, 0.3]))
+    fd = _fd(lambda p: float(kj.planar_orientation_range(p, H(c, r, k))), np.array([1.5, 0.3]))
     np.testing.assert_allclose(g, fd, atol=1e-6)
 
 
 def test_smoothed_area_gradient():
     c, r, k, _ = hand("double_rocker")
     q = k.mean(0) + np.array([0.1, 0.15])  # off the contact line
-    W = kj.planar_workspace(c, r, k, q, resolution=60)
+    W = kj.planar_workspace(H(c, r, k, q), resolution=60)
     x, y = jnp.asarray(W.x), jnp.asarray(W.y)
-    f = jax.jit(lambda c, r, k, q: kj.planar_workspace_area_smooth(c, r, k, q, x=x, y=y))
+    f = jax.jit(lambda c, r, k, q: kj.planar_workspace_area_smooth(H(c, r, k, q), x=x, y=y))
     A = f(c, r, k, q)
     assert abs(A - W.area) < 0.05 * W.area
     grads = jax.grad(f, argnums=(0, 1, 2, 3))(c, r, k, q)
@@ -361,10 +372,10 @@ def test_smoothed_area_converges_to_the_area():
     ref = ref_area("double_rocker")
 
     def smooth(res, tau_cells):
-        W = kj.planar_workspace(c, r, k, resolution=res)
+        W = kj.planar_workspace(H(c, r, k), resolution=res)
         h = W.x[1] - W.x[0]
         return float(
-            kj.planar_workspace_area_smooth(c, r, k, x=W.x, y=W.y, temperature=h * tau_cells)
+            kj.planar_workspace_area_smooth(H(c, r, k), x=W.x, y=W.y, temperature=h * tau_cells)
         )
 
     # tau = h (the default) as the grid refines, and tau -> 0 on a fine grid.
@@ -418,30 +429,27 @@ def test_remaining_public_functions_under_transforms():
     c, r, k, _ = hand("triple_rocker")
     # Membership: jit and vmap equal eager.
     pts = random_points("triple_rocker", 32)
-    mem = kj.planar_workspace_member(pts, c, r, k)
-    np.testing.assert_array_equal(jax.jit(kj.planar_workspace_member)(pts, c, r, k), mem)
-    np.testing.assert_array_equal(
-        jax.vmap(lambda p: kj.planar_workspace_member(p, c, r, k))(pts), mem
-    )
-    rng_e = kj.planar_orientation_range(pts, c, r, k)
-    np.testing.assert_allclose(
-        jax.jit(kj.planar_orientation_range)(pts, c, r, k), rng_e, atol=1e-14
-    )
+    hnd = H(c, r, k)
+    mem = kj.planar_workspace_member(pts, hnd)
+    np.testing.assert_array_equal(jax.jit(kj.planar_workspace_member)(pts, hnd), mem)
+    np.testing.assert_array_equal(jax.vmap(lambda p: kj.planar_workspace_member(p, hnd))(pts), mem)
+    rng_e = kj.planar_orientation_range(pts, hnd)
+    np.testing.assert_allclose(jax.jit(kj.planar_orientation_range)(pts, hnd), rng_e, atol=1e-14)
     # Sampler: jit with static n gives the same draws as eager.
     key = jax.random.PRNGKey(3)
-    eager = kj.planar_workspace_sample(key, 256, c, r, k)
-    jitted = jax.jit(kj.planar_workspace_sample, static_argnums=1)(key, 256, c, r, k)
+    eager = kj.planar_workspace_sample(key, hnd, 256)
+    jitted = jax.jit(kj.planar_workspace_sample, static_argnums=2)(key, hnd, 256)
     for a, b in zip(eager, jitted, strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-12)
     # ... vmap over keys equals a loop, and the sampled points are differentiable in the hand
     # (here: translating the whole hand translates every sample).
     # (jitted: the eager sampler runs op by op, ~2.5 s per call).
     keys = jnp.stack([key, jax.random.PRNGKey(4)])
-    vs = jax.jit(jax.vmap(lambda kk: kj.planar_workspace_sample(kk, 256, c, r, k)[0]))(keys)
+    vs = jax.jit(jax.vmap(lambda kk: kj.planar_workspace_sample(kk, hnd, 256)[0]))(keys)
     np.testing.assert_allclose(vs[0], eager[0], atol=1e-12)
 
     def shifted(t):
-        pts, _, ok = kj.planar_workspace_sample(key, 256, c + t, r, k)
+        pts, _, ok = kj.planar_workspace_sample(key, H(c + t, r, k), 256)
         return jnp.sum(jnp.where(ok, pts[:, 0], 0.0)), ok
 
     gx, ok = jax.jit(jax.grad(shifted, has_aux=True))(jnp.array([0.0, 0.0]))
@@ -449,23 +457,28 @@ def test_remaining_public_functions_under_transforms():
     # Orientation range: vmap over hands (radii) equals a loop.
     pts = np.array([[1.5, 0.1], [1.4, -0.3]])
     radii = np.array([[1.2, 1.4], [1.3, 1.5]])
-    vm = jax.vmap(lambda rr: kj.planar_orientation_range(pts, c, rr, k))(radii)
+    vm = jax.vmap(lambda rr: kj.planar_orientation_range(pts, H(c, rr, k)))(radii)
     for i, rr in enumerate(radii):
-        np.testing.assert_allclose(vm[i], kj.planar_orientation_range(pts, c, rr, k), atol=1e-14)
+        np.testing.assert_allclose(vm[i], kj.planar_orientation_range(pts, H(c, rr, k)), atol=1e-14)
+    # ... and over a stacked hand (a PlanarHand is a pytree).
+    hands = jax.vmap(lambda rr: H(c, rr, k))(radii)
+    assert hands.radii.shape == (2, 2)
+    vh = jax.vmap(kj.planar_orientation_range, (None, 0))(pts, hands)
+    np.testing.assert_allclose(vh, vm, atol=1e-14)
     # Coupler curve and sextic under jit; sextic gradient against finite differences.
-    cc = jax.jit(kj.coupler_curve, static_argnums=(4, 5))(c, r, k, None, 64, 0)
-    np.testing.assert_allclose(cc[0], kj.coupler_curve(c, r, k, n=64)[0], atol=1e-12)
+    cc = jax.jit(kj.coupler_curve, static_argnums=(1, 2))(hnd, 64, 0)
+    np.testing.assert_allclose(cc[0], kj.coupler_curve(hnd, n=64)[0], atol=1e-12)
     radii = np.array([[1.2, 1.4], [1.3, 1.5]])
-    cv = jax.vmap(lambda rr: kj.coupler_curve(c, rr, k, n=64)[0])(radii)
-    np.testing.assert_allclose(cv[1], kj.coupler_curve(c, radii[1], k, n=64)[0], atol=1e-12)
+    cv = jax.vmap(lambda rr: kj.coupler_curve(H(c, rr, k), n=64)[0])(radii)
+    np.testing.assert_allclose(cv[1], kj.coupler_curve(H(c, radii[1], k), n=64)[0], atol=1e-12)
 
     def curve_sum(rr):
-        pts, ok, _ = kj.coupler_curve(c, rr, k, n=64)
+        pts, ok, _ = kj.coupler_curve(H(c, rr, k), n=64)
         return jnp.sum(jnp.where(ok[..., None], pts, 0.0))
 
     assert np.all(np.isfinite(jax.grad(curve_sum)(r)))
     x0 = np.array([1.3, 0.9])
-    sextic = jax.jit(lambda x: kj.coupler_sextic(x, c, r, k))
+    sextic = jax.jit(lambda x: kj.coupler_sextic(x, hnd))
     gs = jax.grad(sextic)(x0)
     np.testing.assert_allclose(gs, _fd(lambda x: float(sextic(x)), x0), rtol=1e-6)
     # General (sampled-angle) margin: jit and gradient against finite differences.
@@ -497,7 +510,7 @@ def test_configuration_sampling_for_non_circular_fingertips():
     pts, ok = np.asarray(pts), np.asarray(ok)
     assert ok.mean() > 0.1
     # Valid configurations are in the exact workspace; rejected ones violate finger 2 at phi.
-    assert np.all(np.asarray(kj.planar_workspace_margin(pts[ok], c, r, k)) >= -1e-12)
+    assert np.all(np.asarray(kj.planar_workspace_margin(pts[ok], H(c, r, k))) >= -1e-12)
     # Two 2R fingers: contact 1 from the finger's sampled kinematics, contact 2 checked by its
     # margin; every valid q is inside the sampled-angle workspace (up to the angle sampling).
     lim1, lim2 = np.array([-0.3, 1.8]), np.array([0.2, 2.2])

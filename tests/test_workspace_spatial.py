@@ -22,9 +22,13 @@ C = np.stack([np.cos(ANG), np.sin(ANG), 0 * ANG], 1)
 N_PTS = 48  # one batch size for the margin throughout (one compilation)
 
 
+def SH(centers, radii, contacts, q=None):
+    return kj.SpatialHand(centers, radii, contacts, q)
+
+
 @functools.cache
 def workspace(resolution=28):
-    return kj.spatial_workspace(O, R, C, resolution=resolution, chunk=4096)
+    return kj.spatial_workspace(SH(O, R, C), resolution=resolution, chunk=4096)
 
 
 def points(seed, n=N_PTS, scale=(0.9, 0.9, 1.4)):
@@ -70,7 +74,7 @@ def test_margin_matches_polished_brute_force(hand):
     c, r, k = (O, R, C) if hand == "symmetric" else (O2, R2, C2)
     pts = points(0, 16, scale=(0.7, 0.7, 1.2))
     pts = np.concatenate([pts, np.zeros((N_PTS - len(pts), 3))])
-    m = np.asarray(kj.spatial_workspace_margin(pts, c, r, k))[:16]
+    m = np.asarray(kj.spatial_workspace_margin(pts, SH(c, r, k)))[:16]
     ref = np.array([reference_margin(p, c, r, k) for p in pts[:16]])
     assert (m >= 0).any() and (m < 0).any()
     # Never above the optimum (the value is attained), and equal to it to ~1e-8 (measured: 1e-15
@@ -82,8 +86,8 @@ def test_margin_matches_polished_brute_force(hand):
 
 def test_margin_value_is_certified_by_its_rotation():
     pts = points(1)
-    m = np.asarray(kj.spatial_workspace_margin(pts, O, R, C))
-    _, Rs, f = kj.spatial_boundary_labels(pts, O, R, C)
+    m = np.asarray(kj.spatial_workspace_margin(pts, SH(O, R, C)))
+    _, Rs, f = kj.spatial_boundary_labels(pts, SH(O, R, C))
     np.testing.assert_allclose(f.min(1), m, atol=1e-12)
     np.testing.assert_allclose(
         np.einsum("nab,nac->nbc", Rs, Rs), np.broadcast_to(np.eye(3), Rs.shape), atol=1e-10
@@ -104,23 +108,23 @@ def test_shells_contain_workspace_and_bound_margin():
         assert np.all(rad <= d[i] + R[i] + 1e-12)
         assert np.all(rad >= d[i] - R[i] - 1e-12)
     pts = points(2)
-    ub = np.asarray(kj.spatial_shell_bounds(pts, O, R, C))
-    m = np.asarray(kj.spatial_workspace_margin(pts, O, R, C))
+    ub = np.asarray(kj.spatial_shell_bounds(pts, SH(O, R, C)))
+    m = np.asarray(kj.spatial_workspace_margin(pts, SH(O, R, C)))
     assert np.all(m <= ub + 1e-12)
 
 
 def test_symmetric_hand_gives_symmetric_workspace():
     pts = points(3)
     rz = Rotation.from_euler("z", 120, degrees=True).as_matrix()
-    m = np.asarray(kj.spatial_workspace_margin(pts, O, R, C))
-    m_rot = np.asarray(kj.spatial_workspace_margin(pts @ rz.T, O, R, C))
-    m_flip = np.asarray(kj.spatial_workspace_margin(pts * np.array([1, 1, -1]), O, R, C))
+    m = np.asarray(kj.spatial_workspace_margin(pts, SH(O, R, C)))
+    m_rot = np.asarray(kj.spatial_workspace_margin(pts @ rz.T, SH(O, R, C)))
+    m_flip = np.asarray(kj.spatial_workspace_margin(pts * np.array([1, 1, -1]), SH(O, R, C)))
     # Exact up to rounding now that the optimum is polished (was 2e-4 with the ascent alone).
     np.testing.assert_allclose(m_rot, m, atol=1e-12)
     np.testing.assert_allclose(m_flip, m, atol=1e-12)
     # The hand rotated as a whole: the workspace rotates with it (same margin at rotated points).
     rx = Rotation.from_euler("x", 37, degrees=True).as_matrix()
-    m_hand = np.asarray(kj.spatial_workspace_margin(pts @ rx.T, O @ rx.T, R, C @ rx.T))
+    m_hand = np.asarray(kj.spatial_workspace_margin(pts @ rx.T, SH(O @ rx.T, R, C @ rx.T)))
     np.testing.assert_allclose(m_hand, m, atol=1e-12)
 
 
@@ -137,7 +141,7 @@ def test_volume_converges_and_matches_monte_carlo():
     p = lo + (hi - lo) * rng.uniform(size=(n, 3))
     inside = np.concatenate(
         [
-            np.asarray(kj.spatial_workspace_member(p[s : s + N_PTS], O, R, C))
+            np.asarray(kj.spatial_workspace_member(p[s : s + N_PTS], SH(O, R, C)))
             for s in range(0, n, N_PTS)
         ]
     )
@@ -148,8 +152,8 @@ def test_volume_converges_and_matches_monte_carlo():
 
 
 def test_chunking_does_not_change_the_answer():
-    a = kj.spatial_workspace(O, R, C, resolution=16, chunk=4096)
-    b = kj.spatial_workspace(O, R, C, resolution=16, chunk=256)
+    a = kj.spatial_workspace(SH(O, R, C), resolution=16, chunk=4096)
+    b = kj.spatial_workspace(SH(O, R, C), resolution=16, chunk=256)
     np.testing.assert_allclose(a.margin, b.margin, atol=1e-12)
     assert a.n_exact < a.margin.size  # far-outside points are skipped by the shell bound
 
@@ -157,7 +161,7 @@ def test_chunking_does_not_change_the_answer():
 def test_boundary_pieces_s1_to_s7():
     W = workspace()
     h = W.x[1] - W.x[0]
-    labels, _, f = kj.spatial_boundary_labels(W.verts, O, R, C, tol=1e-4)
+    labels, _, f = kj.spatial_boundary_labels(W.verts, SH(O, R, C), tol=1e-4)
     counts = np.bincount(labels, minlength=8)
     assert counts[1:].sum() == len(labels)
     assert counts[7] > 0 and counts[4:7].min() > 0 and counts[1:4].min() > 0
@@ -170,7 +174,7 @@ def test_boundary_pieces_s1_to_s7():
     from kerrjax._workspace.spatial import distance_to_pair_surface
 
     for pair, k in (((1, 2), 4), ((0, 2), 5), ((0, 1), 6)):
-        dist = distance_to_pair_surface(W.verts[labels == k], O, R, C, pair=pair, n=800)
+        dist = distance_to_pair_surface(W.verts[labels == k], SH(O, R, C), pair=pair, n=800)
         assert np.quantile(dist, 0.8) < 0.1 * h
     # On S7 all three contacts are on their boundaries (margins equal at the optimum).
     f7 = f[labels == 7]
@@ -189,7 +193,9 @@ def _fd(f, x, eps=1e-5):
 
 _grad = jax.jit(
     jax.vmap(
-        jax.grad(lambda p, c, r, k: kj.spatial_workspace_margin(p, c, r, k), argnums=(0, 1, 2, 3)),
+        jax.grad(
+            lambda p, c, r, k: kj.spatial_workspace_margin(p, SH(c, r, k)), argnums=(0, 1, 2, 3)
+        ),
         in_axes=(0, None, None, None),
     )
 )
@@ -202,7 +208,7 @@ def test_gradients_match_finite_differences(p):
     grads = [np.asarray(g[0]) for g in _grad(batch, O, R, C)]
 
     def mfun(p, c, r, k):
-        return float(kj.spatial_workspace_margin(np.broadcast_to(p, (N_PTS, 3)), c, r, k)[0])
+        return float(kj.spatial_workspace_margin(np.broadcast_to(p, (N_PTS, 3)), SH(c, r, k))[0])
 
     args = [p, O, R, C]
     for i, g in enumerate(grads):
@@ -224,24 +230,24 @@ def test_degenerate_spatial_hands():
         (O, R, np.zeros((3, 3))),  # all contacts at q: orientation irrelevant
     ]
     for c, r, k in cases:
-        m = np.asarray(kj.spatial_workspace_margin(pts, c, r, k))
+        m = np.asarray(kj.spatial_workspace_margin(pts, SH(c, r, k)))
         assert np.all(np.isfinite(m))
         g = _grad(pts, c, r, k)
         assert all(np.all(np.isfinite(np.asarray(x))) for x in g)
     # All contacts at q: the workspace is the intersection of the balls (closed form).
-    m = np.asarray(kj.spatial_workspace_margin(pts, O, R, np.zeros((3, 3))))
+    m = np.asarray(kj.spatial_workspace_margin(pts, SH(O, R, np.zeros((3, 3)))))
     np.testing.assert_allclose(
         m, (R - np.linalg.norm(pts[:, None] - O, axis=-1)).min(1), atol=1e-12
     )
-    far = kj.spatial_workspace(O * 20, R, C, resolution=12)
+    far = kj.spatial_workspace(SH(O * 20, R, C), resolution=12)
     assert far.volume == 0.0 and far.result == kj.WorkspaceResults.empty
     with pytest.raises(ValueError, match="radii"):
-        kj.spatial_workspace_margin(pts, O, np.ones(2), C)
+        kj.spatial_workspace_margin(pts, SH(O, np.ones(2), C))
 
 
 def test_orientation_workspace():
     pts = points(6, n=16, scale=(0.5, 0.5, 1.0))
-    frac, mrng, m = (np.asarray(a) for a in kj.spatial_orientation_range(pts, O, R, C))
+    frac, mrng, m = (np.asarray(a) for a in kj.spatial_orientation_range(pts, SH(O, R, C)))
     assert np.all((frac >= 0) & (frac <= 1))
     assert np.all(mrng[m < 0] == 0) and np.all(mrng[m > 0.05] > 0)
     # Feasible fraction against plain Monte Carlo over random rotations.
@@ -253,7 +259,7 @@ def test_orientation_workspace():
         assert abs(ok - fr) < 0.01 + 4 * np.sqrt(ok * (1 - ok) / 20000)
     # With all contacts at q every orientation is feasible wherever the balls overlap.
     frac0, rng0, m0 = (
-        np.asarray(a) for a in kj.spatial_orientation_range(pts, O, R, np.zeros((3, 3)))
+        np.asarray(a) for a in kj.spatial_orientation_range(pts, SH(O, R, np.zeros((3, 3))))
     )
     np.testing.assert_array_equal(frac0[m0 >= 0], 1.0)
     np.testing.assert_allclose(rng0[m0 >= 0], 2 * np.pi)
@@ -261,7 +267,7 @@ def test_orientation_workspace():
     from kerrjax._workspace.orientation import _axes
 
     p = np.array([0.05, 0.0, 0.1])
-    _, Rs, _ = kj.spatial_boundary_labels(p[None], O, R, C)
+    _, Rs, _ = kj.spatial_boundary_labels(p[None], SH(O, R, C))
     t = np.linspace(-np.pi, np.pi, 4001)
     ranges = []
     for ax in _axes(48):
@@ -274,22 +280,24 @@ def test_orientation_workspace():
         lo = zero - np.argmin(ok[zero::-1])
         hi = zero + np.argmin(ok[zero:])
         ranges.append(t[hi] - t[lo])
-    _, rng_p, _ = kj.spatial_orientation_range(p[None], O, R, C)
+    _, rng_p, _ = kj.spatial_orientation_range(p[None], SH(O, R, C))
     np.testing.assert_allclose(float(rng_p[0]), min(ranges), atol=2 * np.pi / 90)
 
 
 def test_spatial_dexterous_workspace():
     # chunk=16 and the default rotation sets share compilations with test_orientation_workspace.
-    D0 = kj.spatial_dexterous_workspace(O, R, C, required=0.0, resolution=12, chunk=16)
+    D0 = kj.spatial_dexterous_workspace(SH(O, R, C), required=0.0, resolution=12, chunk=16)
     assert D0.result == kj.WorkspaceResults.successful
     np.testing.assert_allclose(D0.dexterous_volume, D0.volume)
-    D = kj.spatial_dexterous_workspace(O, R, C, required=np.radians(30), resolution=12, chunk=16)
+    D = kj.spatial_dexterous_workspace(
+        SH(O, R, C), required=np.radians(30), resolution=12, chunk=16
+    )
     assert 0 < D.dexterous_volume < D.volume
     assert np.all(D.min_range[~D.member] == 0) and np.all(D.fraction <= 1)
     # The grids agree with the pointwise function.
     i = np.argwhere(D.member)[len(np.argwhere(D.member)) // 2]
     p = np.array([D.x[i[0]], D.y[i[1]], D.z[i[2]]])
-    f, rr, _ = kj.spatial_orientation_range(p[None], O, R, C)
+    f, rr, _ = kj.spatial_orientation_range(p[None], SH(O, R, C))
     np.testing.assert_allclose(
         [float(f[0]), float(rr[0])], [D.fraction[tuple(i)], D.min_range[tuple(i)]], atol=1e-12
     )
@@ -316,10 +324,12 @@ def test_newton_hessians_match_autodiff():
 def _smooth_fns():
     """Jitted smoothed volume of the asymmetric hand on its 16-cell grid, and its gradient (one
     grid shape for every smoothed-volume test: each shape compiles the optimizer)."""
-    W = kj.spatial_workspace(O2, R2, C2, resolution=16, chunk=4096)
+    W = kj.spatial_workspace(SH(O2, R2, C2), resolution=16, chunk=4096)
 
     def vol(c, r, k, q, tau):
-        return kj.spatial_workspace_volume_smooth(c, r, k, q, x=W.x, y=W.y, z=W.z, temperature=tau)
+        return kj.spatial_workspace_volume_smooth(
+            SH(c, r, k, q), x=W.x, y=W.y, z=W.z, temperature=tau
+        )
 
     return W, jax.jit(vol), jax.jit(jax.grad(vol, argnums=(0, 1, 2, 3)))
 
@@ -359,27 +369,29 @@ def test_smoothed_volume_gradient_matches_finite_differences():
 
 def test_spatial_functions_under_jit_vmap_grad():
     pts = points(7)
-    m = np.asarray(kj.spatial_workspace_margin(pts, O, R, C))
+    m = np.asarray(kj.spatial_workspace_margin(pts, SH(O, R, C)))
     # jit and vmap over hands (the radii) in one compilation, against eager calls.
     radii = np.array([[1.0, 1.0, 1.0], [0.9, 1.1, 1.0]])
 
     def both(rr):
         return (
-            kj.spatial_workspace_margin(pts, O, rr, C),
-            kj.spatial_workspace_member(pts, O, rr, C),
-            kj.spatial_shell_bounds(pts, O, rr, C),
+            kj.spatial_workspace_margin(pts, SH(O, rr, C)),
+            kj.spatial_workspace_member(pts, SH(O, rr, C)),
+            kj.spatial_shell_bounds(pts, SH(O, rr, C)),
         )
 
     mv, memv, sv = jax.jit(jax.vmap(both))(radii)
     np.testing.assert_allclose(mv[0], m, atol=1e-14)
     np.testing.assert_array_equal(memv[0], m >= 0)
-    np.testing.assert_allclose(mv[1], kj.spatial_workspace_margin(pts, O, radii[1], C), atol=1e-14)
-    np.testing.assert_allclose(sv[1], kj.spatial_shell_bounds(pts, O, radii[1], C))
+    np.testing.assert_allclose(
+        mv[1], kj.spatial_workspace_margin(pts, SH(O, radii[1], C)), atol=1e-14
+    )
+    np.testing.assert_allclose(sv[1], kj.spatial_shell_bounds(pts, SH(O, radii[1], C)))
     # Shell bound: grad against finite differences.
     p0 = np.array([0.2, -0.1, 0.4])
-    gs = jax.grad(lambda p: kj.spatial_shell_bounds(p, O, R, C))(p0)
+    gs = jax.grad(lambda p: kj.spatial_shell_bounds(p, SH(O, R, C)))(p0)
     np.testing.assert_allclose(
-        gs, _fd(lambda p: float(kj.spatial_shell_bounds(p, O, R, C)), p0), atol=1e-8
+        gs, _fd(lambda p: float(kj.spatial_shell_bounds(p, SH(O, R, C))), p0), atol=1e-8
     )
     # Orientation range: its core is already a jitted vmap over points; check that the public
     # function traces under jit, vmap over hands and grad (of its margin output) with the
@@ -387,52 +399,49 @@ def test_spatial_functions_under_jit_vmap_grad():
     few = points(6, n=16, scale=(0.5, 0.5, 1.0))
 
     def orient_margin(rr):
-        return kj.spatial_orientation_range(few, O, rr, C)[2].sum()
+        return kj.spatial_orientation_range(few, SH(O, rr, C))[2].sum()
 
+    hands = jax.vmap(lambda rr: SH(O, rr, C))(radii)  # a stacked hand
     shapes = jax.eval_shape(
-        jax.jit(jax.vmap(kj.spatial_orientation_range, in_axes=(None, None, 0, None))),
-        few,
-        O,
-        radii,
-        C,
+        jax.jit(jax.vmap(kj.spatial_orientation_range, in_axes=(None, 0))), few, hands
     )
     assert [a.shape for a in shapes] == [(2, 16)] * 3
     assert jax.eval_shape(jax.jit(jax.vmap(jax.grad(orient_margin))), radii).shape == (2, 3)
     # And one compiled jit(vmap) over hands, against one call per hand.
-    fv = jax.jit(jax.vmap(kj.spatial_orientation_range, in_axes=(None, None, 0, None)))(
-        few, O, radii, C
-    )
+    fv = jax.jit(jax.vmap(kj.spatial_orientation_range, in_axes=(None, 0)))(few, hands)
     for i in range(2):
-        single = kj.spatial_orientation_range(few, O, radii[i], C)
+        single = kj.spatial_orientation_range(few, SH(O, radii[i], C))
         for a, b in zip(fv, single):
             np.testing.assert_allclose(a[i], b, atol=1e-12)
 
 
 def test_degenerate_spatial_workspaces():
     # Zero radii everywhere: empty, no NaN; coincident contacts: a finite, nonempty workspace.
-    Z = kj.spatial_workspace(O, np.zeros(3), C, resolution=12, chunk=4096)
+    Z = kj.spatial_workspace(SH(O, np.zeros(3), C), resolution=12, chunk=4096)
     assert Z.volume == 0.0 and Z.result == kj.WorkspaceResults.empty
     assert np.all(np.isfinite(Z.margin))
     # Coincident contacts 1 and 2 (their balls are 2.6 apart, radius 1: cannot both hold the
     # same point): empty. Contacts 1 and 2 coincident with balls 1 and 2 overlapping: nonempty.
-    K = kj.spatial_workspace(O, R, np.array([C[0], C[0], C[1]]), resolution=12, chunk=4096)
+    K = kj.spatial_workspace(SH(O, R, np.array([C[0], C[0], C[1]])), resolution=12, chunk=4096)
     assert K.volume == 0.0 and K.result == kj.WorkspaceResults.empty
     assert np.all(np.isfinite(K.margin))
     O_close = np.array([O[0], O[0] + [0.0, 0.5, 0.0], O[2]])
-    K2 = kj.spatial_workspace(O_close, R, np.array([C[0], C[0], C[2]]), resolution=12, chunk=4096)
+    K2 = kj.spatial_workspace(
+        SH(O_close, R, np.array([C[0], C[0], C[2]])), resolution=12, chunk=4096
+    )
     assert K2.volume > 0 and K2.result == kj.WorkspaceResults.successful
     assert np.all(np.isfinite(K2.margin)) and np.all(np.isfinite(K2.verts))
     # Boundary labels of no points, and an empty dexterous workspace.
-    labels, Rs, f = kj.spatial_boundary_labels(np.zeros((0, 3)), O, R, C)
+    labels, Rs, f = kj.spatial_boundary_labels(np.zeros((0, 3)), SH(O, R, C))
     assert labels.shape == (0,) and Rs.shape == (0, 3, 3) and f.shape == (0, 3)
-    D = kj.spatial_dexterous_workspace(O * 20, R, C, resolution=8, chunk=16)
+    D = kj.spatial_dexterous_workspace(SH(O * 20, R, C), resolution=8, chunk=16)
     assert D.volume == 0.0 and D.result == kj.WorkspaceResults.empty
     # Smoothed volume of degenerate and empty hands: finite values and gradients (tiny grid),
     # under jit(value_and_grad); and vmap over hands equals those values.
     ax = np.linspace(-0.8, 0.8, 4)
 
     def vol(c, r, k):
-        return kj.spatial_workspace_volume_smooth(c, r, k, x=ax, y=ax, z=ax, chunk=64)
+        return kj.spatial_workspace_volume_smooth(SH(c, r, k), x=ax, y=ax, z=ax, chunk=64)
 
     vg = jax.jit(jax.value_and_grad(vol, argnums=(0, 1, 2)))
     cases = [
@@ -451,7 +460,7 @@ def test_degenerate_spatial_workspaces():
     vv = jax.vmap(lambda r: vol(O, r, C))(np.stack([R, np.zeros(3)]))
     np.testing.assert_allclose(vv, vals[:2], atol=1e-14)
     with pytest.raises(ValueError, match="x"):
-        kj.spatial_workspace_volume_smooth(O, R, C, x=ax[:1], y=ax, z=ax)
+        kj.spatial_workspace_volume_smooth(SH(O, R, C), x=ax[:1], y=ax, z=ax)
 
 
 def test_s7_from_the_fig13_mechanism():
@@ -460,7 +469,7 @@ def test_s7_from_the_fig13_mechanism():
     is singular, every S7 point is in W, and the points with margin 0 (S7 touching the
     boundary) lie on the extracted mesh where it is labeled S7, with all link multipliers of
     one sign and the mechanism's normal along the margin's gradient."""
-    S = kj.s7_surface(O, R, C, n_rotations=2048)
+    S = kj.s7_surface(SH(O, R, C), n_rotations=2048)
     pts = S["points"]
     assert len(pts) > 100
     u = C - C.mean(0)
@@ -472,7 +481,7 @@ def test_s7_from_the_fig13_mechanism():
     pad = np.concatenate([pts, np.zeros((-len(pts) % N_PTS, 3))])
     m = np.concatenate(
         [
-            np.asarray(kj.spatial_workspace_margin(pad[i : i + N_PTS], O, R, C))
+            np.asarray(kj.spatial_workspace_margin(pad[i : i + N_PTS], SH(O, R, C)))
             for i in range(0, len(pad), N_PTS)
         ]
     )[: len(pts)]
@@ -480,7 +489,7 @@ def test_s7_from_the_fig13_mechanism():
     on = np.abs(m) < 1e-9  # ... and touches its boundary here
     assert on.sum() >= 10 and (~on).sum() > on.sum()
     assert np.all(S["mu"][on] > -1e-9)
-    g = np.array(jax.vmap(jax.grad(lambda p: kj.spatial_workspace_margin(p, O, R, C)))(pts[on]))
+    g = np.array(jax.vmap(jax.grad(lambda p: kj.spatial_workspace_margin(p, SH(O, R, C))))(pts[on]))
     g /= np.linalg.norm(g, axis=1, keepdims=True)
     np.testing.assert_allclose(np.sum(g * S["normal"][on], 1), 1.0, atol=1e-8)
     # Against the marching-cubes mesh: within a cell of a vertex, and mostly where the
@@ -489,7 +498,7 @@ def test_s7_from_the_fig13_mechanism():
 
     W = workspace()
     h = W.x[1] - W.x[0]
-    labels, _, _ = kj.spatial_boundary_labels(W.verts, O, R, C, tol=1e-4)
+    labels, _, _ = kj.spatial_boundary_labels(W.verts, SH(O, R, C), tol=1e-4)
     d, idx = cKDTree(W.verts).query(pts[on])
     assert d.max() < h
     assert np.mean(labels[idx] == 7) > 0.7

@@ -30,6 +30,17 @@ from kerrjax._workspace.planar import reference_area  # noqa: E402
 CENTERS = np.array([[0.0, 0.0], [3.0, 0.0]])
 RADII = np.array([2.0, 2.2])
 CONTACTS = np.array([[0.0, 0.0], [1.0, 0.0]])
+HAND = kj.PlanarHand(CENTERS, RADII, CONTACTS)
+
+
+def spatial_hand():
+    """The symmetric three-finger hand of (b) and (c)."""
+    ang = np.arange(3) * 2 * np.pi / 3
+    return kj.SpatialHand(
+        np.stack([1.5 * np.cos(ang), 1.5 * np.sin(ang), 0 * ang], 1),
+        np.ones(3),
+        np.stack([np.cos(ang), np.sin(ang), 0 * ang], 1),
+    )
 
 
 def timed(fn, *a, repeat=3, **kw):
@@ -84,9 +95,9 @@ def planar(quick):
     print("(a) planar workspace area, double-rocker hand (machine: 2-core x86_64 CPU, shared)")
     t0 = time.perf_counter()
     n_rows = 8000 if quick else 64000
-    ref = reference_area(CENTERS, RADII, CONTACTS, n_rows=n_rows, n_cols=2000)
+    ref = reference_area(HAND, n_rows=n_rows, n_cols=2000)
     t_ref = time.perf_counter() - t0
-    ref2 = reference_area(CENTERS, RADII, CONTACTS, n_rows=n_rows // 4, n_cols=2000)
+    ref2 = reference_area(HAND, n_rows=n_rows // 4, n_cols=2000)
     # Midpoint rule with square-root end behavior: error ~ rows^-1.5, so a quarter of the rows
     # is ~8x worse; (ref - ref2) / 7 estimates the reference's own error.
     print(
@@ -95,9 +106,7 @@ def planar(quick):
     )
     rows = []
     for res in (128, 256, 384, 512, 768, 1024):
-        W, t, first = timed(
-            kj.planar_workspace, CENTERS, RADII, CONTACTS, resolution=res, repeat=1 if quick else 3
-        )
+        W, t, first = timed(kj.planar_workspace, HAND, resolution=res, repeat=1 if quick else 3)
         rows.append((res, W.area, abs(W.area - ref) / ref, t, first))
     print(f"    {'method':34s} {'area':>14s} {'rel. error':>11s} {'time [s]':>9s}")
     for res, a, e, t, first in rows:
@@ -135,12 +144,9 @@ def planar(quick):
     pts = np.random.default_rng(0).uniform([-2.5, -2.5], [5.5, 2.5], (n, 2))
     member = jax.jit(kj.planar_workspace_member)
     dpts = jax.device_put(pts)
-    _, t_kj, _ = timed(lambda: member(dpts, CENTERS, RADII, CONTACTS).block_until_ready())
+    _, t_kj, _ = timed(lambda: member(dpts, HAND).block_until_ready())
     _, t_np, _ = timed(numpy_member, pts, CENTERS, RADII, CONTACTS)
-    agree = np.mean(
-        np.asarray(member(pts, CENTERS, RADII, CONTACTS))
-        == numpy_member(pts, CENTERS, RADII, CONTACTS)
-    )
+    agree = np.mean(np.asarray(member(pts, HAND)) == numpy_member(pts, CENTERS, RADII, CONTACTS))
     print(
         f"    membership ({n} points, float64): kerrjax {n / t_kj / 1e6:.1f} M points/s, numpy "
         f"{n / t_np / 1e6:.1f} M points/s: {t_np / t_kj:.1f}x (target >= 10x); answers agree "
@@ -150,15 +156,12 @@ def planar(quick):
 
 def spatial(quick):
     print("(b) spatial workspace volume, symmetric three-finger hand")
-    ang = np.arange(3) * 2 * np.pi / 3
-    O = np.stack([1.5 * np.cos(ang), 1.5 * np.sin(ang), 0 * ang], 1)
-    r = np.ones(3)
-    c = np.stack([np.cos(ang), np.sin(ang), 0 * ang], 1)
+    hand = spatial_hand()
     res_list = (32, 64) if quick else (64, 128)
     out = []
     for res in res_list:
         t0 = time.perf_counter()
-        W = kj.spatial_workspace(O, r, c, resolution=res, chunk=65536)
+        W = kj.spatial_workspace(hand, resolution=res, chunk=65536)
         out.append((res, W.volume, time.perf_counter() - t0, W.n_exact, W.margin.size))
     for res, v, t, ne, nt in out:
         print(
@@ -176,21 +179,18 @@ def smoothed(quick):
     print(
         "(b') smoothed spatial volume sum sigmoid(M / tau) h^3 (same hand) against the 128^3 mesh"
     )
-    ang = np.arange(3) * 2 * np.pi / 3
-    O = np.stack([1.5 * np.cos(ang), 1.5 * np.sin(ang), 0 * ang], 1)
-    r = np.ones(3)
-    c = np.stack([np.cos(ang), np.sin(ang), 0 * ang], 1)
-    ref = kj.spatial_workspace(O, r, c, resolution=64 if quick else 128, chunk=65536).volume
+    hand = spatial_hand()
+    ref = kj.spatial_workspace(hand, resolution=64 if quick else 128, chunk=65536).volume
     print(f"    reference (mesh) volume {ref:.6f}")
     cols = ("tau = h", "h/2", "h/4", "h/8", "voxels")
     print(f"    {'grid':>6s} " + " ".join(f"{c:>10s}" for c in cols) + "  (relative error)")
     for res in (16, 32) if quick else (16, 32, 48):
-        W = kj.spatial_workspace(O, r, c, resolution=res, chunk=65536)
+        W = kj.spatial_workspace(hand, resolution=res, chunk=65536)
         x, y, z = (jax.numpy.asarray(a) for a in (W.x, W.y, W.z))
         h = float(W.x[1] - W.x[0])
         f = jax.jit(
             lambda tau, x=x, y=y, z=z: kj.spatial_workspace_volume_smooth(
-                O, r, c, x=x, y=y, z=z, temperature=tau
+                hand, x=x, y=y, z=z, temperature=tau
             )
         )
         vals = [float(f(h / k)) for k in (1, 2, 4, 8)] + [float(W.member.sum() * h**3)]
@@ -200,19 +200,16 @@ def smoothed(quick):
 def big(n_points):
     import resource
 
-    ang = np.arange(3) * 2 * np.pi / 3
-    O = np.stack([1.5 * np.cos(ang), 1.5 * np.sin(ang), 0 * ang], 1)
-    r = np.ones(3)
-    c = np.stack([np.cos(ang), np.sin(ang), 0 * ang], 1)
+    hand = spatial_hand()
     # The grid box is about 0.65 x 0.55 x 1 of the longest side: pick the resolution from it.
-    W0 = kj.spatial_workspace(O, r, c, resolution=32, chunk=65536)
+    W0 = kj.spatial_workspace(hand, resolution=32, chunk=65536)
     shape = np.array(W0.margin.shape) - 4
     res = 32
     while np.prod(shape / 32 * res + 5) < n_points:
         res += 4
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     t0 = time.perf_counter()
-    W = kj.spatial_workspace(O, r, c, resolution=res, chunk=65536)
+    W = kj.spatial_workspace(hand, resolution=res, chunk=65536)
     t = time.perf_counter() - t0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(

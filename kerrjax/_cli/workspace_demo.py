@@ -12,6 +12,8 @@ import time
 
 import numpy as np
 
+from .._workspace import PlanarHand, SpatialHand
+
 # (title, centers, radii, contacts, q): one hand per topological type of Fig. 10.
 GALLERY = [
     ("double crank", [[0.0, 0], [1, 0]], [2.0, 2.2], [[0.0, 0], [2.5, 0]], None),
@@ -33,14 +35,27 @@ GALLERY = [
 _COLORS = {"S1": "tab:blue", "S2": "tab:green", "S3": "tab:red"}
 
 ANG = np.arange(3) * 2 * np.pi / 3
-SPATIAL_HAND = (
-    np.stack([1.5 * np.cos(ANG), 1.5 * np.sin(ANG), 0 * ANG], 1),
-    np.array([1.0, 1.0, 1.0]),
-    np.stack([np.cos(ANG), np.sin(ANG), 0 * ANG], 1),
-)
+
+
+def spatial_hand() -> SpatialHand:
+    """The symmetric three-finger hand of the spatial figures."""
+    return SpatialHand(
+        np.stack([1.5 * np.cos(ANG), 1.5 * np.sin(ANG), 0 * ANG], 1),
+        np.array([1.0, 1.0, 1.0]),
+        np.stack([np.cos(ANG), np.sin(ANG), 0 * ANG], 1),
+    )
+
+
+def gallery_hand(i: int) -> tuple[str, PlanarHand]:
+    """The title and hand of the `i`-th entry of the Fig. 10 gallery."""
+    title, c, r, k, q = GALLERY[i]
+    return title, PlanarHand(
+        np.array(c), np.array(r), np.array(k), None if q is None else np.array(q)
+    )
 
 
 def gallery(outdir: pathlib.Path, resolution: int = 256) -> list[dict]:
+    """Draw the Fig. 10 gallery into `outdir`; one row of results per hand."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -50,10 +65,11 @@ def gallery(outdir: pathlib.Path, resolution: int = 256) -> list[dict]:
 
     rows = []
     fig, axes = plt.subplots(2, 4, figsize=(16, 8.5))
-    for ax, (title, c, r, k, q) in zip(axes.ravel(), GALLERY, strict=True):
-        c, r, k = np.array(c), np.array(r), np.array(k)
-        qq = None if q is None else np.array(q)
-        W = planar_workspace(c, r, k, qq, resolution=resolution, analytic=True)
+    for i, ax in enumerate(axes.ravel()):
+        title, hand = gallery_hand(i)
+        c, r = np.asarray(hand.centers), np.asarray(hand.radii)
+        W = planar_workspace(hand, resolution=resolution, analytic=True)
+        assert W.grashof is not None and W.analytic is not None  # disk hands have both
         rows.append(
             dict(
                 type=title,
@@ -97,6 +113,7 @@ def gallery(outdir: pathlib.Path, resolution: int = 256) -> list[dict]:
 
 
 def orientation_map(outdir: pathlib.Path) -> dict:
+    """Draw the planar and spatial orientation maps into `outdir`; return their summary."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -105,12 +122,11 @@ def orientation_map(outdir: pathlib.Path) -> dict:
 
     from .._workspace import planar_dexterous_workspace, spatial_orientation_range
 
-    title, c, r, k, q = GALLERY[2]
-    c, r, k = np.array(c), np.array(r), np.array(k)
-    D = planar_dexterous_workspace(c, r, k, min_range=0.0, resolution=200)
+    title, hand = gallery_hand(2)
+    D = planar_dexterous_workspace(hand, min_range=0.0, resolution=200)
     levels = [0.5, 1.0, 2.0, 3.0]
     areas = {
-        lv: planar_dexterous_workspace(c, r, k, min_range=lv, resolution=200).area for lv in levels
+        lv: planar_dexterous_workspace(hand, min_range=lv, resolution=200).area for lv in levels
     }
     fig, (a1, a2, a3) = plt.subplots(1, 3, figsize=(17, 5.2))
     rng = np.where(D.orientation_range > 0, D.orientation_range, np.nan)
@@ -128,13 +144,12 @@ def orientation_map(outdir: pathlib.Path) -> dict:
     )
     a1.set_aspect("equal")
     # Spatial: slice z = 0 of the symmetric three-finger hand.
-    O3, r3, c3 = SPATIAL_HAND
     xs = np.linspace(-0.75, 1.3, 33)
     ys = np.linspace(-0.9, 0.9, 29)
     g = np.stack(np.meshgrid(xs, ys, [0.0], indexing="xy"), -1).reshape(-1, 3)
     frac, mrng, m = (
         np.asarray(a).reshape(len(ys), len(xs))
-        for a in spatial_orientation_range(jnp.asarray(g), O3, r3, c3, n_angles=60)
+        for a in spatial_orientation_range(jnp.asarray(g), spatial_hand(), n_angles=60)
     )
     ext = (xs[0], xs[-1], ys[0], ys[-1])
     im2 = a2.imshow(np.where(m >= 0, frac, np.nan), origin="lower", extent=ext, cmap="magma")
@@ -162,6 +177,7 @@ def orientation_map(outdir: pathlib.Path) -> dict:
 
 
 def spatial_picture(outdir: pathlib.Path, resolution: int = 32) -> dict:
+    """Draw the spatial workspace with its S1-S7 labels into `outdir`; return its summary."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -170,11 +186,11 @@ def spatial_picture(outdir: pathlib.Path, resolution: int = 32) -> dict:
 
     from .._workspace import spatial_boundary_labels, spatial_workspace
 
-    O3, r3, c3 = SPATIAL_HAND
+    hand = spatial_hand()
     t0 = time.perf_counter()
-    W = spatial_workspace(O3, r3, c3, resolution=resolution)
+    W = spatial_workspace(hand, resolution=resolution)
     dt = time.perf_counter() - t0
-    labels, _, _ = spatial_boundary_labels(W.verts[W.faces].mean(1), O3, r3, c3, tol=1e-4)
+    labels, _, _ = spatial_boundary_labels(W.verts[W.faces].mean(1), hand, tol=1e-4)
     cmap = plt.get_cmap("tab10")
     colors = [cmap(int(lbl) - 1) for lbl in labels]
     fig = plt.figure(figsize=(11, 5))
@@ -185,8 +201,8 @@ def spatial_picture(outdir: pathlib.Path, resolution: int = 32) -> dict:
     # boundary of W (margin 0), grey where it runs inside W.
     from .._workspace import s7_surface, spatial_workspace_margin
 
-    s7 = s7_surface(O3, r3, c3, n_rotations=2048)["points"]
-    m7 = np.asarray(spatial_workspace_margin(s7, O3, r3, c3))
+    s7 = s7_surface(hand, n_rotations=2048)["points"]
+    m7 = np.asarray(spatial_workspace_margin(s7, hand))
     touch = np.abs(m7) < 1e-9
     ax.scatter(*s7[~touch].T, s=1, c="0.6", depthshade=False)
     ax.scatter(*s7[touch].T, s=6, c="k", depthshade=False)
@@ -252,12 +268,12 @@ def non_circular(outdir: pathlib.Path) -> dict:
         [f[0] for f in fingers], contacts, box=box, resolution=120, n_angles=240
     )
     # The circular case through the general route against the exact section-1 answer.
-    title, c, r, k, _ = GALLERY[2]
-    c, r, k = np.array(c), np.array(r), np.array(k)
-    exact = planar_workspace(c, r, k, resolution=256).area
+    _, hand = gallery_hand(2)
+    c, r = hand.centers, hand.radii
+    exact = planar_workspace(hand, resolution=256).area
     gen = general_planar_workspace(
         [disk_margin(c[0], r[0]), disk_margin(c[1], r[1])],
-        k,
+        hand.contacts,
         box=(np.array([-2.5, -3.0]), np.array([5.5, 3.0])),
         resolution=120,
         n_angles=240,
@@ -265,7 +281,7 @@ def non_circular(outdir: pathlib.Path) -> dict:
     fig, ax = plt.subplots(figsize=(6.5, 5.5))
     rng = np.random.default_rng(0)
     for (_m, fk), (l1, l2), col in zip(fingers, lim, ("tab:blue", "tab:green"), strict=True):
-        th = np.stack([rng.uniform(*l1, 4000), rng.uniform(min(l2), max(l2), 4000)], -1)
+        th = np.stack([rng.uniform(l1[0], l1[1], 4000), rng.uniform(min(l2), max(l2), 4000)], -1)
         pts = np.asarray(jax.vmap(fk)(jnp.asarray(th)))
         ax.plot(pts[:, 0], pts[:, 1], ".", ms=1, c=col, alpha=0.3)
     for b in H.boundary:

@@ -1,5 +1,6 @@
 """Section 3 of the paper: hand workspaces (planar two-finger hands and their four-bar
-boundaries, spatial three-finger hands, orientation and dexterous workspaces)."""
+boundaries, spatial hands of two or more fingers, orientation and dexterous workspaces).
+Every function takes one hand, a `PlanarHand` or a `SpatialHand`."""
 
 from .extract import PlanarWorkspace as PlanarWorkspace
 from .extract import planar_workspace as planar_workspace
@@ -16,6 +17,8 @@ from .general import general_planar_margin as general_planar_margin
 from .general import general_planar_sample as general_planar_sample
 from .general import general_planar_workspace as general_planar_workspace
 from .general import two_link_finger as two_link_finger
+from .hand import PlanarHand as PlanarHand
+from .hand import SpatialHand as SpatialHand
 from .orientation import DexterousWorkspace as DexterousWorkspace
 from .orientation import SpatialDexterousWorkspace as SpatialDexterousWorkspace
 from .orientation import planar_dexterous_workspace as planar_dexterous_workspace

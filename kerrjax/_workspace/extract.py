@@ -6,46 +6,50 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from .._core.types import Array, Float
 from .fourbar import BoundaryPiece, GrashofClass, analytic_boundary, hand_grashof
-from .planar import _margin_flat, bounding_box, prepare_hand
+from .hand import PlanarHand
+from .planar import _margin_flat, bounding_box
 from .polylines import polyline_length, shoelace
-from .results import WorkspaceResults
+from .results import WorkspaceResults, workspace_result
 
 __all__ = ["PlanarWorkspace", "planar_workspace", "contour_region", "grid_axes"]
 
 
 class PlanarWorkspace(eqx.Module):
-    """A planar hand workspace extracted on a grid.
+    """A planar hand workspace extracted on a grid (paper section 3, Figs. 7-10).
 
-    Fields:
-        area: area of W [length^2] (shoelace over the closed boundary polylines; holes subtract).
-        perimeter: total length of the boundary polylines [length].
-        boundary: list of closed (m, 2) polylines (outer boundaries counter-clockwise, holes
-            clockwise) [length].
-        x, y: (nx,), (ny,) grid coordinates [length]; ``margin`` is (ny, nx), row = y.
-        margin: the field that was contoured (its zero level set is the boundary).
-        grashof: :class:`GrashofClass` of the hand's four-bar (None for general hands).
-        analytic: labeled analytic boundary pieces S1/S2/S3 (None unless requested).
-        inner_circles: (2,) whether S1/S2 have an inner circle (d_i - r_i > 0).
-        result: :class:`WorkspaceResults` code (successful, empty, open_boundary).
+    **Fields:**
+
+    - `area`: the area of W [length^2] (shoelace formula over the closed boundary polylines;
+        holes subtract).
+    - `perimeter`: the total length of the boundary polylines [length].
+    - `boundary`: a list of closed `(m, 2)` polylines, outer boundaries counter-clockwise,
+        holes clockwise [length].
+    - `x`, `y`: the grid axes, shapes `(nx,)` and `(ny,)` [length].
+    - `margin`: the field that was contoured, shape `(ny, nx)` (row = y); its zero level set is
+        the boundary.
+    - `grashof`: the `GrashofClass` of the hand's four-bar (`None` for general hands).
+    - `analytic`: the labeled analytic boundary pieces S1/S2/S3 (`None` unless requested).
+    - `inner_circles`: shape `(2,)`, whether S1/S2 have an inner circle (`d_i - r_i > 0`;
+        `None` for general hands).
+    - `result`: a `WorkspaceResults`: `successful`, `empty` or `open_boundary`.
     """
 
     area: float
     perimeter: float
-    boundary: list
+    boundary: list[np.ndarray]
     x: np.ndarray
     y: np.ndarray
     margin: np.ndarray
     grashof: GrashofClass | None
-    analytic: list | None
+    analytic: list[BoundaryPiece] | None
     inner_circles: np.ndarray | None
     result: WorkspaceResults
 
 
 def grid_axes(lo, hi, resolution: int, padding: int):
-    """Square-cell grid axes covering [lo, hi] with ``resolution`` cells along the longer side
-    plus ``padding`` cells on every side."""
+    """Square-cell grid axes covering `[lo, hi]` with `resolution` cells along the longer side
+    plus `padding` cells on every side; returns `(axes, h)`."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     h = float(np.max(hi - lo)) / resolution
     axes = []
@@ -58,8 +62,8 @@ def grid_axes(lo, hi, resolution: int, padding: int):
 
 
 def contour_region(field: np.ndarray, x: np.ndarray, y: np.ndarray):
-    """Closed zero-level polylines of ``field`` (ny, nx) (positive inside), their total signed
-    area and length. Returns (polylines, area, perimeter, all_closed)."""
+    """Closed zero-level polylines of `field` `(ny, nx)` (positive inside), their total signed
+    area and length. Returns `(polylines, area, perimeter, all_closed)`."""
     from skimage import measure
 
     contours = measure.find_contours(np.asarray(field, float), 0.0, positive_orientation="high")
@@ -82,12 +86,13 @@ def contour_region(field: np.ndarray, x: np.ndarray, y: np.ndarray):
     return polys, area, perim, closed
 
 
-_flat_margin = _margin_flat
 _CHUNK = 1 << 16
 
 
-def planar_margin_grid(x, y, centers, radii, u) -> np.ndarray:
-    """Exact margin on the grid (ny, nx), in fixed-size chunks (one compilation for all grids)."""
+def planar_margin_grid(x, y, hand: PlanarHand) -> np.ndarray:
+    """Exact margin on the grid `(ny, nx)`, in fixed-size chunks (one compilation for all
+    grids)."""
+    centers, radii, u = hand.centers, hand.radii, hand.offsets
     gx, gy = np.meshgrid(np.asarray(x), np.asarray(y), indexing="xy")
     flat = np.stack([gx.ravel(), gy.ravel()], -1)
     out = np.empty(len(flat))
@@ -96,88 +101,70 @@ def planar_margin_grid(x, y, centers, radii, u) -> np.ndarray:
         size = _CHUNK if len(flat) > _CHUNK else max(256, 1 << int(np.ceil(np.log2(len(blk)))))
         pad = np.concatenate([blk, np.repeat(blk[:1], size - len(blk), 0)])
         out[s : s + len(blk)] = np.asarray(
-            _flat_margin(jnp.asarray(pad, radii.dtype), centers, radii, u)
+            _margin_flat(jnp.asarray(pad, radii.dtype), centers, radii, u)
         )[: len(blk)]
     return out.reshape(gx.shape)
 
 
 def planar_workspace(
-    centers: Float[Array, "2 2"],
-    radii: Float[Array, "2"],
-    contacts: Float[Array, "2 2"],
-    q: Float[Array, "2"] | None = None,
+    hand: PlanarHand,
     *,
     resolution: int = 512,
     padding: int = 2,
     analytic: bool = False,
     analytic_samples: int = 4000,
 ) -> PlanarWorkspace:
-    """Total workspace of a planar two-finger hand with circular fingertip workspaces.
+    """The total workspace of a planar two-finger hand with circular fingertip workspaces.
 
-    Paper section 3 (figs. 7-10). The exact margin (see ``planar_workspace_margin``) is evaluated
-    on a square grid that covers the intersection of the outer disks (radius d_i + r_i about
-    O_i), padded by ``padding`` cells so that every contour closes; marching squares with linear
-    sub-cell interpolation (scikit-image) gives the boundary polylines, the shoelace formula the
-    area (second-order accurate in the cell size) and the polyline lengths the perimeter.
+    Paper section 3, Figs. 7-10. The exact margin (`planar_workspace_margin`) is evaluated on a
+    square grid that covers the intersection of the outer disks (radius `d_i + r_i` about
+    `O_i`), padded by `padding` cells so that every contour closes; marching squares with
+    linear sub-cell interpolation (scikit-image) gives the boundary polylines, the shoelace
+    formula the area (second-order accurate in the cell size) and the polyline lengths the
+    perimeter. Not jittable (contour extraction is data dependent); the jittable,
+    differentiable pieces are `planar_workspace_margin` and `planar_workspace_area_smooth`.
 
-    Arguments:
-        centers: (2, 2) fingertip-workspace centers O_i [length].
-        radii: (2,) fingertip-workspace radii r_i [length].
-        contacts: (2, 2) contact points in the object frame [length].
-        q: (2,) tracked object point [length]; default the center of the contacts.
-        resolution: grid cells along the longer side of the box.
-        padding: extra cells on every side (>= 1 so that contours close).
-        analytic: also compute the trimmed analytic boundary S1/S2/S3 (``analytic_boundary``).
-        analytic_samples: samples per analytic curve.
+    **Arguments:**
 
-    Returns:
-        :class:`PlanarWorkspace`. An empty workspace gives area 0, no boundary and
-        ``result == WorkspaceResults.empty``. Not jittable (contour extraction is data dependent); the
-        jittable, differentiable pieces are the margin and ``planar_workspace_area_smooth``.
+    - `hand`: a `PlanarHand`.
+    - `resolution`: grid cells along the longer side of the box.
+    - `padding`: extra cells on every side, at least 1 (so that contours close).
+    - `analytic`: also compute the trimmed analytic boundary S1/S2/S3 (`analytic_boundary`).
+    - `analytic_samples`: samples per analytic curve.
+
+    **Returns:**
+
+    A `PlanarWorkspace`. Its `result` is `WorkspaceResults.empty` for an empty workspace (area
+    0, no boundary) and `WorkspaceResults.open_boundary` if a contour did not close.
+
+    **Raises:**
+
+    `ValueError` if `padding < 1`.
     """
-    centers, radii, u = prepare_hand(centers, radii, contacts, q)
     if padding < 1:
-        raise ValueError("`padding` must be >= 1 so that contours close")
-    g = hand_grashof(centers, radii, u, jnp.zeros(2))
-    d = np.linalg.norm(np.asarray(u), axis=1)
-    inner = d - np.asarray(radii) > 0
-    box = bounding_box(centers, radii, u)
-    empty = PlanarWorkspace(
-        0.0,
-        0.0,
-        [],
-        np.zeros(0),
-        np.zeros(0),
-        np.zeros((0, 0)),
-        g,
-        [] if analytic else None,
-        inner,
-        WorkspaceResults.empty,
-    )
+        raise ValueError(f"`padding` must be >= 1 so that contours close, got {padding}")
+    g = hand_grashof(hand)
+    d = np.linalg.norm(np.asarray(hand.offsets), axis=1)
+    inner = d - np.asarray(hand.radii) > 0
+    box = bounding_box(hand)
     if box is None:
-        return empty
+        z = np.zeros(0)
+        analytic_none = [] if analytic else None
+        return PlanarWorkspace(
+            0.0, 0.0, [], z, z, np.zeros((0, 0)), g, analytic_none, inner, workspace_result(False)
+        )
     (x, y), _ = grid_axes(box[0], box[1], resolution, padding)
-    field = planar_margin_grid(x, y, centers, radii, u)
+    field = planar_margin_grid(x, y, hand)
     polys, area, perim, closed = contour_region(field, x, y)
-    pieces = None
-    if analytic:
-        pieces = analytic_boundary(centers, radii, u, jnp.zeros(2), n=analytic_samples)
-    if not polys:
-        result = WorkspaceResults.empty
-    elif not closed:
-        result = WorkspaceResults.open_boundary
-    else:
-        result = WorkspaceResults.successful
+    pieces = analytic_boundary(hand, n=analytic_samples) if analytic else None
+    result = workspace_result(bool(polys), closed)
     return PlanarWorkspace(area, perim, polys, x, y, field, g, pieces, inner, result)
 
 
 def general_workspace_grid(margin_fn: Callable, lo, hi, resolution: int = 256, padding: int = 2):
-    """Contour any planar margin field ``margin_fn(points (..., 2)) -> (...)`` on a grid."""
+    """Contour any planar margin field `margin_fn(points (..., 2)) -> (...)` on a grid."""
     (x, y), _ = grid_axes(lo, hi, resolution, padding)
     grid = jnp.stack(jnp.meshgrid(jnp.asarray(x), jnp.asarray(y), indexing="xy"), -1)
     field = np.asarray(margin_fn(grid))
     polys, area, perim, closed = contour_region(field, x, y)
     return x, y, field, polys, area, perim, closed
-
-
-BoundaryPiece = BoundaryPiece

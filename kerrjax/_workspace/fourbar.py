@@ -5,8 +5,9 @@ Paper section 3, fig. 8-10: S1 (S2) are the circles of radius d_i +- r_i about O
 when contact i is on its fingertip boundary U_i and q, C_i, O_i are collinear; S3 is the coupler
 curve traced by q when both contacts are on their boundaries, i.e. of the four-bar with ground
 O1O2, input crank O1C1 (length r1), coupler C1C2 and output crank O2C2 (length r2).
-The paper's figures 8-10 are missing from the text we have; the gallery in ``_demo.py``
-reconstructs fig. 10 from the classification described in the text and footnote 6.
+The paper's figures 8-10 are missing from the text we have; the gallery of `kerrjax workspace`
+(`kerrjax/_cli/workspace_demo.py`) reconstructs fig. 10 from the classification described in
+the text and footnote 6.
 """
 
 import functools
@@ -17,8 +18,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._core.safe_math import safe_norm, safe_sqrt
-from .._core.types import Array, ArrayLike, Float, Int
-from .planar import _cmul, _conj, _margin_one, _unit, prepare_hand
+from .._core.types import Array, ArrayLike, Bool, Float, Int
+from .._core.validation import check_points
+from .hand import PlanarHand
+from .planar import _cmul, _conj, _margin_one, _unit
 
 __all__ = ["GrashofClass", "grashof", "coupler_curve", "coupler_sextic", "analytic_boundary"]
 
@@ -28,17 +31,18 @@ _GRASHOF_NAME = ("double crank (drag link)", "crank-rocker", "double rocker", "r
 
 
 class GrashofClass(eqx.Module):
-    """Grashof classification of the four-bar O1C1C2O2 (paper fig. 10 and footnote 6).
+    """Grashof classification of the four-bar O1C1C2O2 (paper Fig. 10 and footnote 6).
 
-    Fields (all arrays, so the class can be computed under ``jit``/``vmap``):
-        kind: 0 Grashof (s + l < p + q), 1 change point (s + l = p + q, to relative tolerance
-            ``rtol``), 2 non-Grashof (s + l > p + q: a triple rocker).
-        shortest: index of the shortest link: 0 ground |O1O2|, 1 input r1, 2 coupler |C1C2|,
-            3 output r2.
-        lengths: (4,) the link lengths in that order [length].
-        excess: (s + l) - (p + q) [length].
+    **Fields** (all arrays, so the class can be computed under `jit`/`vmap`):
 
-    ``name()`` gives the mechanism's name, e.g. "Grashof crank-rocker (shortest: input crank r1)".
+    - `kind`: 0 Grashof (`s + l < p + q`), 1 change point (`s + l = p + q` to relative tolerance
+        `rtol`), 2 non-Grashof (`s + l > p + q`: a triple rocker).
+    - `shortest`: the index of the shortest link: 0 ground `|O1O2|`, 1 input `r1`, 2 coupler
+        `|C1C2|`, 3 output `r2`.
+    - `lengths`: the link lengths in that order, shape `(4,)` [length].
+    - `excess`: `(s + l) - (p + q)` [length].
+
+    `name()` gives the mechanism's name, e.g. "Grashof crank-rocker (shortest: input crank r1)".
     """
 
     kind: Int[Array, ""]
@@ -63,11 +67,18 @@ def grashof(
     output: Float[ArrayLike, ""],
     rtol: float = 1e-9,
 ) -> GrashofClass:
-    """Grashof classification of a four-bar from its link lengths [length] (paper footnote 6).
+    """Grashof classification of a four-bar from its link lengths (paper footnote 6).
 
-    A linkage with s + l == p + q (within ``rtol`` times the sum of the lengths) is a change-point
-    linkage and gets its own class. Ties for the shortest link go to the first in the order
-    ground, input, coupler, output.
+    **Arguments:**
+
+    - `ground`, `input_`, `coupler`, `output`: the four link lengths, scalars [length].
+    - `rtol`: a linkage with `s + l == p + q` within `rtol` times the sum of the lengths is a
+        change-point linkage and gets its own class.
+
+    **Returns:**
+
+    A `GrashofClass`. Ties for the shortest link go to the first in the order ground, input,
+    coupler, output.
     """
     lengths = jnp.stack([jnp.asarray(x, float) for x in (ground, input_, coupler, output)])
     srt = jnp.sort(lengths)
@@ -77,10 +88,11 @@ def grashof(
     return GrashofClass(kind=kind, shortest=jnp.argmin(lengths), lengths=lengths, excess=excess)
 
 
-def hand_grashof(centers, radii, contacts, q=None) -> GrashofClass:
-    """Grashof class of the four-bar of a planar hand (see :func:`grashof`)."""
-    centers, radii, u = prepare_hand(centers, radii, contacts, q)
-    return grashof(safe_norm(centers[1] - centers[0]), radii[0], safe_norm(u[1] - u[0]), radii[1])
+def hand_grashof(hand: PlanarHand) -> GrashofClass:
+    """The Grashof class of the four-bar O1C1C2O2 of a planar hand (paper Fig. 10): ground
+    `|O1O2|`, cranks `r1`, `r2`, coupler `|C1C2|` (see `grashof`)."""
+    c, r, u = hand.centers, hand.radii, hand.offsets
+    return grashof(safe_norm(c[1] - c[0]), r[0], safe_norm(u[1] - u[0]), r[1])
 
 
 def _circle_meet(c, L, o, r, sigma):
@@ -111,29 +123,29 @@ def _coupler_point(theta, sigma, which, centers, radii, u):
 
 
 def coupler_curve(
-    centers: Float[ArrayLike, "2 2"],
-    radii: Float[ArrayLike, "2"],
-    contacts: Float[ArrayLike, "2 2"],
-    q: Float[ArrayLike, "2"] | None = None,
-    n: int = 2000,
-    crank: int = 0,
-) -> tuple[Float[Array, "2 n 2"], Float[Array, "2 n"], Float[Array, "2 n"]]:
-    """The coupler curve S3 traced by q, both assembly branches, parametrized by crank angle.
+    hand: PlanarHand, n: int = 2000, crank: int = 0
+) -> tuple[Float[Array, "2 n 2"], Bool[Array, "2 n"], Float[Array, "2 n"]]:
+    """The coupler curve S3 traced by `q`, both assembly branches, parametrized by crank angle.
 
-    Arguments:
-        centers, radii, contacts, q: the hand (see ``planar_workspace_member``).
-        n: number of crank angles in [0, 2 pi) (static).
-        crank: 0 to drive the four-bar by the crank O1C1, 1 by O2C2 (static). Near a limit
-            position of one crank the curve is sampled sparsely; sampling by the other crank is
-            regular there.
+    Paper section 3, Figs. 8-10: S3 is traced by `q` when both contacts are on their fingertip
+    boundaries, i.e. by the coupler of the four-bar O1C1C2O2. Jittable with `n` and `crank`
+    static, vmappable and differentiable in the hand.
 
-    Returns:
-        ``(points, valid, theta)``: (2, n, 2) positions of q for branch +1 and -1 [length],
-        (2, n) masks of the crank angles at which the linkage can be assembled, and (n,) the
-        crank angles [rad] (broadcast to (2, n)).
+    **Arguments:**
+
+    - `hand`: a `PlanarHand`.
+    - `n`: the number of crank angles in `[0, 2 pi)` (static).
+    - `crank`: 0 to drive the four-bar by the crank O1C1, 1 by O2C2 (static). Near a limit
+        position of one crank the curve is sampled sparsely; sampling by the other crank is
+        regular there.
+
+    **Returns:**
+
+    `(points, valid, theta)`: the positions of `q` for branch +1 and -1, shape `(2, n, 2)`
+    [length]; masks of the crank angles at which the linkage can be assembled, shape `(2, n)`;
+    and the crank angles, shape `(2, n)` [rad].
     """
-    centers, radii, u = prepare_hand(centers, radii, contacts, q)
-    return _coupler_impl(centers, radii, u, n, crank)
+    return _coupler_impl(hand.centers, hand.radii, hand.offsets, n, crank)
 
 
 @functools.partial(jax.jit, static_argnums=(3, 4))
@@ -149,24 +161,35 @@ def _coupler_impl(centers, radii, u, n, crank):
 
 
 def coupler_sextic(
-    points: Float[ArrayLike, "... 2"],
-    centers: Float[ArrayLike, "2 2"],
-    radii: Float[ArrayLike, "2"],
-    contacts: Float[ArrayLike, "2 2"],
-    q: Float[ArrayLike, "2"] | None = None,
-) -> Float[Array, "..."]:
-    """The implicit sextic F(x, y) of the coupler curve S3; F = 0 exactly on S3.
+    points: Float[ArrayLike, "*batch 2"], hand: PlanarHand
+) -> Float[Array, "*batch"]:
+    """The implicit sextic `F(x, y)` of the coupler curve S3; `F = 0` exactly on S3.
 
-    Write the contacts as C1 = p + R u1, C2 = p + R u2 with R = (cos psi, sin psi) unknown. The
-    two crank conditions |C_i - O_i|^2 = r_i^2 are linear in (cos psi, sin psi):
-    A_i cos psi + B_i sin psi = K_i. Eliminating psi with cos^2 + sin^2 = 1 gives
+    Paper section 3 (S3 of Figs. 8-10). Write the contacts as `C1 = p + R u1`, `C2 = p + R u2`
+    with `R = (cos psi, sin psi)` unknown. The two crank conditions `|C_i - O_i|^2 = r_i^2` are
+    linear in `(cos psi, sin psi)`: `A_i cos psi + B_i sin psi = K_i`. Eliminating `psi` with
+    `cos^2 + sin^2 = 1` gives
 
         F = (K1 B2 - K2 B1)^2 + (A1 K2 - A2 K1)^2 - (A1 B2 - A2 B1)^2,
 
-    of degree 6 in (x, y) (the classical tricircular sextic). Used as an independent cross-check
-    of the crank-angle parametrization.
+    of degree 6 in `(x, y)` (the classical tricircular sextic). An independent cross-check of
+    the crank-angle parametrization of `coupler_curve`.
+
+    **Arguments:**
+
+    - `points`: palm points, shape `(..., 2)` [length].
+    - `hand`: a `PlanarHand`.
+
+    **Returns:**
+
+    `F` at the points, shape `points.shape[:-1]` [length^8].
+
+    **Raises:**
+
+    `ValueError` if `points` is not of shape `(..., 2)`.
     """
-    centers, radii, u = prepare_hand(centers, radii, contacts, q)
+    centers, radii, u = hand.centers, hand.radii, hand.offsets
+    points = check_points("points", points, 2)
     p = jnp.asarray(points, radii.dtype)
     coef = []
     for i in range(2):
@@ -181,7 +204,8 @@ def coupler_sextic(
 
 
 class BoundaryPiece(eqx.Module):
-    """One piece of the analytic workspace boundary: a polyline with its paper label."""
+    """One piece of the analytic workspace boundary of a planar hand: `label` ("S1", "S2" or
+    "S3", paper Figs. 8-10) and `points`, an `(m, 2)` NumPy polyline [length]."""
 
     label: str = eqx.field(static=True)
     points: np.ndarray
@@ -206,21 +230,31 @@ _margin_vec = jax.jit(jax.vmap(_margin_one, in_axes=(0, None, None, None)))
 
 
 def analytic_boundary(
-    centers, radii, contacts, q=None, n: int = 4000, tol: float | None = None
+    hand: PlanarHand, n: int = 4000, tol: float | None = None
 ) -> list[BoundaryPiece]:
-    """The analytic boundary of W: the pieces of S1, S2 (circles d_i +- r_i about O_i; the inner
-    one only where d_i - r_i > 0) and S3 (coupler curve, both branches, both crank
-    parametrizations) that really bound W, each labeled "S1", "S2" or "S3".
+    """The analytic boundary of the workspace W of a planar hand (paper section 3, Figs. 8-10).
 
-    Trimming: every point of S1, S2, S3 is the position of q in some pose with one or two contacts
-    on their boundaries, so it is on the boundary of W iff the exact margin there is zero; a
-    sample is kept when ``|margin| <= tol`` (default max(1e-9, 100 eps) times the hand's
-    size). Pieces are returned as (m, 2) numpy polylines with ``n`` samples per curve. Not
-    jittable (the number and length of the pieces are data dependent); the jittable cores are
-    :func:`coupler_curve` (fixed n samples with a validity mask) and
-    :func:`planar_workspace_margin`.
+    The pieces of S1, S2 (circles of radius `d_i +- r_i` about `O_i`; the inner one only where
+    `d_i - r_i > 0`) and S3 (the coupler curve, both branches, both crank parametrizations)
+    that really bound W, each labeled "S1", "S2" or "S3". Trimming: every point of S1, S2, S3
+    is the position of `q` in some pose with one or two contacts on their boundaries, so it is
+    on the boundary of W iff the exact margin there is zero; a sample is kept when `|margin| <=
+    tol`. Not jittable (the number and length of the pieces are data dependent); the jittable
+    cores are `coupler_curve` (fixed `n` samples with a validity mask) and
+    `planar_workspace_margin`.
+
+    **Arguments:**
+
+    - `hand`: a `PlanarHand`.
+    - `n`: samples per curve.
+    - `tol`: the trimming tolerance [length]; default `max(1e-9, 100 eps)` times the hand's
+        size `max r_i + max d_i`.
+
+    **Returns:**
+
+    A list of `BoundaryPiece`s: `label` and `points`, an `(m, 2)` NumPy polyline [length].
     """
-    centers, radii, u = prepare_hand(centers, radii, contacts, q)
+    centers, radii, u = hand.centers, hand.radii, hand.offsets
     d = np.linalg.norm(np.asarray(u), axis=1)
     scale = float(np.max(np.asarray(radii)) + np.max(d) + 1e-300)
     eps = float(jnp.finfo(radii.dtype).eps)
@@ -239,7 +273,7 @@ def analytic_boundary(
                 pieces.append(BoundaryPiece(f"S{i + 1}", pts[run]))
     if float(safe_norm(u[1] - u[0])) > 0 and float(jnp.min(radii)) > 0:
         for crank in (0, 1):
-            pts, ok, _ = coupler_curve(centers, radii, u + 0.0, jnp.zeros(2), n=n, crank=crank)
+            pts, ok, _ = coupler_curve(hand, n=n, crank=crank)
             pts, ok = np.asarray(pts), np.asarray(ok)
             for b in range(2):
                 m = np.asarray(_margin_vec(jnp.asarray(pts[b]), centers, radii, u))

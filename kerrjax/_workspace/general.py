@@ -19,10 +19,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._core.safe_math import safe_norm
-from .._core.types import Array, ArrayLike, Float
+from .._core.types import Array, ArrayLike, Bool, Float, PRNGKeyArray
 from .._core.validation import check_points, check_shape
 from .extract import PlanarWorkspace, general_workspace_grid
-from .results import WorkspaceResults
+from .planar import safe_arccos
+from .results import workspace_result
 
 __all__ = [
     "disk_margin",
@@ -34,7 +35,21 @@ __all__ = [
 
 
 def disk_margin(center: Float[ArrayLike, "2"], radius: Float[ArrayLike, ""]) -> Callable:
-    """Margin of a circular fingertip workspace: ``x -> radius - |x - center|`` [length]."""
+    """The margin of a circular fingertip workspace, for `general_planar_margin`.
+
+    **Arguments:**
+
+    - `center`: the center of the disk, shape `(2,)` [length].
+    - `radius`: its radius, a scalar [length].
+
+    **Returns:**
+
+    The function `x -> radius - |x - center|` [length] of a point `x` of shape `(2,)`.
+
+    **Raises:**
+
+    `ValueError` if `center` is not of shape `(2,)`.
+    """
     center = check_shape("center", center, (2,))
 
     def m(x):
@@ -55,18 +70,28 @@ def two_link_finger(
 ) -> tuple[Callable, Callable]:
     """A planar 2R finger with joint limits: its fingertip-workspace margin and its kinematics.
 
-    Arguments:
-        base: (2,) position of the first joint [length].
-        lengths: (2,) link lengths l1, l2 [length] (l1 != l2 keeps the reach an annulus).
-        limits1, limits2: (2,) lower and upper joint limits [rad] (theta2 relative to link 1),
-            each range shorter than 2 pi.
+    Beyond the paper's circular fingertip workspaces (its section 4 asks for "actual hands with
+    irregularly shaped workspaces").
 
-    Returns:
-        ``(margin, fk)``: ``margin(x)`` is >= 0 iff the fingertip can reach x. It is the larger,
-        over the two elbow branches of the inverse kinematics, of the smallest of the reach
-        margins and the joint-limit margins, each scaled to a length (lever arms), so near the
-        boundary it behaves like a signed distance. ``fk(theta (2,)) -> (2,)`` is the forward
-        kinematics, whose sampled image is the reachable set (checked in the tests).
+    **Arguments:**
+
+    - `base`: the position of the first joint, shape `(2,)` [length].
+    - `lengths`: the link lengths `l1, l2`, shape `(2,)` [length] (`l1 != l2` keeps the reach
+        an annulus).
+    - `limits1`, `limits2`: the lower and upper joint limits, shape `(2,)` each [rad]
+        (`theta2` relative to link 1), each range shorter than `2 pi`.
+
+    **Returns:**
+
+    `(margin, fk)`: `margin(x)` is `>= 0` iff the fingertip can reach `x`. It is the larger,
+    over the two elbow branches of the inverse kinematics, of the smallest of the reach margins
+    and the joint-limit margins, each scaled to a length (lever arms), so near the boundary it
+    behaves like a signed distance [length]. `fk(theta)` maps joint angles `(2,)` to the
+    fingertip position `(2,)`; its sampled image is the reachable set (checked in the tests).
+
+    **Raises:**
+
+    `ValueError` if an argument is not of shape `(2,)`.
     """
     base = check_shape("base", base, (2,))
     lengths = check_shape("lengths", lengths, (2,))
@@ -90,11 +115,7 @@ def two_link_finger(
         rel = x - base
         rho = safe_norm(rel)
         reach = jnp.minimum(rho - jnp.abs(l1 - l2), l1 + l2 - rho)
-        c2 = jnp.clip((rho**2 - l1**2 - l2**2) / (2 * l1 * l2), -1.0, 1.0)
-        inner = jnp.abs(c2) < 1
-        t2abs = jnp.where(
-            inner, jnp.arccos(jnp.where(inner, c2, 0.0)), jnp.where(c2 > 0, 0.0, jnp.pi)
-        )
+        t2abs = safe_arccos((rho**2 - l1**2 - l2**2) / (2 * l1 * l2))
         best = -jnp.inf
         for s in (1.0, -1.0):
             t2 = s * t2abs
@@ -108,39 +129,55 @@ def two_link_finger(
     return margin, fk
 
 
+def _offsets(contacts, q, n: int):
+    """`u_i = c_i - q`, shape `(n, 2)`, after the shape checks of `contacts` and `q`."""
+    contacts = check_shape("contacts", contacts, (n, 2))
+    q = jnp.mean(contacts, 0) if q is None else check_shape("q", q, (2,))
+    return contacts - q
+
+
 def _rot(phi):
     c, s = jnp.cos(phi), jnp.sin(phi)
     return jnp.stack([jnp.stack([c, -s]), jnp.stack([s, c])])
 
 
 def general_planar_margin(
-    points: Float[ArrayLike, "... 2"],
+    points: Float[ArrayLike, "*batch 2"],
     finger_margins: Sequence[Callable],
     contacts: Float[ArrayLike, "n 2"],
     q: Float[ArrayLike, "2"] | None = None,
     *,
     n_angles: int = 720,
-) -> Float[Array, "..."]:
-    """``max_phi min_i m_i(p + R(phi) u_i)`` over ``n_angles`` object angles, at each point.
+) -> Float[Array, "*batch"]:
+    """The workspace margin `max_phi min_i m_i(p + R(phi) u_i)` of a planar hand with arbitrary
+    fingertip workspaces, over `n_angles` object angles.
 
-    Arguments:
-        points: (..., 2) palm positions of q [length].
-        finger_margins: one margin function per finger, ``m_i(x (2,)) -> ()`` (>= 0 inside).
-        contacts: (n, 2) contact points in the object frame [length], n = len(finger_margins).
-        q: (2,) tracked object point [length]; default the center of the contacts.
-        n_angles: samples of the object angle in [0, 2 pi) (static).
+    Beyond the paper's disks (section 4 expects numerical methods for irregular workspaces);
+    the disk case is `planar_workspace_margin`. Jittable, vmappable, differentiable a.e.
 
-    Returns:
-        (...) margins; >= 0 means in the workspace (up to the angle sampling, which can only miss
-        feasible poses, never invent them). Jittable, vmappable, differentiable a.e.
+    **Arguments:**
+
+    - `points`: palm positions `p` of `q`, shape `(..., 2)` [length].
+    - `finger_margins`: one margin function per finger, `m_i(x (2,)) -> ()`, `>= 0` inside
+        (e.g. `disk_margin`, `two_link_finger`).
+    - `contacts`: the contact points in the object frame, shape `(n, 2)` [length],
+        `n = len(finger_margins)`.
+    - `q`: the tracked object point, shape `(2,)` [length]; default the center of the
+        contacts.
+    - `n_angles`: samples of the object angle in `[0, 2 pi)` (static).
+
+    **Returns:**
+
+    The margins, shape `points.shape[:-1]`; `>= 0` means in the workspace, up to the angle
+    sampling, which can only miss feasible poses, never invent them.
+
+    **Raises:**
+
+    `ValueError` if a shape is wrong.
     """
     points = check_points("points", points, 2)
     n = len(finger_margins)
-    contacts = check_shape("contacts", contacts, (n, 2))
-    if q is None:
-        q = jnp.mean(contacts, 0)
-    q = check_shape("q", q, (2,))
-    u = contacts - q
+    u = _offsets(contacts, q, n)
     phis = jnp.linspace(0, 2 * jnp.pi, n_angles, endpoint=False)
     rots = jax.vmap(_rot)(phis)  # (K, 2, 2)
     ru = jnp.einsum("kab,ib->kia", rots, u)  # (K, n, 2)
@@ -163,13 +200,24 @@ def general_planar_workspace(
     padding: int = 2,
     n_angles: int = 720,
 ) -> PlanarWorkspace:
-    """Workspace of a planar hand with arbitrary fingertip workspaces, on a grid over ``box``
-    = (lo (2,), hi (2,)) [length] that must contain W; same extraction as
-    ``planar_workspace`` (``grashof`` and ``analytic`` are None).
+    """The workspace of a planar hand with arbitrary fingertip workspaces, on a grid.
 
-    Not jittable: the boundary polylines have a data-dependent number and length (marching
-    squares runs in numpy). The jittable, differentiable core is
-    :func:`general_planar_margin` (jit, vmap and grad are tested)."""
+    The same extraction as `planar_workspace` (marching squares on the margin
+    `general_planar_margin`). Not jittable: the boundary polylines have a data-dependent
+    number and length. The jittable, differentiable core is `general_planar_margin`.
+
+    **Arguments:**
+
+    - `finger_margins`, `contacts`, `q`, `n_angles`: as for `general_planar_margin`.
+    - `box`: `(lo, hi)`, shapes `(2,)`, a box that contains the workspace [length].
+    - `resolution`: grid cells along the longer side of the box.
+    - `padding`: extra cells on every side.
+
+    **Returns:**
+
+    A `PlanarWorkspace` whose `grashof`, `analytic` and `inner_circles` are `None`; `result`
+    is `successful`, `empty` or `open_boundary`.
+    """
     fn = jax.jit(lambda g: general_planar_margin(g, finger_margins, contacts, q, n_angles=n_angles))
 
     def field_fn(grid):
@@ -185,54 +233,57 @@ def general_planar_workspace(
     x, y, field, polys, area, perim, closed = general_workspace_grid(
         field_fn, box[0], box[1], resolution, padding
     )
-    result = (
-        WorkspaceResults.empty
-        if not polys
-        else WorkspaceResults.successful
-        if closed
-        else WorkspaceResults.open_boundary
-    )
+    result = workspace_result(bool(polys), closed)
     return PlanarWorkspace(area, perim, polys, x, y, field, None, None, None, result)
 
 
 def general_planar_sample(
-    key,
+    key: PRNGKeyArray,
     n: int,
     sample_first: Callable,
     finger_margins: Sequence[Callable],
     contacts: Float[ArrayLike, "m 2"],
     q: Float[ArrayLike, "2"] | None = None,
-) -> tuple[Float[Array, "n 2"], Float[Array, " n"], Float[Array, " n"]]:
-    """Sample hand configurations for arbitrary fingertip workspaces and map them to q.
+) -> tuple[Float[Array, "n 2"], Float[Array, " n"], Bool[Array, " n"]]:
+    """Sample hand configurations for arbitrary fingertip workspaces and map them to `q`.
 
-    Contact 1 is drawn by ``sample_first(key, n) -> (n, 2)`` (points of V_1, e.g. the forward
-    kinematics of uniformly drawn joint angles, or uniform in a disk), the object angle uniformly;
-    a configuration is valid when every other contact is inside its workspace
-    (``finger_margins[i](c_i) >= 0`` for i >= 1; ``finger_margins[0]`` is not used).
+    Contact 1 is drawn by `sample_first(key, n) -> (n, 2)` (points of `V_1`, e.g.
+    `fk_sampler` or `disk_sampler`), the object angle uniformly; a configuration is valid when
+    every other contact is inside its workspace (`finger_margins[i](c_i) >= 0` for `i >= 1`;
+    `finger_margins[0]` is not used). Jittable with static `n` and static callables.
 
-    Returns ``(points, angles, valid)``: (n, 2) palm positions of q, (n,) object angles [rad] and
-    the (n,) validity mask. Jittable with static ``n`` and static callables.
+    **Arguments:**
+
+    - `key`: a JAX PRNG key.
+    - `n`: the number of samples (static).
+    - `sample_first`: the sampler of contact 1.
+    - `finger_margins`, `contacts`, `q`: as for `general_planar_margin`.
+
+    **Returns:**
+
+    `(points, angles, valid)`: the palm positions of `q`, shape `(n, 2)` [length], the object
+    angles, shape `(n,)` [rad], and the validity mask, shape `(n,)`.
+
+    **Raises:**
+
+    `ValueError` if a shape is wrong.
     """
-    m = len(finger_margins)
-    contacts = check_shape("contacts", contacts, (m, 2))
-    if q is None:
-        q = jnp.mean(contacts, 0)
-    q = check_shape("q", q, (2,))
-    u = contacts - q
+    u = _offsets(contacts, q, len(finger_margins))
     k1, k2 = jax.random.split(key)
     c1 = sample_first(k1, n)
     phi = jax.random.uniform(k2, (n,), c1.dtype, 0.0, 2 * jnp.pi)
     rots = jax.vmap(_rot)(phi)
     pts = c1 - jnp.einsum("nab,b->na", rots, u[0])
     valid = jnp.ones(n, bool)
-    for i in range(1, m):
+    for i in range(1, len(finger_margins)):
         ci = pts + jnp.einsum("nab,b->na", rots, u[i])
         valid = valid & (jax.vmap(finger_margins[i])(ci) >= 0)
     return pts, phi, valid
 
 
 def disk_sampler(center: Float[ArrayLike, "2"], radius: float) -> Callable:
-    """``(key, n) -> (n, 2)`` points uniform in a disk (for :func:`general_planar_sample`)."""
+    """A sampler `(key, n) -> (n, 2)` of points uniform in a disk of `radius` [length] about
+    `center` `(2,)` [length], for `general_planar_sample`."""
 
     def sample(key, n):
         k1, k2 = jax.random.split(key)
@@ -243,11 +294,16 @@ def disk_sampler(center: Float[ArrayLike, "2"], radius: float) -> Callable:
     return sample
 
 
-def fk_sampler(fk: Callable, limits1, limits2) -> Callable:
-    """``(key, n) -> (n, 2)`` fingertip points from uniformly drawn joint angles within the
-    limits (the reachable set by sampling the forward kinematics)."""
-    lo = jnp.array([limits1[0], limits2[0]])
-    hi = jnp.array([limits1[1], limits2[1]])
+def fk_sampler(
+    fk: Callable, limits1: Float[ArrayLike, "2"], limits2: Float[ArrayLike, "2"]
+) -> Callable:
+    """A sampler `(key, n) -> (n, 2)` of fingertip points `fk(theta)` from joint angles drawn
+    uniformly within the limits `(2,)` [rad] (the reachable set by sampling the forward
+    kinematics), for `general_planar_sample`."""
+    lim1 = check_shape("limits1", limits1, (2,))
+    lim2 = check_shape("limits2", limits2, (2,))
+    lo = jnp.stack([lim1[0], lim2[0]])
+    hi = jnp.stack([lim1[1], lim2[1]])
 
     def sample(key, n):
         th = lo + (hi - lo) * jax.random.uniform(key, (n, 2))

@@ -23,9 +23,10 @@ from .._core.safe_math import safe_norm
 from .._core.types import Array, ArrayLike, Float
 from .._core.validation import check_points
 from .extract import contour_region, grid_axes, planar_margin_grid
-from .planar import _batched, _overlap_one, bounding_box, prepare_hand
-from .results import WorkspaceResults
-from .spatial import _optimize, _Opts, _seed_cache
+from .hand import PlanarHand, SpatialHand
+from .planar import _batched, _overlap_one, bounding_box
+from .results import WorkspaceResults, workspace_result
+from .spatial import _optimize, _Opts, _seed_cache, spatial_workspace
 
 __all__ = [
     "DexterousWorkspace",
@@ -37,17 +38,23 @@ __all__ = [
 
 
 class DexterousWorkspace(eqx.Module):
-    """Planar dexterous workspace: the points where the feasible range of object angles is at
-    least ``min_range``.
+    """The planar dexterous workspace: the points where the feasible range of object angles is
+    at least `min_range` (beyond the paper: its section 4 asks for it).
 
-    Fields: area [length^2], perimeter [length], boundary (list of (m, 2) polylines), x, y, and
-    ``orientation_range`` (ny, nx) the exact feasible measure of object angles [rad] on the grid,
-    ``min_range`` [rad], result.
+    **Fields:**
+
+    - `area`: its area [length^2]; `perimeter`: the length of its boundary [length].
+    - `boundary`: a list of closed `(m, 2)` polylines [length].
+    - `x`, `y`: the grid axes [length].
+    - `orientation_range`: the exact feasible measure of object angles on the grid, shape
+        `(ny, nx)` [rad].
+    - `min_range`: the required range [rad].
+    - `result`: a `WorkspaceResults`: `successful` or `empty`.
     """
 
     area: float
     perimeter: float
-    boundary: list
+    boundary: list[np.ndarray]
     x: np.ndarray
     y: np.ndarray
     orientation_range: np.ndarray
@@ -56,10 +63,7 @@ class DexterousWorkspace(eqx.Module):
 
 
 def planar_dexterous_workspace(
-    centers: Float[ArrayLike, "2 2"],
-    radii: Float[ArrayLike, "2"],
-    contacts: Float[ArrayLike, "2 2"],
-    q: Float[ArrayLike, "2"] | None = None,
+    hand: PlanarHand,
     *,
     min_range: float = 0.0,
     resolution: int = 256,
@@ -67,30 +71,40 @@ def planar_dexterous_workspace(
 ) -> DexterousWorkspace:
     """The exact orientation-range map of a planar hand and its dexterous workspace.
 
-    ``orientation_range`` is the measure [rad] of the object angles that keep both contacts in
-    their disks with q at each grid point (the arc-overlap length, exact). The dexterous
-    workspace is its superlevel set at ``min_range`` [rad] (``min_range = 0`` gives the total
-    workspace), extracted with marching squares as for ``planar_workspace``.
-
+    Beyond the paper (its section 4 asks for the range of orientations in the workspace).
+    `orientation_range` is the measure of the object angles that keep both contacts in their
+    disks with `q` at each grid point (the arc-overlap length of `planar_orientation_range`,
+    exact). The dexterous workspace is its superlevel set at `min_range` (`min_range = 0`
+    gives the total workspace), extracted with marching squares as for `planar_workspace`.
     Not jittable: the boundary polylines are data dependent. The jittable core is
-    :func:`planar_orientation_range` (exact, differentiable where the range is positive).
+    `planar_orientation_range` (exact, differentiable where the range is positive).
+
+    **Arguments:**
+
+    - `hand`: a `PlanarHand`.
+    - `min_range`: the required range of object angles [rad].
+    - `resolution`: grid cells along the longer side of the box.
+    - `padding`: extra cells on every side.
+
+    **Returns:**
+
+    A `DexterousWorkspace`; `result` is `WorkspaceResults.empty` if no point has the range.
     """
-    centers, radii, u = prepare_hand(centers, radii, contacts, q)
-    box = bounding_box(centers, radii, u)
+    box = bounding_box(hand)
     if box is None:
         z = np.zeros(0)
         return DexterousWorkspace(
-            0.0, 0.0, [], z, z, np.zeros((0, 0)), min_range, WorkspaceResults.empty
+            0.0, 0.0, [], z, z, np.zeros((0, 0)), min_range, workspace_result(False)
         )
     (x, y), _ = grid_axes(box[0], box[1], resolution, padding)
     grid = jnp.stack(jnp.meshgrid(jnp.asarray(x), jnp.asarray(y), indexing="xy"), -1)
-    rng = np.asarray(_batched(_overlap_one, grid, centers, radii, u))
+    rng = np.asarray(_batched(_overlap_one, grid, hand.centers, hand.radii, hand.offsets))
     if min_range > 0:
         polys, area, perim, _ = contour_region(rng - min_range, x, y)
     else:
         # The range grows like a square root from the boundary of W: contour the margin instead.
-        polys, area, perim, _ = contour_region(planar_margin_grid(x, y, centers, radii, u), x, y)
-    result = WorkspaceResults.successful if polys else WorkspaceResults.empty
+        polys, area, perim, _ = contour_region(planar_margin_grid(x, y, hand), x, y)
+    result = workspace_result(bool(polys))
     return DexterousWorkspace(area, perim, polys, x, y, rng, float(min_range), result)
 
 
@@ -136,31 +150,46 @@ def _orient_fn(n_rot, n_axes, n_angles, opts):
 
 
 def spatial_orientation_range(
-    points: Float[ArrayLike, "... 3"],
-    centers: Float[ArrayLike, "3 3"],
-    radii: Float[ArrayLike, "3"],
-    contacts: Float[ArrayLike, "3 3"],
-    q: Float[ArrayLike, "3"] | None = None,
+    points: Float[ArrayLike, "*batch 3"],
+    hand: SpatialHand,
     *,
     n_rotations: int = 4096,
     n_axes: int = 48,
     n_angles: int = 90,
-) -> tuple[Float[Array, "..."], Float[Array, "..."], Float[Array, "..."]]:
-    """Orientation workspace of a spatial three-finger hand at palm points p.
+) -> tuple[Float[Array, "*batch"], Float[Array, "*batch"], Float[Array, "*batch"]]:
+    """The orientation workspace of a spatial hand at palm points `p`.
 
-    Returns ``(fraction, min_range, margin)``:
-        fraction: feasible fraction of SO(3) (Haar measure) with q at p, estimated on
-            ``n_rotations`` super-Fibonacci rotations (quasi-Monte Carlo; error ~1/n).
-        min_range: the smallest range [rad] of rotation about any of ``n_axes`` axes through the
-            most central orientation R* (the maximizer of the margin): for each axis a the
-            length of the interval of t around 0 with exp(t a) R* feasible, resolved to
-            pi/``n_angles``, capped at 2 pi; 0 outside the workspace.
-        margin: the workspace margin at p [length].
-    The dexterous workspace for a required range is ``min_range >= required``. Jitted and
-    vmapped over points; the outputs are piecewise constant (not for gradients).
+    Beyond the paper: its discussion (section 4) suggests "the minimum range of orientations
+    possible about any axis". The dexterous workspace for a required range is
+    `min_range >= required`. Jitted and vmapped over points (and vmappable over hands); the
+    outputs are piecewise constant (not for gradients).
+
+    **Arguments:**
+
+    - `points`: palm points `p`, shape `(..., 3)` [length].
+    - `hand`: a `SpatialHand` of any number of fingers `n >= 2`.
+    - `n_rotations`: the super-Fibonacci rotations of the feasible fraction (static).
+    - `n_axes`: the rotation axes of the smallest range (static).
+    - `n_angles`: the steps of a half turn about each axis (static).
+
+    **Returns:**
+
+    `(fraction, min_range, margin)`, each of shape `points.shape[:-1]`:
+
+    - `fraction`: the feasible fraction of SO(3) (Haar measure) with `q` at `p`, estimated on
+        `n_rotations` rotations (quasi-Monte Carlo; error ~`1 / n_rotations`).
+    - `min_range`: the smallest range of rotation [rad] about any of `n_axes` axes through the
+        most central orientation `R*` (the maximizer of the margin): for each axis `a` the
+        length of the interval of `t` around 0 with `exp(t a) R*` feasible, resolved to
+        `pi / n_angles`, capped at `2 pi`; 0 outside the workspace.
+    - `margin`: the workspace margin at `p` [length] (`spatial_workspace_margin`).
+
+    **Raises:**
+
+    `ValueError` if `points` is not of shape `(..., 3)`.
     """
     points = check_points("points", points, 3)
-    centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
+    centers, radii, u = hand.centers, hand.radii, hand.offsets
     fn = _orient_fn(n_rotations, n_axes, n_angles, _Opts())
     flat = points.reshape(-1, 3).astype(radii.dtype)
     frac, rng, m = fn(flat, centers, radii, u)
@@ -169,12 +198,18 @@ def spatial_orientation_range(
 
 
 class SpatialDexterousWorkspace(eqx.Module):
-    """Orientation maps of a spatial hand on the grid of its workspace.
+    """Orientation maps of a spatial hand on the grid of its workspace (beyond the paper).
 
-    Fields: x, y, z grid axes [length]; member (nx, ny, nz) bool (in W); fraction and
-    min_range grids (feasible SO(3) fraction, smallest range about any axis [rad], 0 outside
-    W); volume: voxel volume of W [length^3]; dexterous_volume: voxel volume of
-    ``min_range >= required`` [length^3]; required [rad]; result.
+    **Fields:**
+
+    - `x`, `y`, `z`: the grid axes [length].
+    - `member`: in the workspace, shape `(nx, ny, nz)`.
+    - `fraction`: the feasible fraction of SO(3), shape `(nx, ny, nz)`, 0 outside.
+    - `min_range`: the smallest range about any axis, shape `(nx, ny, nz)` [rad], 0 outside.
+    - `volume`: the voxel volume of the workspace [length^3].
+    - `dexterous_volume`: the voxel volume of `min_range >= required` [length^3].
+    - `required`: the required range [rad].
+    - `result`: a `WorkspaceResults`: `successful` or `empty`.
     """
 
     x: np.ndarray
@@ -190,10 +225,7 @@ class SpatialDexterousWorkspace(eqx.Module):
 
 
 def spatial_dexterous_workspace(
-    centers: Float[ArrayLike, "3 3"],
-    radii: Float[ArrayLike, "3"],
-    contacts: Float[ArrayLike, "3 3"],
-    q: Float[ArrayLike, "3"] | None = None,
+    hand: SpatialHand,
     *,
     required: float = 0.0,
     resolution: int = 24,
@@ -202,26 +234,38 @@ def spatial_dexterous_workspace(
     n_angles: int = 90,
     chunk: int = 2048,
 ) -> SpatialDexterousWorkspace:
-    """The dexterous workspace of a spatial hand: grid points of W (``spatial_workspace`` at
-    ``resolution``) where the smallest range of rotation about any axis is at least
-    ``required`` [rad], with the feasible SO(3) fraction and range maps (see
-    :func:`spatial_orientation_range`). Volumes are voxel counts times the cell volume (the
-    range is piecewise constant, so no iso-surface is fitted). Points are processed in chunks of
-    ``chunk``.
+    """The dexterous workspace of a spatial hand: the grid points of its workspace
+    (`spatial_workspace` at `resolution`) where the smallest range of rotation about any axis
+    is at least `required`, with the feasible SO(3) fraction and range maps
+    (`spatial_orientation_range`).
 
-    Not jittable: it first extracts W with :func:`spatial_workspace` (data-dependent grid box
-    and point set). The jittable core is :func:`spatial_orientation_range`."""
-    from .spatial import spatial_workspace
+    Beyond the paper (its section 4 suggests it). Volumes are voxel counts times the cell
+    volume (the range is piecewise constant, so no iso-surface is fitted). Not jittable: it
+    first extracts the workspace with `spatial_workspace` (data-dependent grid box and point
+    set). The jittable core is `spatial_orientation_range`.
 
-    W = spatial_workspace(centers, radii, contacts, q, resolution=resolution)
+    **Arguments:**
+
+    - `hand`: a `SpatialHand` of any number of fingers `n >= 2`.
+    - `required`: the required range [rad].
+    - `resolution`: cells along the longest side of the grid box.
+    - `n_rotations`, `n_axes`, `n_angles`: as for `spatial_orientation_range` (static).
+    - `chunk`: points per batch.
+
+    **Returns:**
+
+    A `SpatialDexterousWorkspace`; `result` is `WorkspaceResults.empty` for an empty
+    workspace.
+    """
+    W = spatial_workspace(hand, resolution=resolution)
     shape = W.member.shape
     frac = np.zeros(shape)
     rng = np.zeros(shape)
     if W.result == WorkspaceResults.empty:
         return SpatialDexterousWorkspace(
-            W.x, W.y, W.z, W.member, frac, rng, 0.0, 0.0, float(required), WorkspaceResults.empty
+            W.x, W.y, W.z, W.member, frac, rng, 0.0, 0.0, float(required), workspace_result(False)
         )
-    centers_, radii_, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
+    centers, radii, u = hand.centers, hand.radii, hand.offsets
     fn = _orient_fn(n_rotations, n_axes, n_angles, _Opts())
     idx = np.flatnonzero(W.member.ravel())
     ii, jj, kk = np.unravel_index(idx, shape)
@@ -231,7 +275,7 @@ def spatial_dexterous_workspace(
     for s in range(0, len(idx), chunk):
         blk = pts[s : s + chunk]
         pad = np.concatenate([blk, np.repeat(blk[:1], chunk - len(blk), 0)])
-        f, r, _ = fn(jnp.asarray(pad, radii_.dtype), centers_, radii_, u)
+        f, r, _ = fn(jnp.asarray(pad, radii.dtype), centers, radii, u)
         f_out[s : s + len(blk)] = np.asarray(f)[: len(blk)]
         r_out[s : s + len(blk)] = np.asarray(r)[: len(blk)]
     frac.ravel()[idx] = f_out
@@ -240,5 +284,5 @@ def spatial_dexterous_workspace(
     vol = float(W.member.sum() * h**3)
     dex = float(np.sum(W.member & (rng >= required)) * h**3)
     return SpatialDexterousWorkspace(
-        W.x, W.y, W.z, W.member, frac, rng, vol, dex, float(required), WorkspaceResults.successful
+        W.x, W.y, W.z, W.member, frac, rng, vol, dex, float(required), workspace_result(True)
     )

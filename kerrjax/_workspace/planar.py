@@ -26,9 +26,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._core.safe_math import safe_div, safe_norm, safe_sqrt
+from .._core.safe_math import normalize, safe_div, safe_norm, safe_sqrt
 from .._core.types import Array, ArrayLike, Bool, Float, PRNGKeyArray
 from .._core.validation import check_points, check_shape
+from .hand import PlanarHand
 
 __all__ = [
     "planar_workspace_member",
@@ -55,21 +56,15 @@ def _conj(a):
 
 def _unit(v):
     """v/|v|, and (1, 0) for the zero vector (finite gradients there)."""
-    n = safe_norm(v, keepdims=True)
-    pos = n > 0
-    return jnp.where(pos, v / jnp.where(pos, n, 1.0), jnp.array([1.0, 0.0], v.dtype))
+    e0 = jnp.array([1.0, 0.0], v.dtype)
+    return jnp.where(safe_norm(v, keepdims=True) > 0, normalize(v), e0)
 
 
-def prepare_hand(centers, radii, contacts, q, n_fingers: int = 2, dim: int = 2):
-    """Validate shapes; return (centers, radii, offsets u_i = c_i - q)."""
-    centers = check_shape("centers", centers, (n_fingers, dim))
-    radii = check_shape("radii", radii, (n_fingers,))
-    contacts = check_shape("contacts", contacts, (n_fingers, dim))
-    if q is None:
-        q = jnp.mean(contacts, axis=0)
-    q = check_shape("q", q, (dim,))
-    dtype = jnp.result_type(centers, radii, contacts, q, float)
-    return (centers.astype(dtype), radii.astype(dtype), (contacts - q).astype(dtype))
+def safe_arccos(x):
+    """`arccos(clip(x, -1, 1))` with a finite gradient at and beyond +-1 (double where)."""
+    xc = jnp.clip(x, -1.0, 1.0)
+    inner = jnp.abs(xc) < 1
+    return jnp.where(inner, jnp.arccos(jnp.where(inner, xc, 0.0)), jnp.where(xc > 0, 0.0, jnp.pi))
 
 
 def _sinusoids(p, centers, radii, u):
@@ -121,35 +116,17 @@ def _arcs_one(p, centers, radii, u):
     pos = nz > 0
     kappa = jnp.where(pos, -a / jnp.where(pos, nz, 1.0), jnp.where(a >= 0, -2.0, 2.0))
     nonempty = kappa <= 1
-    kc = jnp.clip(kappa, -1.0, 1.0)
-    # arccos with finite gradient at +-1.
-    inner = jnp.abs(kc) < 1
-    half = jnp.where(inner, jnp.arccos(jnp.where(inner, kc, 0.0)), jnp.where(kc > 0, 0.0, jnp.pi))
+    half = safe_arccos(kappa)
     center = jax.vmap(lambda zz: _unit(_conj(zz)))(z)
     return center, half, nonempty
 
 
-def _member_one(p, centers, radii, u):
-    """Arc overlap without transcendentals: with cos h_i = kappa_i (arc half-widths h_i) and
+def _member_soa(px, py, centers, radii, u):
+    """Arc overlap without transcendentals, on flat coordinate arrays (structure of arrays, so
+    XLA fuses it into one vectorized loop): with cos h_i = kappa_i (arc half-widths h_i) and
     delta the angle between the arc centers, the arcs overlap iff h1 + h2 >= pi (i.e.
     kappa_1 + kappa_2 <= 0) or cos(delta) >= cos(h1 + h2) = k1 k2 - sqrt(1 - k1^2) sqrt(1 - k2^2).
     """
-    a, z = _sinusoids(p, centers, radii, u)
-    nz = safe_norm(z)
-    pos = nz > 0
-    kappa = jnp.where(pos, -a / jnp.where(pos, nz, 1.0), jnp.where(a >= 0, -2.0, 2.0))
-    nonempty = jnp.all(kappa <= 1)
-    k = jnp.clip(kappa, -1.0, 1.0)
-    s = jnp.sqrt(1 - k * k)
-    both = pos[0] & pos[1]
-    cos_delta = jnp.where(both, jnp.dot(z[0], z[1]) / jnp.where(both, nz[0] * nz[1], 1.0), 1.0)
-    overlap = (k[0] + k[1] <= 0) | (cos_delta >= k[0] * k[1] - s[0] * s[1])
-    return nonempty & overlap
-
-
-def _member_soa(px, py, centers, radii, u):
-    """``_member_one`` written on flat coordinate arrays (structure of arrays), so XLA fuses it
-    into one vectorized loop; same formulas."""
     rr = jnp.maximum(radii, jnp.finfo(radii.dtype).tiny ** 0.25)
     ks, zs, nzs, poss = [], [], [], []
     for i in range(2):
@@ -176,7 +153,7 @@ def _member_soa(px, py, centers, radii, u):
 
 
 def _margin_soa(px, py, centers, radii, u):
-    """``_margin_one`` on flat coordinate arrays (structure of arrays): same closed form."""
+    """`_margin_one` on flat coordinate arrays (structure of arrays): same closed form."""
     rr = jnp.maximum(radii, jnp.finfo(radii.dtype).tiny ** 0.25)
     a, zr, zi, nz = [], [], [], []
     for i in range(2):
@@ -253,105 +230,115 @@ def _batched(fn, points, centers, radii, u):
 
 
 def planar_workspace_member(
-    points: Float[ArrayLike, "... 2"],
-    centers: Float[ArrayLike, "2 2"],
-    radii: Float[ArrayLike, "2"],
-    contacts: Float[ArrayLike, "2 2"],
-    q: Float[ArrayLike, "2"] | None = None,
-) -> Bool[Array, "..."]:
+    points: Float[ArrayLike, "*batch 2"], hand: PlanarHand
+) -> Bool[Array, "*batch"]:
     """Exact membership of palm points in the total workspace of a planar two-finger hand.
 
-    Paper section 3, "planar-hand workspaces": for the point q of the object at each of ``points``
-    the set of object angles keeping contact i in its fingertip disk is an arc; the point is in the
-    workspace iff the two arcs overlap.
+    Paper section 3, planar hands (Figs. 7-10): with `q` at a palm point `p`, the object angles
+    that keep contact `i` in its fingertip disk form an arc (the sinusoid `e_i(phi) >= 0` of the
+    module docstring); `p` is in the workspace iff the two arcs overlap.
 
-    Arguments:
-        points: (..., 2) palm positions of q [length], any batch shape.
-        centers: (2, 2) centers O_i of the fingertip workspaces [length].
-        radii: (2,) radii r_i of the fingertip workspaces [length], >= 0.
-        contacts: (2, 2) contact points c_i in the object frame [length].
-        q: (2,) the tracked object point in the object frame [length]; default: the center of the
-            contacts.
+    **Arguments:**
 
-    Returns:
-        bool array of shape ``points.shape[:-1]``. Degenerate hands (zero radii, coincident
-        contacts, q at a contact) are handled exactly; nothing is NaN.
+    - `points`: palm positions `p` of `q`, shape `(..., 2)`, any batch shape [length].
+    - `hand`: a `PlanarHand`.
 
-    Raises:
-        ValueError: at trace time, if a shape is wrong.
+    **Returns:**
+
+    A boolean array of shape `points.shape[:-1]`. Degenerate hands (zero radii, coincident
+    contacts, `q` at a contact) are handled exactly; nothing is NaN.
+
+    **Raises:**
+
+    `ValueError` if `points` is not of shape `(..., 2)`.
     """
     points = check_points("points", points, 2)
-    centers, radii, u = prepare_hand(centers, radii, contacts, q)
-    return _member_flat(points.astype(radii.dtype), centers, radii, u)
+    return _member_flat(points.astype(hand.radii.dtype), hand.centers, hand.radii, hand.offsets)
 
 
 def planar_workspace_margin(
-    points: Float[ArrayLike, "... 2"],
-    centers: Float[ArrayLike, "2 2"],
-    radii: Float[ArrayLike, "2"],
-    contacts: Float[ArrayLike, "2 2"],
-    q: Float[ArrayLike, "2"] | None = None,
-) -> Float[Array, "..."]:
-    """Signed margin ``m(p) = max_phi min_i (r_i^2 - |p + R(phi) u_i - O_i|^2) / (2 r_i)``.
+    points: Float[ArrayLike, "*batch 2"], hand: PlanarHand
+) -> Float[Array, "*batch"]:
+    """Signed workspace margin `m(p) = max_phi min_i (r_i^2 - |p + R(phi) u_i - O_i|^2) / (2 r_i)`.
 
-    Closed form (peaks and crossings of two sinusoids in phi), so it is exact, jittable and
-    differentiable almost everywhere in the points and in every hand parameter (it is a maximum of
-    smooth candidates; its gradient is that of the active candidate). ``m >= 0`` iff the point is
-    in the workspace (up to rounding at the boundary); near the boundary m agrees to first order
-    with the distance margin ``max_phi min_i (r_i - |c_i - O_i|)`` [length].
+    Paper section 3, planar hands. Closed form (the maximum of the minimum of two sinusoids in
+    `phi` is at a peak of one of them or at one of their two crossings), so it is exact,
+    jittable and differentiable almost everywhere in the points and in every field of the hand
+    (it is a maximum of smooth candidates; its gradient is that of the active candidate).
+    `m >= 0` iff the point is in the workspace (up to rounding at the boundary); near the
+    boundary `m` agrees to first order with the distance margin `max_phi min_i (r_i - |c_i -
+    O_i|)`.
 
-    Arguments are as for :func:`planar_workspace_member`. Returns an array of shape
-    ``points.shape[:-1]`` [length]. Zero radii give a large negative margin, never NaN.
+    **Arguments:**
+
+    - `points`: palm positions `p` of `q`, shape `(..., 2)` [length].
+    - `hand`: a `PlanarHand`.
+
+    **Returns:**
+
+    The margins, shape `points.shape[:-1]` [length]. Zero radii give a large negative margin,
+    never NaN.
+
+    **Raises:**
+
+    `ValueError` if `points` is not of shape `(..., 2)`.
     """
     points = check_points("points", points, 2)
-    centers, radii, u = prepare_hand(centers, radii, contacts, q)
-    return _margin_flat(points.astype(radii.dtype), centers, radii, u)
+    return _margin_flat(points.astype(hand.radii.dtype), hand.centers, hand.radii, hand.offsets)
 
 
 def planar_orientation_range(
-    points: Float[ArrayLike, "... 2"],
-    centers: Float[ArrayLike, "2 2"],
-    radii: Float[ArrayLike, "2"],
-    contacts: Float[ArrayLike, "2 2"],
-    q: Float[ArrayLike, "2"] | None = None,
-) -> Float[Array, "..."]:
-    """Exact measure [rad] of the set of feasible object angles with q at each of ``points``.
+    points: Float[ArrayLike, "*batch 2"], hand: PlanarHand
+) -> Float[Array, "*batch"]:
+    """Exact measure of the set of feasible object angles with `q` at each of `points`.
 
-    This is the length of the overlap of the two feasible arcs (it can be two pieces), in
-    [0, 2 pi]; 0 outside the workspace. Beyond the paper: its discussion (section 4) asks for the
-    range of orientations at each point of the workspace. Differentiable where the range is
-    positive. Arguments as for :func:`planar_workspace_member`.
+    Beyond the paper: its discussion (section 4) asks for the range of orientations at each
+    point of the workspace. This is the length of the overlap of the two feasible arcs (it can
+    be two pieces). Differentiable where the range is positive.
+
+    **Arguments:**
+
+    - `points`: palm positions `p` of `q`, shape `(..., 2)` [length].
+    - `hand`: a `PlanarHand`.
+
+    **Returns:**
+
+    The measures, shape `points.shape[:-1]`, in `[0, 2 pi]` [rad]; 0 outside the workspace.
+
+    **Raises:**
+
+    `ValueError` if `points` is not of shape `(..., 2)`.
     """
     points = check_points("points", points, 2)
-    centers, radii, u = prepare_hand(centers, radii, contacts, q)
-    return _batched(_overlap_one, points.astype(radii.dtype), centers, radii, u)
+    return _batched(
+        _overlap_one, points.astype(hand.radii.dtype), hand.centers, hand.radii, hand.offsets
+    )
 
 
 def planar_workspace_sample(
-    key: PRNGKeyArray,
-    n: int,
-    centers: Float[ArrayLike, "2 2"],
-    radii: Float[ArrayLike, "2"],
-    contacts: Float[ArrayLike, "2 2"],
-    q: Float[ArrayLike, "2"] | None = None,
+    key: PRNGKeyArray, hand: PlanarHand, n: int
 ) -> tuple[Float[Array, "n 2"], Float[Array, " n"], Bool[Array, " n"]]:
-    """Sample feasible hand configurations and map them to palm positions of q.
+    """Sample feasible hand configurations and map them to palm positions of `q`.
 
-    Contact 1 is drawn uniformly in its disk; the direction from contact 1 to contact 2 is then
-    drawn uniformly on the arc of directions that puts contact 2 in its disk (the arc is computed
-    exactly, so there is no rejection unless the arc is empty). The object angle follows, and so
-    does q.
+    Paper section 3, planar hands. Contact 1 is drawn uniformly in its disk; the direction from
+    contact 1 to contact 2 is then drawn uniformly on the arc of directions that puts contact 2
+    in its disk (the arc is computed exactly, so there is no rejection unless the arc is
+    empty). The object angle follows, and so does `q`. Jittable with `n` static;
+    differentiable in the hand.
 
-    Arguments:
-        key: a JAX PRNG key.
-        n: number of samples (static).
-        centers, radii, contacts, q: the hand, as for :func:`planar_workspace_member`.
+    **Arguments:**
 
-    Returns:
-        ``(points, angles, valid)``: (n, 2) palm positions of q, (n,) object angles [rad] and (n,)
-        a mask of the samples whose configuration exists (invalid rows are 0).
+    - `key`: a JAX PRNG key.
+    - `hand`: a `PlanarHand`.
+    - `n`: the number of samples (static).
+
+    **Returns:**
+
+    `(points, angles, valid)`: the palm positions of `q`, shape `(n, 2)` [length], the object
+    angles, shape `(n,)` [rad], and a mask, shape `(n,)`, of the samples whose configuration
+    exists (invalid rows are 0).
     """
-    centers, radii, u = prepare_hand(centers, radii, contacts, q)
+    centers, radii, u = hand.centers, hand.radii, hand.offsets
     k1, k2, k3 = jax.random.split(key, 3)
     dtype = radii.dtype
     rad = radii[0] * jnp.sqrt(jax.random.uniform(k1, (n,), dtype))
@@ -367,11 +354,8 @@ def planar_workspace_sample(
     pos = den > 0
     kappa = jnp.where(pos, num / jnp.where(pos, den, 1.0), jnp.where(num <= 0, -2.0, 2.0))
     valid = kappa <= 1
-    # arccos with a finite gradient at and beyond +-1 (double where): invalid rows must not
-    # send NaN into the gradient through the masked points.
-    kc = jnp.clip(kappa, -1.0, 1.0)
-    inner = jnp.abs(kc) < 1
-    half = jnp.where(inner, jnp.arccos(jnp.where(inner, kc, 0.0)), jnp.where(kc > 0, 0.0, jnp.pi))
+    # Invalid rows must not send NaN into the gradient through the masked points.
+    half = safe_arccos(kappa)
     base = jnp.arctan2(w[:, 1], w[:, 0])
     t_ang = base + half * (2 * jax.random.uniform(k3, (n,), dtype) - 1)
     # Object rotation maps the body direction of link to t.
@@ -392,17 +376,17 @@ def _rotate(v, phi):
 # Bounding geometry, and an independent area reference.
 
 
-def annulus_bounds(centers, radii, u) -> tuple[np.ndarray, np.ndarray]:
-    """Inner and outer radii of the annuli about O_i that contain W (paper: S1, S2)."""
-    d = np.linalg.norm(np.asarray(u), axis=1)
-    r = np.asarray(radii)
+def annulus_bounds(hand: PlanarHand) -> tuple[np.ndarray, np.ndarray]:
+    """Inner and outer radii of the annuli about `O_i` that contain W (paper: S1, S2)."""
+    d = np.linalg.norm(np.asarray(hand.offsets), axis=1)
+    r = np.asarray(hand.radii)
     return np.maximum(d - r, 0.0), d + r
 
 
-def bounding_box(centers, radii, u) -> tuple[np.ndarray, np.ndarray] | None:
+def bounding_box(hand: PlanarHand) -> tuple[np.ndarray, np.ndarray] | None:
     """Axis-aligned box containing W (intersection of the boxes of the outer disks), or None."""
-    c = np.asarray(centers)
-    _, outer = annulus_bounds(centers, radii, u)
+    c = np.asarray(hand.centers)
+    _, outer = annulus_bounds(hand)
     lo = np.max(c - outer[:, None], axis=0)
     hi = np.min(c + outer[:, None], axis=0)
     if np.any(hi <= lo):
@@ -411,10 +395,7 @@ def bounding_box(centers, radii, u) -> tuple[np.ndarray, np.ndarray] | None:
 
 
 def reference_area(
-    centers,
-    radii,
-    contacts,
-    q=None,
+    hand: PlanarHand,
     n_rows: int = 4000,
     n_cols: int = 2000,
     max_crossings: int = 16,
@@ -422,13 +403,13 @@ def reference_area(
 ) -> float:
     """Area of W by exact row integration (a reference independent of marching squares).
 
-    For each of ``n_rows`` horizontal lines (midpoint rule in y) the crossings of the boundary
-    are bracketed on ``n_cols`` samples and located by bisection on the margin to machine
+    For each of `n_rows` horizontal lines (midpoint rule in y) the crossings of the boundary
+    are bracketed on `n_cols` samples and located by bisection on the margin to machine
     precision; the row integrand is the total length of the member intervals. The error is that
     of the midpoint rule on a function with square-root end behavior, O(h^1.5).
     """
-    centers, radii, u = prepare_hand(centers, radii, contacts, q)
-    box = bounding_box(centers, radii, u)
+    centers, radii, u = hand.centers, hand.radii, hand.offsets
+    box = bounding_box(hand)
     if box is None:
         return 0.0
     lo, hi = box
@@ -479,23 +460,34 @@ def _row_lengths(n_cols, max_crossings, bisections):
 
 
 def planar_workspace_area_smooth(
-    centers: Float[ArrayLike, "2 2"],
-    radii: Float[ArrayLike, "2"],
-    contacts: Float[ArrayLike, "2 2"],
-    q: Float[ArrayLike, "2"] | None = None,
+    hand: PlanarHand,
     *,
     x: Float[ArrayLike, " nx"],
     y: Float[ArrayLike, " ny"],
-    temperature: float | None = None,
+    temperature: float | Float[ArrayLike, ""] | None = None,
 ) -> Float[Array, ""]:
-    """Smoothed workspace area ``sum sigmoid(m / tau) hx hy`` over the grid ``x`` by ``y``.
+    """Smoothed workspace area `sum sigmoid(m / tau) hx hy` over the grid `x` by `y`.
 
-    A differentiable surrogate of the area for hand design: its gradient with respect to the hand
-    (centers, radii, contacts, q) is smooth. ``tau`` (``temperature``, [length]) defaults to the
-    grid spacing; as tau and the spacing go to 0 it tends to the area. Jittable; x and y must be
-    uniform grids [length] covering the workspace.
+    A differentiable surrogate of the area of the workspace of paper section 3 for hand design
+    (`m` is `planar_workspace_margin`): its gradient with respect to every field of the hand is
+    smooth. As `tau` and the grid spacing go to 0 it tends to the area. Jittable.
+
+    **Arguments:**
+
+    - `hand`: a `PlanarHand`.
+    - `x`, `y`: uniform grid axes covering the workspace, shapes `(nx,)` and `(ny,)`
+        [length].
+    - `temperature`: `tau` [length]; default the larger grid spacing.
+
+    **Returns:**
+
+    The smoothed area, a scalar [length^2].
+
+    **Raises:**
+
+    `ValueError` if `x` or `y` is not one-dimensional.
     """
-    centers, radii, u = prepare_hand(centers, radii, contacts, q)
+    centers, radii, u = hand.centers, hand.radii, hand.offsets
     x = check_shape("x", x, (None,)).astype(radii.dtype)
     y = check_shape("y", y, (None,)).astype(radii.dtype)
     hx, hy = x[1] - x[0], y[1] - y[0]

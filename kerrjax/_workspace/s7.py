@@ -36,22 +36,43 @@ import numpy as np
 from .._core.rotations import rotation_grid
 from .._core.rotations import so3_exp as exp
 from .._core.safe_math import safe_div, safe_norm
-from .._core.types import ArrayLike, Float
-from .planar import prepare_hand
+from .._core.types import Array, ArrayLike, Bool, Float
+from .hand import SpatialHand, require_fingers
 
 __all__ = ["s7_mechanism", "s7_surface"]
 
 
-def s7_mechanism(R, centers, radii, u):
-    """The Fig. 13 mechanism at object rotation R (3, 3).
+def s7_mechanism(
+    R: Float[ArrayLike, "3 3"], hand: SpatialHand
+) -> tuple[Float[Array, "2 3"], Bool[Array, "2"], Float[Array, "2"], Float[Array, "2 3"]]:
+    """The Fig. 13 mechanism of paper section 3 at the object rotation `R`.
 
-    Returns ``(p, ok, D, mu)``: (2, 3) the two assemblies of q (trilateration of the spheres of
-    radii r_i about ``O_i - R u_i``, sign +1 and -1 of the normal of their centers' plane),
-    (2,) whether each exists, (2,) the normalized singularity function
-    ``det[v_i x s_i] / prod_i (|v_i| r_i)``, and (2, 3) the unit null vector mu of the moment
-    matrix (its dependency coefficients; meaningful where D = 0). Jittable and vmappable; no NaN
-    (degenerate triangles give ok = False).
+    Three links `O_i C_i` of lengths `r_i` with spherical joints carry the object; for each
+    rotation `q` is where three spheres meet (see the module docstring). Specific to three
+    fingers. Jittable and vmappable; no NaN (degenerate triangles give `ok = False`).
+
+    **Arguments:**
+
+    - `R`: the object rotation, shape `(3, 3)`.
+    - `hand`: a three-finger `SpatialHand`.
+
+    **Returns:**
+
+    `(p, ok, D, mu)`: the two assemblies of `q`, shape `(2, 3)` [length] (trilateration of
+    the spheres of radii `r_i` about `O_i - R u_i`, sign +1 and -1 of the normal of their
+    centers' plane); whether each exists, shape `(2,)`; the normalized singularity function
+    `det[v_i x s_i] / prod_i (|v_i| r_i)`, shape `(2,)`; and the unit null vector `mu` of the
+    moment matrix (its dependency coefficients; meaningful where `D = 0`), shape `(2, 3)`.
+
+    **Raises:**
+
+    `ValueError` unless the hand has three fingers.
     """
+    require_fingers(hand, 3, "the Fig. 13 mechanism")
+    return _mechanism(jnp.asarray(R), hand.centers, hand.radii, hand.offsets)
+
+
+def _mechanism(R, centers, radii, u):
     v = u @ R.T
     a = centers - v
     e1 = a[1] - a[0]
@@ -99,7 +120,7 @@ def _s7_roots(n_rot, n_t, bisections):
 
     def on_line(R0, axis, centers, radii, u):
         def at(t):
-            return s7_mechanism(exp(t * axis) @ R0, centers, radii, u)
+            return _mechanism(exp(t * axis) @ R0, centers, radii, u)
 
         _, ok, D, _ = jax.vmap(at)(jnp.asarray(ts, radii.dtype))  # (n_t, 2)
         change = ok[1:] & ok[:-1] & (jnp.sign(D[1:]) != jnp.sign(D[:-1]))  # (n_t - 1, 2)
@@ -120,7 +141,7 @@ def _s7_roots(n_rot, n_t, bisections):
 
         def out(t, b):
             R = exp(t * axis) @ R0
-            ps, okk, D, mu = s7_mechanism(R, centers, radii, u)
+            ps, okk, D, mu = _mechanism(R, centers, radii, u)
             return ps[b], okk[b], D[b], mu[b], R
 
         p, okr, D, mu, R = jax.vmap(jax.vmap(out))(t, br)
@@ -137,30 +158,40 @@ def _s7_roots(n_rot, n_t, bisections):
 
 
 def s7_surface(
-    centers: Float[ArrayLike, "3 3"],
-    radii: Float[ArrayLike, "3"],
-    contacts: Float[ArrayLike, "3 3"],
-    q: Float[ArrayLike, "3"] | None = None,
+    hand: SpatialHand,
     *,
     n_rotations: int = 4096,
     n_t: int = 12,
     bisections: int = 48,
-) -> dict:
-    """Points of the surface S7, derived from the Fig. 13 mechanism (see the module docstring).
+) -> dict[str, np.ndarray]:
+    """Points of the surface S7 of paper section 3, derived from the Fig. 13 mechanism (see
+    the module docstring); specific to three fingers.
 
-    The rotation space is scanned along short segments ``exp(t a) R_k`` (``n_rotations``
-    super-Fibonacci rotations R_k, the three coordinate axes a, ``n_t`` samples over one seed
-    spacing either side), on both assemblies; every sign change of the singularity function D
-    is bisected to rounding. Independent of the margin optimizer.
+    The rotation space is scanned along short segments `exp(t a) R_k` (`n_rotations`
+    super-Fibonacci rotations `R_k`, the three coordinate axes `a`, `n_t` samples over one
+    seed spacing either side), on both assemblies; every sign change of the singularity
+    function `D` is bisected to rounding. Independent of the margin optimizer. Not jittable
+    (the number of points is data dependent); the jittable core is `s7_mechanism`.
 
-    Returns a dict of numpy arrays: ``points`` (m, 3) positions of q on S7 [length], ``R``
-    (m, 3, 3) the object rotations, ``D`` (m,) the residual singularity function, ``mu`` (m, 3)
-    the unit dependency coefficients of the link moments (sign fixed by the largest component)
-    and ``normal`` (m, 3) the unit vector ``-sum_i mu_i s_i`` (the inward normal of W where S7
-    bounds it). Not jittable (the number
-    of points is data dependent); the jittable core is :func:`s7_mechanism`.
+    **Arguments:**
+
+    - `hand`: a three-finger `SpatialHand`.
+    - `n_rotations`, `n_t`, `bisections`: the scan (static).
+
+    **Returns:**
+
+    A dict of NumPy arrays: `points`, shape `(m, 3)`, positions of `q` on S7 [length]; `R`,
+    shape `(m, 3, 3)`, the object rotations; `D`, shape `(m,)`, the residual singularity
+    function; `mu`, shape `(m, 3)`, the unit dependency coefficients of the link moments (sign
+    fixed by the largest component); `normal`, shape `(m, 3)`, the unit vector
+    `-sum_i mu_i s_i` (the inward normal of the workspace where S7 bounds it).
+
+    **Raises:**
+
+    `ValueError` unless the hand has three fingers.
     """
-    centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
+    require_fingers(hand, 3, "the surface S7 of Fig. 13")
+    centers, radii, u = hand.centers, hand.radii, hand.offsets
     p, ok, D, mu, R = (
         np.asarray(a) for a in _s7_roots(n_rotations, n_t, bisections)(centers, radii, u)
     )

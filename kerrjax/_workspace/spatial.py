@@ -1,4 +1,5 @@
-"""Workspaces of spatial three-finger hands with spherical fingertip workspaces (paper sec. 3).
+"""Workspaces of spatial hands of n >= 2 fingers with spherical fingertip workspaces (paper
+section 3, Figs. 11-13, which draw three fingers).
 
 The palm point p is in the total workspace W iff some object rotation R puts every contact
 ``p + R u_i`` (``u_i = c_i - q``) inside ball i (center O_i, radius r_i). We decide it by
@@ -11,9 +12,10 @@ so that p is in W iff M(p) >= 0. The maximization has three stages:
 1. seeds: a fixed near-uniform set of rotations (super-Fibonacci spiral); the best
    ``n_starts`` of them are refined;
 2. ascent: a proximal bundle (SQP) method for the max-min. Each step maximizes the linearized
-   ``min_i (f_i + g_i.w) - mu |w|^2 / 2`` (a 3-variable simplex QP in the dual) and is accepted
-   only if the true minimum improves; mu adapts like a trust region. It finds the basin and the
-   active fingers, but converges only linearly at the kinks (two or three fingers active);
+   ``min_i (f_i + g_i.w) - mu |w|^2 / 2`` (an n-variable simplex QP in the dual, solved by
+   enumerating its supports of at most 4 fingers) and is accepted only if the true minimum
+   improves; mu adapts like a trust region. It finds the basin and the active fingers, but
+   converges only linearly at the kinks (two or more fingers active);
 3. Newton: on the KKT system of the active fingers A (chosen by the minimum-norm multipliers at
    the ascent's end): ``f_i(R) = t`` (i in A), ``sum_i lam_i grad f_i = 0``, ``sum lam_i = 1``,
    with the exact Hessians of the ``f_i`` pulled back by ``exp(w) R``, and a primal-dual
@@ -30,6 +32,7 @@ loop.
 """
 
 import functools
+import itertools
 
 import equinox as eqx
 import jax
@@ -39,11 +42,13 @@ import numpy as np
 from .._core.rotations import rotation_grid
 from .._core.rotations import so3_exp as exp
 from .._core.safe_math import safe_norm
-from .._core.types import Array, ArrayLike, Float
+from .._core.types import Array, ArrayLike, Bool, Float
 from .._core.validation import check_points, check_shape
 from .extract import grid_axes
-from .planar import prepare_hand
-from .results import WorkspaceResults
+from .fourbar import coupler_curve
+from .hand import PlanarHand, SpatialHand, require_fingers
+from .polylines import point_segment_distance
+from .results import WorkspaceResults, workspace_result
 
 __all__ = [
     "SpatialWorkspace",
@@ -56,7 +61,7 @@ __all__ = [
 
 
 def _fvals(R, p, centers, radii, u):
-    """f_i for rotation R (3, 3): (3,) margins and (3, 3) rotation gradients (space frame)."""
+    """f_i for rotation R (3, 3): (n,) margins and (n, 3) rotation gradients (space frame)."""
     v = u @ R.T  # rows R u_i
     w = p - centers
     s = w + v
@@ -69,7 +74,7 @@ def _fvals(R, p, centers, radii, u):
 
 
 def _fvals_hess(R, p, centers, radii, u):
-    """f_i, their gradients g_i (3, 3) and Hessians H_i (3, 3, 3) of ``w -> f_i(exp(w) R)`` at
+    """f_i, their gradients g_i (n, 3) and Hessians H_i (n, 3, 3) of ``w -> f_i(exp(w) R)`` at
     w = 0. With s = p - O_i + exp(w) v (v = R u_i), exp(w) v = v + w x v + w x (w x v) / 2 + ...,
     so the second-order part of |s| is ``s^.(w x (w x v)) / 2 + (|w x v|^2 - (s^.(w x v))^2) /
     (2 |s|)`` (s^ = s / |s|); H = minus its Hessian. Zero where s = 0 (no NaN)."""
@@ -99,37 +104,58 @@ def _fvals_hess(R, p, centers, radii, u):
 
 
 def _min_norm_hull(G, active):
-    """Convex weights lam (3,) over the rows of G (3, 3) restricted to ``active`` whose
-    combination has minimum norm (Wolfe's problem for <= 3 points, by enumeration)."""
+    """Convex weights lam (n,) over the rows of G (n, 3) restricted to ``active`` whose
+    combination has minimum norm (Wolfe's problem, by enumeration of the supports: the
+    minimum-norm point of a hull in R^3 is a combination of at most 4 of its points)."""
+    n = G.shape[0]
     big = jnp.inf
     cands, norms = [], []
-    for i in range(3):
-        lam = jnp.zeros(3).at[i].set(1.0)
+    for i in range(n):
+        lam = jnp.zeros(n).at[i].set(1.0)
         cands.append(lam)
         norms.append(jnp.where(active[i], jnp.sum(G[i] ** 2), big))
-    for i, j in ((0, 1), (0, 2), (1, 2)):
+    for i, j in itertools.combinations(range(n), 2):
         d = G[i] - G[j]
         dd = jnp.sum(d * d)
         t = jnp.where(dd > 0, -jnp.dot(G[j], d) / jnp.where(dd > 0, dd, 1.0), 0.0)
         ok = active[i] & active[j] & (t > 0) & (t < 1)
-        lam = jnp.zeros(3).at[i].set(t).at[j].set(1 - t)
+        lam = jnp.zeros(n).at[i].set(t).at[j].set(1 - t)
         x = lam @ G
         cands.append(lam)
         norms.append(jnp.where(ok, jnp.sum(x * x), big))
-    # Triangle: lam = (1 - a - b, a, b) minimizing |G0 + a (G1 - G0) + b (G2 - G0)|^2 (Cramer).
-    e1, e2 = G[1] - G[0], G[2] - G[0]
-    a11, a12, a22 = jnp.dot(e1, e1), jnp.dot(e1, e2), jnp.dot(e2, e2)
-    b1, b2 = -jnp.dot(G[0], e1), -jnp.dot(G[0], e2)
-    det = a11 * a22 - a12 * a12
-    okd = det > 1e-12 * (a11 * a22 + 1e-300)
-    dets = jnp.where(okd, det, 1.0)
-    al = (b1 * a22 - b2 * a12) / dets
-    be = (a11 * b2 - a12 * b1) / dets
-    lam = jnp.stack([1 - al - be, al, be])
-    ok = jnp.all(active) & okd & jnp.all(lam > 0)
-    x = lam @ G
-    cands.append(jnp.where(ok, lam, 0.0))
-    norms.append(jnp.where(ok, jnp.sum(x * x), big))
+    for i, j, k in itertools.combinations(range(n), 3):
+        # lam = (1 - a - b, a, b) on (i, j, k) minimizing |Gi + a (Gj - Gi) + b (Gk - Gi)|^2.
+        e1, e2 = G[j] - G[i], G[k] - G[i]
+        a11, a12, a22 = jnp.dot(e1, e1), jnp.dot(e1, e2), jnp.dot(e2, e2)
+        b1, b2 = -jnp.dot(G[i], e1), -jnp.dot(G[i], e2)
+        det = a11 * a22 - a12 * a12
+        okd = det > 1e-12 * (a11 * a22 + 1e-300)
+        dets = jnp.where(okd, det, 1.0)
+        al = (b1 * a22 - b2 * a12) / dets
+        be = (a11 * b2 - a12 * b1) / dets
+        sub = jnp.stack([1 - al - be, al, be])
+        lam = jnp.zeros(n).at[i].set(sub[0]).at[j].set(sub[1]).at[k].set(sub[2])
+        ok = active[i] & active[j] & active[k] & okd & jnp.all(sub > 0)
+        x = lam @ G
+        cands.append(jnp.where(ok, lam, 0.0))
+        norms.append(jnp.where(ok, jnp.sum(x * x), big))
+    for i, j, k, m in itertools.combinations(range(n), 4):
+        # The origin as an affine combination of four points (Cramer's rule, E x = -Gi).
+        e1, e2, e3 = G[j] - G[i], G[k] - G[i], G[m] - G[i]
+        det = jnp.dot(e1, jnp.cross(e2, e3))
+        scale = safe_norm(e1) * safe_norm(e2) * safe_norm(e3)
+        okd = jnp.abs(det) > 1e-12 * (scale + 1e-300)
+        dets = jnp.where(okd, det, 1.0)
+        g = -G[i]
+        x1 = jnp.dot(g, jnp.cross(e2, e3)) / dets
+        x2 = jnp.dot(e1, jnp.cross(g, e3)) / dets
+        x3 = jnp.dot(e1, jnp.cross(e2, g)) / dets
+        sub = jnp.stack([1 - x1 - x2 - x3, x1, x2, x3])
+        lam = jnp.zeros(n).at[i].set(sub[0]).at[j].set(sub[1]).at[k].set(sub[2]).at[m].set(sub[3])
+        ok = active[i] & active[j] & active[k] & active[m] & okd & jnp.all(sub > 0)
+        x = lam @ G
+        cands.append(jnp.where(ok, lam, 0.0))
+        norms.append(jnp.where(ok, jnp.sum(x * x), big))
     norms = jnp.stack(norms)
     return jnp.stack(cands)[jnp.argmin(norms)]
 
@@ -142,40 +168,63 @@ class _Opts(eqx.Module):
 
 
 def _simplex_qp(c, Q):
-    """argmin over the probability simplex of c.lam + lam^T Q lam / 2 for 3 variables, by
-    enumerating the supports (the problem is convex: the best feasible stationary point wins)."""
+    """argmin over the probability simplex of c.lam + lam^T Q lam / 2 for n variables, by
+    enumerating the supports (the problem is convex: the best feasible stationary point wins).
+    Q = G G^T / mu has rank <= 3 and the objective is linear along c, so some minimizer has at
+    most 4 nonzero weights."""
+    n = c.shape[0]
     big = jnp.inf
     cands, vals = [], []
 
     def obj(lam):
         return jnp.dot(c, lam) + 0.5 * lam @ Q @ lam
 
-    for i in range(3):
-        lam = jnp.zeros(3).at[i].set(1.0)
+    for i in range(n):
+        lam = jnp.zeros(n).at[i].set(1.0)
         cands.append(lam)
         vals.append(obj(lam))
-    for i, j in ((0, 1), (0, 2), (1, 2)):
+    for i, j in itertools.combinations(range(n), 2):
         den = Q[i, i] - 2 * Q[i, j] + Q[j, j]
         num = Q[j, j] - Q[i, j] - c[i] + c[j]
         okd = den > 0
         t = jnp.where(okd, num / jnp.where(okd, den, 1.0), 0.0)
         ok = okd & (t > 0) & (t < 1)
-        lam = jnp.zeros(3).at[i].set(t).at[j].set(1 - t)
+        lam = jnp.zeros(n).at[i].set(t).at[j].set(1 - t)
         cands.append(lam)
         vals.append(jnp.where(ok, obj(lam), big))
-    # lam = (1 - a - b, a, b): 2x2 normal equations.
-    e = jnp.array([[-1.0, 1.0, 0.0], [-1.0, 0.0, 1.0]])
-    A = e @ Q @ e.T
-    rhs = -(e @ c + e @ Q[:, 0])
-    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-    okd = det > 1e-13 * (A[0, 0] * A[1, 1] + 1e-300)
-    dets = jnp.where(okd, det, 1.0)
-    al = (rhs[0] * A[1, 1] - rhs[1] * A[0, 1]) / dets
-    be = (A[0, 0] * rhs[1] - A[1, 0] * rhs[0]) / dets
-    lam = jnp.stack([1 - al - be, al, be])
-    ok = okd & jnp.all(lam > 0)
-    cands.append(jnp.where(ok, lam, 0.0))
-    vals.append(jnp.where(ok, obj(lam), big))
+    e3 = jnp.array([[-1.0, 1.0, 0.0], [-1.0, 0.0, 1.0]])
+    for idx in itertools.combinations(range(n), 3):
+        # lam = (1 - a - b, a, b) on the support: 2x2 normal equations.
+        ix = jnp.array(idx)
+        Qs, cs = Q[ix][:, ix], c[ix]
+        A = e3 @ Qs @ e3.T
+        rhs = -(e3 @ cs + e3 @ Qs[:, 0])
+        det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+        okd = det > 1e-13 * (A[0, 0] * A[1, 1] + 1e-300)
+        dets = jnp.where(okd, det, 1.0)
+        al = (rhs[0] * A[1, 1] - rhs[1] * A[0, 1]) / dets
+        be = (A[0, 0] * rhs[1] - A[1, 0] * rhs[0]) / dets
+        sub = jnp.stack([1 - al - be, al, be])
+        lam = jnp.zeros(n).at[ix].set(sub)
+        ok = okd & jnp.all(sub > 0)
+        cands.append(jnp.where(ok, lam, 0.0))
+        vals.append(jnp.where(ok, obj(lam), big))
+    e4 = jnp.array([[-1.0, 1.0, 0.0, 0.0], [-1.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 1.0]])
+    for idx in itertools.combinations(range(n), 4):
+        # lam = (1 - sum x, x) on the support: 3x3 normal equations (Cramer's rule).
+        ix = jnp.array(idx)
+        Qs, cs = Q[ix][:, ix], c[ix]
+        A = e4 @ Qs @ e4.T
+        rhs = -(e4 @ cs + e4 @ Qs[:, 0])
+        cof = jnp.stack([jnp.cross(A[1], A[2]), jnp.cross(A[2], A[0]), jnp.cross(A[0], A[1])])
+        det = jnp.dot(A[0], cof[0])
+        okd = det > 1e-13 * (A[0, 0] * A[1, 1] * A[2, 2] + 1e-300)
+        x = cof.T @ rhs / jnp.where(okd, det, 1.0)
+        sub = jnp.concatenate([1 - jnp.sum(x, keepdims=True), x])
+        lam = jnp.zeros(n).at[ix].set(sub)
+        ok = okd & jnp.all(sub > 0)
+        cands.append(jnp.where(ok, lam, 0.0))
+        vals.append(jnp.where(ok, obj(lam), big))
     return jnp.stack(cands)[jnp.argmin(jnp.stack(vals))]
 
 
@@ -209,7 +258,7 @@ def _refine(R0, p, centers, radii, u, step0, n_iter):
 def _newton(R0, p, centers, radii, u, n_newton):
     """Newton's method on the KKT system of the active fingers, started at the ascent's end R0.
 
-    Unknowns: a rotation step w (3), the common value t and the multipliers lam (3); the
+    Unknowns: a rotation step w (3), the common value t and the multipliers lam (n); the
     fingers outside the active set A keep lam_i = 0. The linearized system (rechartered at
     each iterate R, rotations ``exp(w) R``) is
 
@@ -217,20 +266,21 @@ def _newton(R0, p, centers, radii, u, n_newton):
         sum_{i in A} dlam_i = 1 - sum_i lam_i
         g_i . w - dt = t - f_i  (i in A),   dlam_i = -lam_i  (i not in A),
 
-    a 7 x 7 solve (eps = 1e-10 x hand size regularizes the one-finger case, whose maximizers
-    form a circle). A starts as the support of the minimum-norm multipliers at R0; after each
-    step a finger whose multiplier turned negative leaves it and a finger below the active
-    ones joins it (a primal-dual active-set rule: the ascent's end can miss a third finger that
-    is still ~1e-2 above the others). Returns the best rotation visited (R0 included) and its
-    value.
+    a (4 + n) x (4 + n) solve (eps = 1e-10 x hand size regularizes the one-finger case, whose
+    maximizers form a circle). A starts as the support of the minimum-norm multipliers at R0;
+    after each step a finger whose multiplier turned negative leaves it and a finger below the
+    active ones joins it (a primal-dual active-set rule: the ascent's end can miss a third
+    finger that is still ~1e-2 above the others). Returns the best rotation visited (R0
+    included) and its value.
     """
     scale = jnp.max(radii) + jnp.max(safe_norm(u)) + 1e-30
     f, g, _ = _fvals_hess(R0, p, centers, radii, u)
     fmin = jnp.min(f)
     lam = _min_norm_hull(g, f - fmin <= 1e-3 * scale)
     dt = R0.dtype
+    n = radii.shape[0]
     eye3 = jnp.eye(3, dtype=dt)
-    rows_out = jnp.concatenate([jnp.zeros((3, 4), dt), eye3], 1)
+    rows_out = jnp.concatenate([jnp.zeros((n, 4), dt), jnp.eye(n, dtype=dt)], 1)
 
     def body(_, st):
         R, lam, act, t, best_R, best_v = st
@@ -244,7 +294,7 @@ def _newton(R0, p, centers, radii, u, n_newton):
             1,
         )
         mid = jnp.concatenate([jnp.zeros(4, dt), jnp.where(act, 1.0, 0.0)])[None]
-        rows_in = jnp.concatenate([g, -jnp.ones((3, 1), dt), jnp.zeros((3, 3), dt)], 1)
+        rows_in = jnp.concatenate([g, -jnp.ones((n, 1), dt), jnp.zeros((n, n), dt)], 1)
         M = jnp.concatenate([top, mid, jnp.where(act[:, None], rows_in, rows_out)], 0)
         rhs = jnp.concatenate(
             [-(g.T @ lam), (1.0 - jnp.sum(lam))[None], jnp.where(act, t - f, -lam)]
@@ -276,9 +326,10 @@ def _newton(R0, p, centers, radii, u, n_newton):
 
 
 def _solve_one(p, centers, radii, u, seeds_u, opts):
-    """(M, R*) for one point: seeds_u (K, 3, 3) are the seed rotations applied to the u_i."""
+    """Indices of the best ``n_starts`` seeds for one point: seeds_u (K, n, 3) are the seed
+    rotations applied to the u_i."""
     w = p - centers
-    vals = radii - safe_norm(w[None] + seeds_u)  # (K, 3)
+    vals = radii - safe_norm(w[None] + seeds_u)  # (K, n)
     vmin = jnp.min(vals, -1)
     top, idx = jax.lax.top_k(vmin, opts.n_starts)
     del top
@@ -331,42 +382,43 @@ def _seed_cache(n, dtype=None):
 
 
 def spatial_workspace_margin(
-    points: Float[ArrayLike, "... 3"],
-    centers: Float[ArrayLike, "3 3"],
-    radii: Float[ArrayLike, "3"],
-    contacts: Float[ArrayLike, "3 3"],
-    q: Float[ArrayLike, "3"] | None = None,
+    points: Float[ArrayLike, "*batch 3"],
+    hand: SpatialHand,
     *,
     n_seeds: int = 128,
     n_starts: int = 2,
     n_iter: int = 20,
     n_newton: int = 10,
-) -> Float[Array, "..."]:
-    """Workspace margin ``max_R min_i (r_i - |p + R u_i - O_i|)`` [length] at palm points p.
+) -> Float[Array, "*batch"]:
+    """The workspace margin `M(p) = max_R min_i (r_i - |p + R u_i - O_i|)` at palm points `p`.
 
-    Paper section 3, "spatial-hand workspaces": p (the palm position of the object point q) is
-    in the total workspace iff the margin is >= 0.
+    Paper section 3, spatial hands (Figs. 11-13): `p`, the palm position of the object point
+    `q`, is in the total workspace iff `M(p) >= 0`. The maximum over SO(3) is found by seeding,
+    a proximal bundle ascent and a Newton polish on the KKT system of the active fingers (see
+    the module `kerrjax._workspace.spatial`). The value is attained by a rotation, so it is
+    never above the true maximum: a point reported inside is inside. Jittable, vmappable (over
+    points and hands) and differentiable in the points and in every field of the hand
+    (Danskin's theorem, no differentiation through the optimizer's loop). Never NaN: zero
+    radii and coincident contacts are fine.
 
-    Arguments:
-        points: (..., 3) palm points [length], any batch shape.
-        centers: (3, 3) centers O_i of the spherical fingertip workspaces [length].
-        radii: (3,) their radii r_i [length].
-        contacts: (3, 3) contact points c_i in the object frame [length].
-        q: (3,) the tracked object point [length]; default the center of the contacts.
-        n_seeds: rotations of the seeding grid (static); n_starts: seeds refined (static);
-            n_iter: ascent iterations per seed (static); n_newton: Newton steps on the active
-            fingers' KKT system after the ascent (static; 0 turns the polish off).
+    **Arguments:**
 
-    Returns:
-        (...) margins. Never above the true maximum (the value is attained by a rotation). With
-        the defaults it agrees with an independent SLSQP-polished brute force to ~1e-15 on
-        random points (hand size ~2.5; tests/test_workspace_spatial.py); without the Newton
-        stage the ascent alone can stop ~1e-4 short where two fingers are active.
-        Differentiable in the points and in every hand parameter (Danskin's theorem; see the
-        module docstring). Never NaN: zero radii and coincident contacts are fine.
+    - `points`: palm points `p`, shape `(..., 3)`, any batch shape [length].
+    - `hand`: a `SpatialHand` of any number of fingers `n >= 2`.
+    - `n_seeds`, `n_starts`, `n_iter`, `n_newton`: the optimizer (static): rotations of the
+        seeding grid, seeds refined, ascent iterations per seed, and Newton steps on the
+        active fingers' KKT system after the ascent (0 turns the polish off).
+
+    **Returns:**
+
+    The margins, shape `points.shape[:-1]` [length].
+
+    **Raises:**
+
+    `ValueError` if `points` is not of shape `(..., 3)`.
     """
     points = check_points("points", points, 3)
-    centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
+    centers, radii, u = hand.centers, hand.radii, hand.offsets
     opts = _Opts(n_seeds, n_starts, n_iter, n_newton)
     flat = points.reshape(-1, 3).astype(radii.dtype)
     out = _vmargin(opts)(flat, centers, radii, u)
@@ -383,68 +435,98 @@ def _vmargin(opts):
     )
 
 
-def spatial_workspace_member(points, centers, radii, contacts, q=None, **kwargs):
-    """``spatial_workspace_margin(...) >= 0`` (see there): bool array of shape points[:-1]."""
-    return spatial_workspace_margin(points, centers, radii, contacts, q, **kwargs) >= 0
+def spatial_workspace_member(
+    points: Float[ArrayLike, "*batch 3"],
+    hand: SpatialHand,
+    *,
+    n_seeds: int = 128,
+    n_starts: int = 2,
+    n_iter: int = 20,
+    n_newton: int = 10,
+) -> Bool[Array, "*batch"]:
+    """Membership of palm points in the total workspace of a spatial hand (paper section 3):
+    `spatial_workspace_margin(points, hand, ...) >= 0`, with the same arguments, shape
+    `points.shape[:-1]`. A point reported inside is inside (the margin is attained)."""
+    kw = dict(n_seeds=n_seeds, n_starts=n_starts, n_iter=n_iter, n_newton=n_newton)
+    return spatial_workspace_margin(points, hand, **kw) >= 0
 
 
-def spatial_shell_bounds(points, centers, radii, contacts, q=None):
-    """Upper bound ``min_i (r_i - | |p - O_i| - d_i |)`` of the margin: the shells S1-S3.
+def spatial_shell_bounds(
+    points: Float[ArrayLike, "*batch 3"], hand: SpatialHand
+) -> Float[Array, "*batch"]:
+    """The upper bound `min_i (r_i - | |p - O_i| - d_i |)` of the workspace margin: the shells
+    S1-S3 of paper section 3 (`d_i = |u_i|`).
 
-    Each term is finger i's best margin ignoring the others (q, C_i, O_i collinear), so W lies
-    inside every spherical shell ``d_i - r_i <= |p - O_i| <= d_i + r_i``. Cheap; used to skip
-    grid points far outside W.
+    Each term is finger `i`'s best margin ignoring the others (`q`, `C_i`, `O_i` collinear), so
+    the workspace lies inside every spherical shell `d_i - r_i <= |p - O_i| <= d_i + r_i`.
+    Cheap; used to skip grid points far outside the workspace. Jittable, vmappable,
+    differentiable.
+
+    **Arguments:**
+
+    - `points`: palm points `p`, shape `(..., 3)` [length].
+    - `hand`: a `SpatialHand`.
+
+    **Returns:**
+
+    The bounds, shape `points.shape[:-1]` [length].
+
+    **Raises:**
+
+    `ValueError` if `points` is not of shape `(..., 3)`.
     """
-    centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
-    p = jnp.asarray(points)[..., None, :]
-    d = safe_norm(u)
-    return jnp.min(radii - jnp.abs(safe_norm(p - centers) - d), -1)
+    p = check_points("points", points, 3)[..., None, :]
+    d = safe_norm(hand.offsets)
+    return jnp.min(hand.radii - jnp.abs(safe_norm(p - hand.centers) - d), -1)
 
 
 def spatial_workspace_volume_smooth(
-    centers: Float[ArrayLike, "3 3"],
-    radii: Float[ArrayLike, "3"],
-    contacts: Float[ArrayLike, "3 3"],
-    q: Float[ArrayLike, "3"] | None = None,
+    hand: SpatialHand,
     *,
     x: Float[ArrayLike, " nx"],
     y: Float[ArrayLike, " ny"],
     z: Float[ArrayLike, " nz"],
-    temperature: float | None = None,
+    temperature: float | Float[ArrayLike, ""] | None = None,
     chunk: int = 4096,
     n_seeds: int = 128,
     n_starts: int = 2,
     n_iter: int = 20,
     n_newton: int = 10,
 ) -> Float[Array, ""]:
-    """Smoothed workspace volume ``sum_p sigmoid(M(p) / tau) hx hy hz`` [length^3] over the grid
-    ``x`` by ``y`` by ``z`` (M the margin of :func:`spatial_workspace_margin`).
+    """Smoothed workspace volume `sum_p sigmoid(M(p) / tau) hx hy hz` over the grid `x` by `y`
+    by `z` (`M` the margin of `spatial_workspace_margin`).
 
-    A differentiable surrogate of the volume of W for hand design (paper section 3; the paper
-    has no design objective). Jittable, vmappable and differentiable in every hand parameter
-    (centers O_i, radii r_i, contacts c_i, q): the gradient of each grid margin is Danskin's
-    (KKT multipliers of the active fingers at the optimal rotation), so no derivative goes
-    through the optimizer's loop. As tau and the spacing go to 0 it tends to the volume of W
-    (at a fixed grid, tau -> 0 gives the voxel count h^3 #{M >= 0}; with tau proportional to h
-    the bias falls like h^2; measured in the tests and the benchmark).
+    A differentiable surrogate of the volume of the workspace of paper section 3 for hand
+    design (the paper has no design objective). Jittable, vmappable and differentiable in every
+    field of the hand: the gradient of each grid margin is Danskin's (KKT multipliers of the
+    active fingers at the optimal rotation), so no derivative goes through the optimizer's
+    loop. As `tau` and the spacing go to 0 it tends to the volume (at a fixed grid, `tau -> 0`
+    gives the voxel count `h^3 #{M >= 0}`; with `tau` proportional to `h` the bias falls like
+    `h^2`).
 
-    Arguments:
-        centers, radii, contacts, q: the hand, as for :func:`spatial_workspace_margin`.
-        x, y, z: uniform grid axes [length] covering W with a few cells to spare (e.g. the
-            axes of :func:`spatial_workspace`); their lengths fix the shapes (static).
-        temperature: tau [length]; default a quarter of the largest grid spacing h (then the
-            sigmoid's slope at the boundary, 1 / (4 tau) = 1 / h, is that of the fraction of
-            a cell inside W). Spatial workspaces are thin (the hand of the tests is ~0.4 thick
-            at most, in margin units), so tau = h is strongly biased on coarse grids (+100 % at
-            16 cells, measured), tau = h / 4 is within ~7 % there and ~0.7 % at 48 cells.
-        chunk: grid points per batch (``lax.map``), which bounds the memory.
-        n_seeds, n_starts, n_iter, n_newton: the margin's optimizer (static).
+    **Arguments:**
 
-    Returns:
-        Scalar volume [length^3]. Degenerate hands give finite values and gradients (an empty
-        workspace gives ~0, a zero radius only far-negative margins).
+    - `hand`: a `SpatialHand` of any number of fingers `n >= 2`.
+    - `x`, `y`, `z`: uniform grid axes covering the workspace with a few cells to spare (e.g.
+        the axes of `spatial_workspace`), shapes `(nx,)`, `(ny,)`, `(nz,)`, at least 2 points
+        each [length]; their lengths fix the shapes (static).
+    - `temperature`: `tau` [length]; default a quarter of the largest grid spacing `h` (then
+        the sigmoid's slope at the boundary, `1 / (4 tau) = 1 / h`, is that of the fraction of
+        a cell inside the workspace).
+    - `chunk`: grid points per batch (`lax.map`), which bounds the memory.
+    - `n_seeds`, `n_starts`, `n_iter`, `n_newton`: the margin's optimizer (static), as for
+        `spatial_workspace_margin`.
+
+    **Returns:**
+
+    The smoothed volume, a scalar [length^3]. Degenerate hands give finite values and
+    gradients (an empty workspace gives ~0, a zero radius only far-negative margins).
+
+    **Raises:**
+
+    `ValueError` if an axis is not one-dimensional or has fewer than 2 points.
     """
-    centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
+    centers, radii, u = hand.centers, hand.radii, hand.offsets
     dt = radii.dtype
     axes = [check_shape(n, a, (None,)).astype(dt) for n, a in (("x", x), ("y", y), ("z", z))]
     for name, a in zip("xyz", axes, strict=True):
@@ -488,16 +570,21 @@ _optimize_batch = jax.jit(_optimize_batch_impl, static_argnums=(4,))
 
 
 class SpatialWorkspace(eqx.Module):
-    """A spatial hand workspace on a grid.
+    """A spatial hand workspace on a grid (paper section 3, Fig. 11).
 
-    Fields:
-        volume: volume of W [length^3] from the closed marching-cubes mesh (divergence theorem).
-        verts: (nv, 3) mesh vertices [length]; faces: (nf, 3) triangles (outward normals).
-        x, y, z: grid axes [length]; margin: (nx, ny, nz) margin grid (indexing "ij") [length];
-            far-outside points hold the shell upper bound instead of the exact margin.
-        member: (nx, ny, nz) bool, margin >= 0.
-        n_exact: number of grid points whose margin was computed by optimization.
-        result: :class:`WorkspaceResults` code.
+    **Fields:**
+
+    - `volume`: the volume of the workspace [length^3], from the closed marching-cubes mesh
+        (divergence theorem).
+    - `verts`: the mesh vertices, shape `(nv, 3)` [length]; `faces`: its triangles, shape
+        `(nf, 3)`, outward normals.
+    - `x`, `y`, `z`: the grid axes [length].
+    - `margin`: the margin on the grid, shape `(nx, ny, nz)` (indexing "ij") [length];
+        far-outside points hold the shell upper bound (`spatial_shell_bounds`) instead of the
+        exact margin.
+    - `member`: `margin >= 0`, shape `(nx, ny, nz)`.
+    - `n_exact`: the number of grid points whose margin was computed by optimization.
+    - `result`: a `WorkspaceResults`: `successful` or `empty`.
     """
 
     volume: float
@@ -512,9 +599,11 @@ class SpatialWorkspace(eqx.Module):
     result: WorkspaceResults
 
 
-def spatial_bounding_box(centers, radii, u):
-    c = np.asarray(centers)
-    outer = np.linalg.norm(np.asarray(u), axis=1) + np.asarray(radii)
+def spatial_bounding_box(hand: SpatialHand) -> tuple[np.ndarray, np.ndarray] | None:
+    """The box of the intersection of the outer balls (radius `d_i + r_i` about `O_i`), or
+    None if they do not meet."""
+    c = np.asarray(hand.centers)
+    outer = np.linalg.norm(np.asarray(hand.offsets), axis=1) + np.asarray(hand.radii)
     lo = np.max(c - outer[:, None], axis=0)
     hi = np.min(c + outer[:, None], axis=0)
     if np.any(hi <= lo):
@@ -556,10 +645,7 @@ def _margin_on_grid(lo, hi, resolution, padding, chunk, centers, radii, u, opts)
 
 
 def spatial_workspace(
-    centers: Float[ArrayLike, "3 3"],
-    radii: Float[ArrayLike, "3"],
-    contacts: Float[ArrayLike, "3 3"],
-    q: Float[ArrayLike, "3"] | None = None,
+    hand: SpatialHand,
     *,
     resolution: int = 48,
     padding: int = 2,
@@ -569,37 +655,41 @@ def spatial_workspace(
     n_iter: int = 20,
     n_newton: int = 10,
 ) -> SpatialWorkspace:
-    """Total workspace of a spatial three-finger hand with spherical fingertip workspaces.
+    """The total workspace of a spatial hand with spherical fingertip workspaces.
 
-    The margin (:func:`spatial_workspace_margin`) is evaluated on a cubic grid over the
-    intersection of the outer balls (radius d_i + r_i about O_i), padded by ``padding`` cells.
-    Grid points whose shell bound (:func:`spatial_shell_bounds`) is below ``-2 sqrt(3) h`` cannot
-    be next to the boundary (the margin is 1-Lipschitz) and keep the bound; the rest are solved
-    in chunks of ``chunk`` points, so memory is bounded by the chunk, not the grid (10^7 grid
-    points need ~80 MB per float field). Marching cubes (scikit-image) gives a closed mesh and
-    the divergence theorem its volume.
+    Paper section 3, Fig. 11. The margin (`spatial_workspace_margin`) is evaluated on a cubic
+    grid over the intersection of the outer balls (radius `d_i + r_i` about `O_i`), padded by
+    `padding` cells. Grid points whose shell bound (`spatial_shell_bounds`) is below
+    `-2 sqrt(3) h` cannot be next to the boundary (the margin is 1-Lipschitz) and keep the
+    bound; the rest are solved in batches of at most `chunk` points, so memory is bounded by
+    the chunk, not the grid. Marching cubes (scikit-image) gives a closed mesh and the
+    divergence theorem its volume.
 
-    Arguments:
-        centers, radii, contacts, q: the hand (see :func:`spatial_workspace_margin`).
-        resolution: cells along the longest side of the box. padding: extra cells each side.
-        chunk: points per optimization batch. n_seeds, n_starts, n_iter, n_newton: see the
-            margin.
+    Not jittable: the grid box, the set of points that need the optimizer and the mesh all
+    depend on the data, and marching cubes runs in NumPy. The jittable, vmappable,
+    differentiable cores are `spatial_workspace_margin` (on any fixed batch of points) and,
+    for a differentiable volume, `spatial_workspace_volume_smooth` on a fixed grid (e.g. this
+    function's `x, y, z`).
 
-    Returns:
-        :class:`SpatialWorkspace`; an empty workspace gives volume 0, an empty mesh and
-        ``WorkspaceResults.empty``.
+    **Arguments:**
 
-    Not jittable: the grid box, the set of points that need the optimizer and the mesh (number
-    of vertices and faces) all depend on the data, and marching cubes runs in numpy. The
-    jittable, vmappable, differentiable cores are :func:`spatial_workspace_margin` (on any
-    fixed batch of points) and, for a differentiable volume, :func:`spatial_workspace_volume_smooth`
-    on a fixed grid (e.g. this function's ``x, y, z``).
+    - `hand`: a `SpatialHand` of any number of fingers `n >= 2`.
+    - `resolution`: cells along the longest side of the box.
+    - `padding`: extra cells on every side.
+    - `chunk`: points per optimization batch.
+    - `n_seeds`, `n_starts`, `n_iter`, `n_newton`: the optimizer (static), as for
+        `spatial_workspace_margin`.
+
+    **Returns:**
+
+    A `SpatialWorkspace`. An empty workspace gives volume 0, an empty mesh and
+    `result == WorkspaceResults.empty`.
     """
     from skimage import measure
 
-    centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
+    centers, radii, u = hand.centers, hand.radii, hand.offsets
     opts = _Opts(n_seeds, n_starts, n_iter, n_newton)
-    box = spatial_bounding_box(centers, radii, u)
+    box = spatial_bounding_box(hand)
     empty = SpatialWorkspace(
         0.0,
         np.zeros((0, 3)),
@@ -610,7 +700,7 @@ def spatial_workspace(
         np.zeros((0, 0, 0)),
         np.zeros((0, 0, 0), bool),
         0,
-        WorkspaceResults.empty,
+        workspace_result(False),
     )
     if box is None:
         return empty
@@ -645,13 +735,13 @@ def spatial_workspace(
             margin,
             member,
             n_exact,
-            WorkspaceResults.empty,
+            workspace_result(False),
         )
     verts, faces, _, _ = measure.marching_cubes(margin, 0.0, spacing=(h, h, h))
     verts = verts + np.array([x[0], y[0], z[0]])
     volume = mesh_volume(verts, faces)
     return SpatialWorkspace(
-        abs(volume), verts, faces, x, y, z, margin, member, n_exact, WorkspaceResults.successful
+        abs(volume), verts, faces, x, y, z, margin, member, n_exact, workspace_result(True)
     )
 
 
@@ -662,27 +752,45 @@ def mesh_volume(verts: np.ndarray, faces: np.ndarray) -> float:
 
 
 def spatial_boundary_labels(
-    verts,
-    centers,
-    radii,
-    contacts,
-    q=None,
-    tol=1e-6,
-    n_seeds=128,
-    n_starts=2,
-    n_iter=20,
-    n_newton=10,
-):
-    """Which of the paper's surfaces S1-S7 each boundary point lies on, from the active
-    constraints at the optimal rotation: one active finger i -> S_i (i = 1, 2, 3); two active
-    fingers j, k -> S_4 (2, 3), S_5 (1, 3), S_6 (1, 2); all three -> S_7.
+    points: Float[ArrayLike, "m 3"],
+    hand: SpatialHand,
+    *,
+    tol: float = 1e-6,
+    n_seeds: int = 128,
+    n_starts: int = 2,
+    n_iter: int = 20,
+    n_newton: int = 10,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Which of the surfaces S1-S7 of paper section 3 (Figs. 11-13) each boundary point lies
+    on, from the active fingers at the optimal rotation: one active finger `i` gives `S_i`
+    (`i = 1, 2, 3`); two active fingers `j, k` give S4 (2, 3), S5 (1, 3), S6 (1, 2); all three
+    give S7.
 
-    ``tol`` is relative to the hand size. Returns (labels (n,) int in 1..7, R* (n, 3, 3),
-    f (n, 3) the finger margins at R*) as numpy arrays. Not jittable (numpy output for mesh
-    vertices); the S7 surface derived from the Fig. 13 mechanism is :func:`s7_surface`.
+    The labels are those of the paper's three-finger hand. Not jittable (NumPy output for mesh
+    vertices); the S7 surface derived from the Fig. 13 mechanism is `s7_surface`.
+
+    **Arguments:**
+
+    - `points`: boundary points, e.g. the `verts` of a `SpatialWorkspace`, shape `(m, 3)`
+        [length].
+    - `hand`: a three-finger `SpatialHand`.
+    - `tol`: a finger is active if its margin is within `tol` times the hand size
+        (`max r_i + max d_i`) of the smallest.
+    - `n_seeds`, `n_starts`, `n_iter`, `n_newton`: the optimizer (static), as for
+        `spatial_workspace_margin`.
+
+    **Returns:**
+
+    `(labels, R, f)` as NumPy arrays: the labels in `1..7`, shape `(m,)`; the optimal
+    rotations, shape `(m, 3, 3)`; the finger margins there, shape `(m, 3)` [length].
+
+    **Raises:**
+
+    `ValueError` unless the hand has three fingers.
     """
-    centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
-    verts = np.asarray(verts, float).reshape(-1, 3)
+    require_fingers(hand, 3, "the S1-S7 labels of Figs. 11-13")
+    centers, radii, u = hand.centers, hand.radii, hand.offsets
+    verts = np.asarray(points, float).reshape(-1, 3)
     if len(verts) == 0:
         return np.zeros(0, int), np.zeros((0, 3, 3)), np.zeros((0, 3))
     opts = _Opts(n_seeds, n_starts, n_iter, n_newton)
@@ -698,22 +806,35 @@ def spatial_boundary_labels(
 _PAIR_LABEL = {(1, 2): 4, (0, 2): 5, (0, 1): 6}
 
 
-def pair_surface_meridian(centers, radii, contacts, q=None, pair=(1, 2), n: int = 2000):
-    """Meridian curve of the surface S_k (k = 4, 5, 6) of the paper (fig. 12).
+def pair_surface_meridian(
+    hand: SpatialHand, pair: tuple[int, int] = (1, 2), n: int = 2000
+) -> tuple[list[np.ndarray], int]:
+    """The meridian curve of the surface S_k (k = 4, 5, 6) of paper section 3 (Fig. 12).
 
-    With contacts i and j on their spheres and the third ignored, the bounding surface is swept
-    when O_i, O_j, C_i, C_j and q are coplanar: q then traces the coupler curve of the planar
-    four-bar (ground |O_iO_j|, cranks r_i, r_j, coupler |C_iC_j|) with q on either side of the
-    line C_iC_j (the "near" and "far" curves), revolved about the line O_iO_j.
+    With contacts `i` and `j` on their spheres and the third ignored, the bounding surface is
+    swept when `O_i`, `O_j`, `C_i`, `C_j` and `q` are coplanar: `q` then traces the coupler
+    curve of the planar four-bar (ground `|O_iO_j|`, cranks `r_i`, `r_j`, coupler `|C_iC_j|`)
+    with `q` on either side of the line `C_iC_j` (the "near" and "far" curves), revolved about
+    the line `O_iO_j`. Not jittable (NumPy output); the jittable core is `coupler_curve`.
 
-    Returns ``(curves, label)``: a list of (m, 2) polylines of (axial coordinate along O_i -> O_j
-    measured from O_i, distance from the axis) [length], NaN where the linkage cannot be
-    assembled (NaN rows separate pieces; nothing else is NaN), and the paper's index k. Not
-    jittable (numpy output); the jittable core is :func:`coupler_curve`.
+    **Arguments:**
+
+    - `hand`: a three-finger `SpatialHand`.
+    - `pair`: the two fingers `(i, j)`, 0-based.
+    - `n`: samples per curve.
+
+    **Returns:**
+
+    `(curves, label)`: a list of `(m, 2)` polylines of (axial coordinate along `O_i -> O_j`
+    measured from `O_i`, distance from the axis) [length], NaN where the linkage cannot be
+    assembled (NaN rows separate pieces; nothing else is NaN), and the paper's index `k`.
+
+    **Raises:**
+
+    `ValueError` unless the hand has three fingers.
     """
-    from .fourbar import coupler_curve
-
-    centers, radii, u = prepare_hand(centers, radii, contacts, q, n_fingers=3, dim=3)
+    require_fingers(hand, 3, "the surfaces S4-S6 of Fig. 12")
+    centers, radii, u = hand.centers, hand.radii, hand.offsets
     i, j = pair
     oi, oj = np.asarray(centers[i]), np.asarray(centers[j])
     g = float(np.linalg.norm(oj - oi))
@@ -724,25 +845,25 @@ def pair_surface_meridian(centers, radii, contacts, q=None, pair=(1, 2), n: int 
     h = float(np.linalg.norm(-ui - a * ec))
     curves = []
     for side in (1.0, -1.0):
-        cen2 = jnp.array([[0.0, 0.0], [g, 0.0]])
-        rad2 = jnp.array([float(radii[i]), float(radii[j])])
-        con2 = jnp.array([[0.0, 0.0], [L, 0.0]])
-        q2 = jnp.array([a, side * h])
+        hand2 = PlanarHand(
+            jnp.array([[0.0, 0.0], [g, 0.0]]),
+            jnp.array([float(radii[i]), float(radii[j])]),
+            jnp.array([[0.0, 0.0], [L, 0.0]]),
+            jnp.array([a, side * h]),
+        )
         for crank in (0, 1):
-            pts, ok, _ = coupler_curve(cen2, rad2, con2, q2, n=n, crank=crank)
+            pts, ok, _ = coupler_curve(hand2, n=n, crank=crank)
             pts = np.where(np.asarray(ok)[..., None], np.asarray(pts), np.nan)
             for b in range(2):
                 curves.append(np.stack([pts[b, :, 0], np.abs(pts[b, :, 1])], -1))
     return curves, _PAIR_LABEL[(min(i, j), max(i, j))]
 
 
-def distance_to_pair_surface(points, centers, radii, contacts, q=None, pair=(1, 2), n: int = 1500):
+def distance_to_pair_surface(points, hand: SpatialHand, pair=(1, 2), n: int = 1500):
     """Distance of points (m, 3) to the revolved coupler surface S_k of ``pair`` [length]
     (the distance to a surface of revolution is the distance in the meridian half-plane)."""
-    from .polylines import point_segment_distance
-
-    curves, _ = pair_surface_meridian(centers, radii, contacts, q, pair, n)
-    c = np.asarray(centers)
+    curves, _ = pair_surface_meridian(hand, pair, n)
+    c = np.asarray(hand.centers)
     e = (c[pair[1]] - c[pair[0]]) / np.linalg.norm(c[pair[1]] - c[pair[0]])
     rel = np.asarray(points) - c[pair[0]]
     zp = rel @ e
