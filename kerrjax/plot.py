@@ -1,6 +1,6 @@
-"""Figures (needs the optional ``plot`` extra: ``pip install "kerrjax[plot]"``).
+"""Figures (needs the optional `plot` extra: `pip install "kerrjax[plot]"`).
 
-Section 1: :func:`constraint_polygon_figure` draws the λ1–λ2 constraint polygon of eq. 11 (the
+Section 1: `constraint_polygon_figure` draws the λ1–λ2 constraint polygon of eq. 11 (the
 paper's Fig. 3). Sections 2 and 3 add their figures in their own modules.
 """
 
@@ -54,26 +54,40 @@ def constraint_polygon_figure(
     ylim=None,
     title: str = "Constraint polygon (eq. 11)",
 ):
-    """Draw every constraint line ``(AN)_i λ = b_i`` in the λ1–λ2 plane, shade the polygon
-    ``AN λ >= b`` and mark λ*.
+    """Draw the λ1–λ2 constraint polygon of eq. 11 (the paper's Fig. 3).
 
-    **Arguments:** ``AN`` (r, 2), ``b`` (r,) from :func:`kerrjax.constraint_polygon`;
-    ``lam_star`` (2,) optional; ``labels`` one per row (rows on the same line are drawn once,
-    with their labels joined by " = "; rows whose λ coefficients vanish are constant in λ and
-    not drawn);
-    ``path`` to save a PNG; ``xlim``/``ylim`` the axes ranges (default: around the polygon).
+    Every constraint line `(AN)_i λ = b_i` is drawn, the polygon `AN λ >= b` shaded and λ*
+    marked. Rows on the same line are drawn once, with their labels joined by " = "; rows whose λ
+    coefficients vanish are constant in λ and not drawn.
 
-    **Returns:** the matplotlib figure.
+    **Arguments:**
+
+    - `AN`, `b`: the polygon from `kerrjax.constraint_polygon`, shapes `(r, 2)` and `(r,)`.
+    - `lam_star`: optionally, λ* to mark, shape `(2,)`.
+    - `labels`: optionally, one label per row.
+    - `path`: optionally, where to save a PNG.
+    - `xlim`, `ylim`: the axes ranges (default: around the polygon).
+    - `title`: the figure title.
+
+    **Returns:**
+
+    The matplotlib figure.
+
+    **Raises:**
+
+    `ValueError` for a wrong shape or number of labels; `ImportError` without matplotlib.
     """
     plt = pyplot()
     AN = np.asarray(AN, float)
     b = np.asarray(b, float)
     if AN.ndim != 2 or AN.shape[1] != 2:
-        raise ValueError(f"AN: expected shape (r, 2) for a λ1–λ2 figure, got {AN.shape}")
+        raise ValueError(f"`AN` must have shape (r, 2) for a λ1–λ2 figure, got {AN.shape}")
     if b.shape != (AN.shape[0],):
-        raise ValueError(f"b: expected shape ({AN.shape[0]},) to match AN, got {b.shape}")
+        raise ValueError(f"`b` must have shape ({AN.shape[0]},) to match `AN`, got {b.shape}")
     if labels is not None and len(labels) != AN.shape[0]:
-        raise ValueError(f"labels: expected {AN.shape[0]} labels (one per row), got {len(labels)}")
+        raise ValueError(
+            f"`labels` must hold {AN.shape[0]} labels (one per row), got {len(labels)}"
+        )
     verts = _polygon_vertices(AN, b)
     if xlim is None or ylim is None:
         ref = verts if len(verts) else np.zeros((1, 2))

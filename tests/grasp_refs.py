@@ -1,9 +1,14 @@
 """Independent references for section-1 tests: numpy/scipy only, no kerrjax code."""
 
+import jaxtyping
 import numpy as np
 from scipy.optimize import linprog
 
 COMPONENTS = {"frictionless": 1, "point": 3, "soft": 4}
+
+#: What a wrong shape raises: kerrjax's own `ValueError`, or, when the runtime type checker
+#: (jaxtyping with beartype, on in this test suite) sees it first, its `TypeCheckError`.
+SHAPE_ERRORS = (ValueError, jaxtyping.TypeCheckError)
 
 
 def grasp_matrix_ref(positions, frames, models):

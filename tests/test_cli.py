@@ -110,18 +110,18 @@ def test_malformed_grasp_file(tmp_path, capsys, mutate, field):
     f.write_text(json.dumps(g))
     assert main(["grasp", str(f)]) == 2
     err = capsys.readouterr().err
-    assert re.search(field + ": expected", err), err
+    assert re.search("`" + field + "` must be", err), err
 
 
 def test_unparsable_file(tmp_path, capsys):
     f = tmp_path / "bad.json"
     f.write_text("{not json")
     assert main(["grasp", str(f)]) == 2
-    assert "FILE: expected valid JSON" in capsys.readouterr().err
+    assert "`FILE` must be valid JSON" in capsys.readouterr().err
     assert main(["grasp", str(tmp_path / "missing.json")]) == 2
     f.write_bytes(b"\xff\xfe{")
     assert main(["grasp", str(f)]) == 2
-    assert "FILE: expected a readable UTF-8" in capsys.readouterr().err
+    assert "`FILE` must be a readable UTF-8" in capsys.readouterr().err
 
 
 def test_readme_section_1_example_runs():
@@ -158,6 +158,6 @@ def test_polygon_figure_draws_and_labels_every_lambda_row(tmp_path):
     assert len(lines) == len(keys)
     with pytest.raises(ValueError, match="labels"):
         plot.constraint_polygon_figure(AN, b, labels=ex.labels[:-1])
-    with pytest.raises(ValueError, match="b: expected"):
+    with pytest.raises(ValueError, match="`b` must have shape"):
         plot.constraint_polygon_figure(AN, b[:-1])
     plot.pyplot().close("all")

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from grasp_refs import COMPONENTS, margin_lp_highs, random_frame
+from grasp_refs import COMPONENTS, SHAPE_ERRORS, margin_lp_highs, random_frame
 
 import kerrjax as kj
 
@@ -249,45 +249,45 @@ def test_result_codes_and_no_nan():
 
 def test_shape_errors():
     ex = kj.paper_example()
-    with pytest.raises(ValueError, match="W"):
+    with pytest.raises(SHAPE_ERRORS, match="W"):
         kj.internal_forces(ex.W[:5], ex.F, ex.A, ex.P)
-    with pytest.raises(ValueError, match="F"):
+    with pytest.raises(SHAPE_ERRORS, match="F"):
         kj.internal_forces(ex.W, ex.F[:5], ex.A, ex.P)
-    with pytest.raises(ValueError, match="A"):
+    with pytest.raises(SHAPE_ERRORS, match="A"):
         kj.internal_forces(ex.W, ex.F, ex.A[:, :7], ex.P)
-    with pytest.raises(ValueError, match="P"):
+    with pytest.raises(SHAPE_ERRORS, match="P"):
         kj.internal_forces(ex.W, ex.F, ex.A, ex.P[:-1])
-    with pytest.raises(ValueError, match="N"):
+    with pytest.raises(SHAPE_ERRORS, match="N"):
         kj.internal_forces(ex.W, ex.F, ex.A, ex.P, N=np.zeros((7, 2)))
-    with pytest.raises(ValueError, match="distance"):
+    with pytest.raises(SHAPE_ERRORS, match="distance"):
         kj.internal_forces(ex.W, ex.F, ex.A, ex.P, distance="manhattan")
-    with pytest.raises(ValueError, match="A: expected at least one"):
+    with pytest.raises(ValueError, match="`A` must have at least one"):
         kj.internal_forces(ex.W, ex.F, ex.A[:0], ex.P[:0])
     with pytest.raises(ValueError, match="null_dim"):
         kj.internal_forces(ex.W, ex.F, ex.A, ex.P, null_dim=10)
-    with pytest.raises(ValueError, match="positions: expected at least one"):
+    with pytest.raises(ValueError, match="`positions` must hold at least one"):
         kj.grasp_matrix(np.zeros((0, 3)), np.zeros((0, 3, 3)), "soft")
-    with pytest.raises(ValueError, match="model"):
+    with pytest.raises(SHAPE_ERRORS, match="model"):
         kj.grasp_matrix(ex.positions, ex.frames, 5)
-    with pytest.raises(ValueError, match="W: expected finite"):
+    with pytest.raises(ValueError, match="`W` must have finite entries"):
         kj.null_space(np.asarray(ex.W).copy() * np.nan)
     # every builder names the argument whose shape is wrong
-    with pytest.raises(ValueError, match="P"):
+    with pytest.raises(SHAPE_ERRORS, match="P"):
         kj.constraint_polygon(ex.W, ex.F, ex.A, ex.P[:-1])
-    with pytest.raises(ValueError, match="F"):
+    with pytest.raises(SHAPE_ERRORS, match="F"):
         kj.constraint_polygon(ex.W, ex.F[:5], ex.A, ex.P)
     with pytest.raises(ValueError, match="c_max"):
         kj.normal_force_limits("soft", [1.0, 2.0, 3.0], num_contacts=2)
-    with pytest.raises(ValueError, match="tau_max"):
+    with pytest.raises(SHAPE_ERRORS, match="tau_max"):
         kj.torque_constraints(ex.J, -5.0, jnp.ones(ex.J.shape[1] + 1))
-    with pytest.raises(ValueError, match="normal"):
+    with pytest.raises(SHAPE_ERRORS, match="normal"):
         kj.contact_frame(jnp.ones(2))
     a = jnp.broadcast_to(jnp.array([[0.0, 0.0, 1.0]]), (2, 1, 3))
-    with pytest.raises(ValueError, match="frames"):
+    with pytest.raises(SHAPE_ERRORS, match="frames"):
         kj.hand_jacobian(ex.positions, ex.frames[:1], "soft", a, a)
-    with pytest.raises(ValueError, match="joint_axes"):
+    with pytest.raises(SHAPE_ERRORS, match="joint_axes"):
         kj.hand_jacobian(ex.positions, ex.frames, "soft", a, a[:, :, :2])
-    with pytest.raises(ValueError, match="x0"):
+    with pytest.raises(SHAPE_ERRORS, match="x0"):
         kj.solve_lp(jnp.ones(2), jnp.eye(2), jnp.zeros(2), x0=jnp.zeros(3))
 
 
@@ -433,7 +433,7 @@ def test_smoothed_margin_result_codes_and_euclidean():
     for T in (0.0, -1.0, np.inf):
         with pytest.raises(ValueError, match="temperature"):
             kj.smoothed_margin(ex.W, ex.F, ex.A, ex.P, T)
-    with pytest.raises(ValueError, match="temperature"):
+    with pytest.raises(SHAPE_ERRORS, match="temperature"):
         kj.smoothed_margin(ex.W, ex.F, ex.A, ex.P, jnp.ones(2))
     # Unbalanced: one frictionless contact cannot resist a sideways force.
     W1 = kj.grasp_matrix(np.zeros((1, 3)), np.eye(3)[None], "frictionless")

@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from grasp_refs import SHAPE_ERRORS
 from scipy.spatial.transform import Rotation
 
 import kerrjax as kj
@@ -18,7 +19,7 @@ def test_skew_is_cross_product_and_vee_inverts():
     np.testing.assert_allclose(kj.skew(a) @ b, np.cross(a, b), atol=1e-15)
     np.testing.assert_allclose(kj.vee(kj.skew(a)), a, atol=1e-15)
     np.testing.assert_allclose(kj.skew(a), -kj.skew(a).T)
-    with pytest.raises(ValueError, match="shape"):
+    with pytest.raises(SHAPE_ERRORS, match=r"`n` must have shape|'n': f64\[4\]"):
         kj.skew(jnp.ones(4))
 
 

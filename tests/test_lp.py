@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from grasp_refs import SHAPE_ERRORS
 from scipy.optimize import linprog
 
 import kerrjax as kj
@@ -141,7 +142,7 @@ def test_active_set_falls_back_to_the_ipm():
     np.testing.assert_allclose(eq.value, ref.fun, rtol=1e-9)
     bad = kj.solve_lp(cb[0], Gb[0].at[0, 0].set(jnp.inf), hb[0], x0=x0b[0], method="active_set")
     assert bad.result == R.nonfinite
-    with pytest.raises(ValueError, match="method"):
+    with pytest.raises(SHAPE_ERRORS, match="method"):
         kj.solve_lp(cb[0], Gb[0], hb[0], method="simplex")
 
 
@@ -242,13 +243,13 @@ def test_nonfinite_input_and_throw():
 
 
 def test_shape_errors():
-    with pytest.raises(ValueError, match="G"):
+    with pytest.raises(SHAPE_ERRORS, match="G"):
         kj.solve_lp(jnp.zeros(3), jnp.zeros((4, 2)), jnp.zeros(4))
-    with pytest.raises(ValueError, match="h"):
+    with pytest.raises(SHAPE_ERRORS, match="h"):
         kj.solve_lp(jnp.zeros(3), jnp.zeros((4, 3)), jnp.zeros(5))
-    with pytest.raises(ValueError, match="A, b"):
+    with pytest.raises(ValueError, match="`A` and `b` must be given together"):
         kj.solve_lp(jnp.zeros(3), jnp.zeros((4, 3)), jnp.zeros(4), A=jnp.zeros((1, 3)))
-    with pytest.raises(ValueError, match="b"):
+    with pytest.raises(SHAPE_ERRORS, match="b"):
         kj.solve_lp(jnp.zeros(3), jnp.zeros((4, 3)), jnp.zeros(4), jnp.zeros((1, 3)), jnp.zeros(2))
 
 

@@ -1,8 +1,8 @@
-"""The ``kerrjax`` command.
+"""The `kerrjax` command.
 
-``kerrjax paper`` (the default) reruns the paper: the Fig. 2/3 internal-force example, the
-rolling-contact demo and the workspace figures. ``kerrjax grasp FILE`` solves a user's grasp.
-``kerrjax roll`` and ``kerrjax workspace`` run one section each. Figures go to ``--out``.
+`kerrjax paper` (the default) reruns the paper: the Fig. 2/3 internal-force example, the
+rolling-contact demo and the workspace figures. `kerrjax grasp FILE` solves a user's grasp.
+`kerrjax roll` and `kerrjax workspace` run one section each. Figures go to `--out`.
 """
 
 import argparse
@@ -11,6 +11,8 @@ import pathlib
 import sys
 
 import numpy as np
+
+_DESCRIPTION = (__doc__ or "").split("\n\n")[1]  # the paragraph on the commands
 
 
 def _enable_x64():
@@ -106,10 +108,10 @@ def _section(module: str, outdir: pathlib.Path) -> int:
 
 
 def _parse(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="kerrjax", description=__doc__.split("\n\n")[1])
+    parser = argparse.ArgumentParser(prog="kerrjax", description=_DESCRIPTION)
     parser.add_argument("--out", default="kerrjax-out", help="folder for figures (created)")
-    # ``--out`` is accepted after the subcommand too; there its default is suppressed so that
-    # it cannot override a ``--out`` given before the subcommand.
+    # `--out` is accepted after the subcommand too; there its default is suppressed so that
+    # it cannot override a `--out` given before the subcommand.
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--out", default=argparse.SUPPRESS, help="folder for figures (created)")
     sub = parser.add_subparsers(dest="cmd")

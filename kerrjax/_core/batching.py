@@ -1,11 +1,8 @@
 """Run a vmapped function over a large batch one cache-sized chunk at a time.
 
-On the CPU a batch of small problems (a 39 x 7 LP, a 6 x 12 factorisation) is fastest when each
-step of the computation touches one chunk of a few dozen problems that stays in L1/L2: every
-whole-batch pass (a `where` over all of A, a batched matmul, a padding copy) runs at memory
-bandwidth instead, and on a shared 2-core VM that was a third of the time of a 10,000-grasp
-``vmap(internal_forces)``. :func:`chunked_vmap` loops over chunks and writes each chunk's
-outputs into the result in place; it never pads or concatenates the batch.
+`chunked_vmap` loops over chunks of the batch and writes each chunk's outputs into the result
+in place; it never pads or concatenates the batch. Why the section-1 batching rules chunk the
+whole pipeline is in the design notes on the LP kernels (docs/design/lp-kernels.md).
 """
 
 import jax
@@ -15,13 +12,21 @@ __all__ = ["chunked_vmap"]
 
 
 def chunked_vmap(fn, args, axis_size: int, chunk: int):
-    """``jax.vmap(fn)(*args)`` computed ``chunk`` elements at a time.
+    """`jax.vmap(fn)(*args)`, computed `chunk` elements at a time.
 
-    ``args`` is a tuple of pytrees whose leaves all have a leading axis of size ``axis_size``.
-    The chunks are ``[i·chunk, (i+1)·chunk)``; the last one is shifted back to end at
-    ``axis_size`` (it overlaps the one before, whose elements are then computed twice and
-    written twice with the same values), so no padding is needed. ``fn`` must treat the
-    elements independently, as any vmapped function does.
+    **Arguments:**
+
+    - `fn`: the function to map; it must treat the elements independently, as any vmapped
+      function does.
+    - `args`: a tuple of pytrees whose leaves all have a leading axis of size `axis_size`.
+    - `axis_size`: the batch size.
+    - `chunk`: the number of elements per chunk.
+
+    **Returns:**
+
+    What `jax.vmap(fn)(*args)` returns. The chunks are `[i·chunk, (i+1)·chunk)`; the last one is
+    shifted back to end at `axis_size` (it overlaps the one before, whose elements are then
+    computed twice and written twice with the same values), so no padding is needed.
     """
     if chunk >= axis_size:
         return jax.vmap(fn)(*args)

@@ -1,23 +1,24 @@
 """Small dense linear algebra in plain jnp: an SPD solve, Householder QR, least squares and
-singular values, written for matrices of a few rows so that they fuse under ``vmap``.
+singular values, for matrices of a few rows, written so that they fuse under `vmap`.
 
-SPD solves laid out for batching:
-
-``jnp.linalg.cholesky`` on a batch of tiny matrices runs one LAPACK call per matrix on the CPU.
-For the few-variable LPs of eq. 14 we instead unroll the factorisation over the (static) matrix
-size, so that every scalar operation becomes one elementwise operation over the whole ``vmap``
-batch, which XLA fuses. Larger matrices fall back to LAPACK.
+The same kernels serve one matrix (the single-sample code that `vmap` batches) and batch-last
+stacks (the batching rules of section 1), with the batch on trailing axes; why is in the design
+notes on the LP kernels (docs/design/lp-kernels.md).
 """
+
+from collections.abc import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 
 from .safe_math import normalize, safe_norm
+from .types import Array, ArrayLike
 
 __all__ = [
     "back_substitute",
     "forward_substitute_t",
+    "apply_q",
     "householder",
     "lstsq",
     "sigma_min",
@@ -29,19 +30,29 @@ __all__ = [
 _UNROLL_MAX = 16
 
 
-def spd_solver(H, shift=0.0, floor=None):
-    """Factor a batch of symmetric positive definite matrices ``H + shift I``; return
-    ``solve(rhs)``.
+def spd_solver(
+    H: Array | Sequence[Sequence[Array]], shift: ArrayLike = 0.0, floor: ArrayLike | None = None
+) -> Callable[[Array], Array]:
+    """Factor symmetric positive definite matrices `H + shift I` (Cholesky); return `solve(rhs)`.
 
-    Batch-last layout: ``H`` is an (n, n, B) array or a nested list ``H[i][j]`` of (B,) arrays
-    (only ``i >= j`` is read); ``shift`` a scalar or (B,); ``rhs`` has shape (n, B) or (n, r, B).
-    Without a batch axis (inside ``vmap``) ``H`` is (n, n) and ``rhs`` (n,). Pivots are clamped
-    from below at ``floor`` (default: the dtype's smallest normal number), so a singular ``H``
-    gives large finite solutions, not NaN. ``floor`` applies to the unrolled path only.
+    Up to 16 × 16 the factorization is unrolled over the (static) matrix size, so that every
+    scalar operation is one elementwise operation over the batch; larger matrices use LAPACK.
+
+    **Arguments:**
+
+    - `H`: shape `(n, n, *batch)`, or a nested list `H[i][j]` of arrays of shape `batch` (only
+      `i >= j` is read). Without a batch axis (inside `vmap`) `H` is `(n, n)`.
+    - `shift`: a scalar or shape `batch`, added to the diagonal.
+    - `floor`: pivots are clamped from below at `floor` (default: the dtype's smallest normal
+      number), so a singular `H` gives large finite solutions, not NaN (unrolled path only).
+
+    **Returns:**
+
+    `solve`, taking `rhs` of shape `(n, *batch)` or `(n, r, *batch)` to `(H + shift I)⁻¹ rhs`.
     """
     n = len(H)
     if n > _UNROLL_MAX:
-        Hm = jnp.stack([jnp.stack(list(row)) for row in H]) if isinstance(H, list) else H
+        Hm = H if isinstance(H, Array) else jnp.stack([jnp.stack(list(row)) for row in H])
         Hm = Hm + shift * jnp.eye(n, dtype=Hm.dtype)[:, :, None]
         factor = jsl.cho_factor(jnp.moveaxis(Hm, -1, 0), lower=True)
 
@@ -50,38 +61,37 @@ def spd_solver(H, shift=0.0, floor=None):
             return jnp.moveaxis(jsl.cho_solve(factor, r), 0, -1)
 
         return solve_lapack
-    # Unrolled Cholesky, H = L Lᵀ; L[i][j] are scalars (vectors under the batch axis). XLA fuses
+    # Unrolled Cholesky, H = L Lᵀ; L[i, j] are scalars (vectors under the batch axis). XLA fuses
     # cheap producers into each consumer, so H should come from a materialized op (a dot).
-    L = [[None] * n for _ in range(n)]
-    inv_diag = [None] * n
+    L: dict[tuple[int, int], Array] = {}
+    inv_diag: list[Array] = []
     for j in range(n):
         acc = H[j][j] + shift
         for k in range(j):
-            acc = acc - L[j][k] * L[j][k]
+            acc = acc - L[j, k] * L[j, k]
         d = jnp.sqrt(jnp.maximum(acc, jnp.finfo(acc.dtype).tiny if floor is None else floor))
-        L[j][j] = d
-        inv_diag[j] = 1.0 / d
+        L[j, j] = d
+        inv_diag.append(1.0 / d)
         for i in range(j + 1, n):
             acc = H[i][j]
             for k in range(j):
-                acc = acc - L[i][k] * L[j][k]
-            L[i][j] = acc * inv_diag[j]
+                acc = acc - L[i, k] * L[j, k]
+            L[i, j] = acc * inv_diag[j]
 
     def solve(rhs):
-        r = rhs
-        y = [None] * n
+        y: list[Array] = []
         for i in range(n):
-            acc = r[i]
+            acc = rhs[i]
             for k in range(i):
-                acc = acc - L[i][k] * y[k]
-            y[i] = acc * inv_diag[i]
-        x = [None] * n
+                acc = acc - L[i, k] * y[k]
+            y.append(acc * inv_diag[i])
+        x: dict[int, Array] = {}
         for i in reversed(range(n)):
             acc = y[i]
             for k in range(i + 1, n):
-                acc = acc - L[k][i] * x[k]
+                acc = acc - L[k, i] * x[k]
             x[i] = acc * inv_diag[i]
-        return jnp.stack(x)
+        return jnp.stack([x[i] for i in range(n)])
 
     return solve
 
@@ -97,28 +107,59 @@ def spd_solver(H, shift=0.0, floor=None):
 # Jacobi are short elementwise programs that fuse under vmap, and nothing blocks.
 
 
-def householder(a, b=None):
-    """Householder QR of ``a`` (m × n, m ≥ n), applied to ``b`` (m, ...) if given.
+def _reflect(v, beta, x):
+    """`H x = x - β v (vᵀx)` for one reflector: `v` of shape `(m, *batch)`, `β` of shape
+    `batch`, `x` of shape `(m, *cols, *batch)` (any number of column axes)."""
+    extra = (1,) * (x.ndim - v.ndim)
+    vx = v.reshape(v.shape[:1] + extra + v.shape[1:])
+    return x - vx * (beta.reshape(extra + beta.shape) * jnp.sum(vx * x, axis=0))[None]
 
-    Returns ``(vs, betas, r, qtb)``: the reflectors ``H_k = I − β_k v_k v_kᵀ`` (``v_k`` zero above
-    row ``k``), the upper-triangular ``R`` (n × n) with ``Qᵀa = [R; 0]``, and ``Qᵀb``.
+
+def householder(a, b=None):
+    """Householder QR, `Qᵀ a = [R; 0]`, applied to `b` if given.
+
+    One kernel for a single matrix and for a batch-last stack: every step is an elementwise
+    operation over the trailing batch axes, so under `vmap` (or with an explicit batch axis) it
+    fuses instead of calling LAPACK per matrix.
+
+    **Arguments:**
+
+    - `a`: shape `(m, n, *batch)` with `m >= n`.
+    - `b`: optional, shape `(m, *cols, *batch)`.
+
+    **Returns:**
+
+    `(vs, betas, r, qtb)`: the `n` reflectors `H_k = I - β_k v_k v_kᵀ` (`v_k` of shape
+    `(m, *batch)`, zero above row `k`; `β_k` of shape `batch`), the upper-triangular `R` of shape
+    `(n, n, *batch)`, and the first `n` rows of `Qᵀ b` (`None` without `b`). A zero column
+    gives `β_k = 0` (no reflection), with finite values and gradients.
     """
-    m, n = a.shape
+    m, n = a.shape[:2]
+    batch = a.shape[2:]
+    rows = jnp.arange(m).reshape((m,) + (1,) * len(batch))
     vs, betas = [], []
     for k in range(n):
-        x = a[k:, k]
-        nx = safe_norm(x)
-        alpha = -jnp.where(x[0] >= 0, 1.0, -1.0) * nx
-        v = x.at[0].add(-alpha)
-        vv = 2.0 * nx * (nx + jnp.abs(x[0]))  # = v·v
+        x = jnp.where(rows >= k, a[:, k], 0.0)  # (m, *batch)
+        nx = safe_norm(x, axis=0)
+        alpha = -jnp.where(a[k, k] >= 0, 1.0, -1.0) * nx
+        v = x.at[k].add(-alpha)
+        vv = jnp.sum(v * v, axis=0)  # (the closed form 2 |x| (|x| + |x_k|) fused worse)
         beta = jnp.where(vv > 0, 2.0 / jnp.where(vv > 0, vv, 1.0), 0.0)
-        v = jnp.concatenate([jnp.zeros(k, a.dtype), v])
-        a = a - beta * jnp.outer(v, v @ a)
+        a = _reflect(v, beta, a)
         if b is not None:
-            b = b - beta * (jnp.outer(v, v @ b) if b.ndim == 2 else v * (v @ b))
+            b = _reflect(v, beta, b)
         vs.append(v)
         betas.append(beta)
-    return vs, betas, jnp.triu(a[:n]), None if b is None else b[:n]
+    upper = (jnp.arange(n)[:, None] <= jnp.arange(n)[None, :]).reshape((n, n) + (1,) * len(batch))
+    return vs, betas, jnp.where(upper, a[:n], 0.0), None if b is None else b[:n]
+
+
+def apply_q(vs, betas, x):
+    """`Q x = H_0 H_1 … H_{n-1} x` for the reflectors of `householder`; `x` has shape
+    `(m, *cols, *batch)` (`x = I` gives Q itself)."""
+    for v, beta in zip(reversed(vs), reversed(betas), strict=True):
+        x = _reflect(v, beta, x)
+    return x
 
 
 def _nonzero(d):
@@ -128,7 +169,7 @@ def _nonzero(d):
 
 
 def back_substitute(r, c):
-    """Solve ``R x = c`` for upper-triangular ``R`` (n × n), unrolled."""
+    """Solve `R x = c` for upper-triangular `R` (n × n), unrolled."""
     n = r.shape[0]
     x = [None] * n
     for i in reversed(range(n)):
@@ -140,7 +181,7 @@ def back_substitute(r, c):
 
 
 def forward_substitute_t(r, c):
-    """Solve ``Rᵀ z = c`` for upper-triangular ``R`` (n × n), unrolled."""
+    """Solve `Rᵀ z = c` for upper-triangular `R` (n × n), unrolled."""
     n = r.shape[0]
     z = [None] * n
     for i in range(n):
@@ -152,9 +193,9 @@ def forward_substitute_t(r, c):
 
 
 def lstsq(a, b):
-    """Least-squares (m ≥ n) or minimum-norm (m < n) solution of ``a x = b`` by Householder QR.
+    """Least-squares (m ≥ n) or minimum-norm (m < n) solution of `a x = b` by Householder QR.
 
-    ``a`` is a small (m × n) matrix, ``b`` shape ``(m,)``. Never forms the normal equations.
+    `a` is a small (m × n) matrix, `b` shape `(m,)`. Never forms the normal equations.
     """
     m, n = a.shape
     if m >= n:
@@ -162,25 +203,24 @@ def lstsq(a, b):
         return back_substitute(r, qtb)
     # aᵀ = Q [R; 0]: the minimum-norm solution is x = Q [R⁻ᵀ b; 0]
     vs, betas, r, _ = householder(a.T)
-    x = jnp.concatenate([forward_substitute_t(r, b), jnp.zeros(n - m, a.dtype)])
-    for v, beta in zip(reversed(vs), reversed(betas), strict=True):
-        x = x - beta * v * (v @ x)
-    return x
+    return apply_q(
+        vs, betas, jnp.concatenate([forward_substitute_t(r, b), jnp.zeros(n - m, a.dtype)])
+    )
 
 
 def sigma_min(a, sweeps=8):
-    """Smallest singular value of a small ``a`` (m × n, m ≥ n) by one-sided (Hestenes) Jacobi.
+    """Smallest singular value of a small `a` (m × n, m ≥ n) by one-sided (Hestenes) Jacobi.
 
-    Plane rotations ``V`` orthogonalise the columns of ``a V``; the singular values are then the
-    column norms. For any number of sweeps ``min_i ‖a V e_i‖ ≥ σ_min`` (an upper bound that
+    Plane rotations `V` orthogonalize the columns of `a V`; the singular values are then the
+    column norms. For any number of sweeps `min_i ‖a V e_i‖ ≥ σ_min` (an upper bound that
     converges quadratically); 8 sweeps reach rounding level for 9 × 7. No gradient (stopped).
     """
     return jnp.min(singular_values(a, sweeps))
 
 
 def singular_values(a, sweeps=8):
-    """The column norms of ``a V`` after one-sided Jacobi: the singular values of ``a`` (with
-    zeros for the surplus columns when ``a`` has more columns than rows), unsorted."""
+    """The column norms of `a V` after one-sided Jacobi: the singular values of `a` (with
+    zeros for the surplus columns when `a` has more columns than rows), unsorted."""
     a = jax.lax.stop_gradient(a)
     n = a.shape[1]
     pairs = [(p, q) for p in range(n - 1) for q in range(p + 1, n)]
@@ -204,13 +244,13 @@ def singular_values(a, sweeps=8):
 
 
 def sigma_min_estimate(a, iterations=4):
-    """Cheap upper bound on ``σ_min(a)`` (m × n, m ≥ n) that is sharp near a singularity.
+    """Cheap upper bound on `σ_min(a)` (m × n, m ≥ n) that is sharp near a singularity.
 
-    Inverse iteration on the Gram matrix ``aᵀa`` (unrolled Cholesky and triangular solves) gives
-    an approximate smallest right singular vector ``x``; returns ``‖a x‖ ≥ σ_min`` (never below the
+    Inverse iteration on the Gram matrix `aᵀa` (unrolled Cholesky and triangular solves) gives
+    an approximate smallest right singular vector `x`; returns `‖a x‖ ≥ σ_min` (never below the
     true value, so the singularity event cannot fire early). Each iteration shrinks the angle to
-    the singular vector by ``(σ_min/σ_2)²``, so four are plenty when ``σ_min`` is small, which is
-    when it matters. Evaluated at every step end by :func:`roll`'s event. No gradient.
+    the singular vector by `(σ_min/σ_2)²`, so four are plenty when `σ_min` is small, which is
+    when it matters. Evaluated at every step end by `roll`'s event. No gradient.
     """
     a = jax.lax.stop_gradient(a)
     n = a.shape[1]

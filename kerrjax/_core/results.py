@@ -37,9 +37,9 @@ def result_message(result) -> str:
 
 
 def raise_if(result, x, failed):
-    """``result.error_if(x, failed)`` (the ``throw=True`` option) whose message, under ``vmap``,
+    """`result.error_if(x, failed)` (the `throw=True` option) whose message, under `vmap`,
     is that of a failing element: equinox reports the largest code across the batch, which
-    would otherwise be any element's (e.g. ``impossible``, not an error, beside a ``nonfinite``
-    one). Codes of elements that did not fail are masked to ``successful`` (code 0)."""
+    would otherwise be any element's (e.g. `impossible`, not an error, beside a `nonfinite`
+    one). Codes of elements that did not fail are masked to `successful` (code 0)."""
     enum = result._enumeration
     return enum.where(failed, result, enum.successful).error_if(x, failed)

@@ -1,11 +1,11 @@
-"""Rotations (one SO(3) for the whole package): the paper's ``⊗``, exp, log, angle, grids.
+"""Rotations (one SO(3) for the whole package): the paper's `⊗`, exp, log, angle, grids.
 
-The paper's ``⊗`` operator (footnote 3) turns a 3-vector ``n`` into the antisymmetric matrix
-``n⊗`` with ``n⊗ v = n × v``; :func:`skew` implements it and :func:`vee` inverts it. The SO(3)
+The paper's `⊗` operator (footnote 3) turns a 3-vector `n` into the antisymmetric matrix
+`n⊗` with `n⊗ v = n × v`; `skew` implements it and `vee` inverts it. The SO(3)
 exponential and logarithm are written so that values *and gradients* are finite everywhere,
 including the two singular points of the usual formulas: the identity (angle 0, where
-``sin θ / θ`` is 0/0) and the half turn (angle π, where the axis cannot be read from the
-antisymmetric part). The "double where" pattern keeps the unused branch of every ``jnp.where`` on a
+`sin θ / θ` is 0/0) and the half turn (angle π, where the axis cannot be read from the
+antisymmetric part). The "double where" pattern keeps the unused branch of every `jnp.where` on a
 safe input, so no NaN leaks into reverse-mode gradients.
 """
 
@@ -15,6 +15,7 @@ import numpy as np
 
 from .safe_math import safe_norm
 from .types import Array, ArrayLike, Float
+from .validation import check_points, check_shape
 
 __all__ = [
     "cos_sin",
@@ -37,23 +38,23 @@ def _tiny(dtype) -> float:
 
 
 def materialize(x):
-    """``x`` itself, but evaluated once per element and stored (a reduction over a zero slice).
+    """`x` itself, but evaluated once per element and stored (a reduction over a zero slice).
 
-    XLA:CPU fuses cheap elementwise producers such as ``sin``/``cos`` into every consumer, and a
+    XLA:CPU fuses cheap elementwise producers such as `sin`/`cos` into every consumer, and a
     fused consumer with many outputs per state (a 3 × 3 rotation, a stacked Jacobian) then
-    re-evaluates them for each output entry: under ``vmap`` the 3R finger's six sines and cosines
+    re-evaluates them for each output entry: under `vmap` the 3R finger's six sines and cosines
     were evaluated ten times per state. A reduction is never fused into its consumers, so the
-    values it returns are computed once. (``lax.optimization_barrier`` does not do this on the
-    CPU.) Exact (``x + 0``; only ``-0.0`` becomes ``+0.0``) and differentiable like ``x``.
+    values it returns are computed once. (`lax.optimization_barrier` does not do this on the
+    CPU.) Exact (`x + 0`; only `-0.0` becomes `+0.0`) and differentiable like `x`.
     """
     return jnp.sum(jnp.stack([x, jnp.zeros_like(x)]), axis=0)
 
 
 @jax.custom_jvp
 def cos_sin(x):
-    """``(cos x, sin x)``, evaluated once per element (:func:`materialize`), derivatives included.
+    """`(cos x, sin x)`, evaluated once per element (`materialize`), derivatives included.
 
-    JAX's derivative of ``cos`` evaluates a new ``sin`` (and of ``sin`` a new ``cos``); this rule
+    JAX's derivative of `cos` evaluates a new `sin` (and of `sin` a new `cos`); this rule
     reuses the stored values instead, so a chart differentiated twice (surface frames) evaluates
     each sine and cosine once, not once per derivative and output entry."""
     return tuple(materialize(jnp.stack([jnp.cos(x), jnp.sin(x)])))
@@ -67,7 +68,7 @@ def _cos_sin_jvp(primals, tangents):
 
 
 def skew(n: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3 3"]:
-    """The paper's ``⊗`` operator (footnote 3): the antisymmetric matrix of a 3-vector.
+    """The paper's `⊗` operator (footnote 3): the antisymmetric matrix of a 3-vector.
 
     **Arguments:**
 
@@ -82,9 +83,7 @@ def skew(n: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3 3"]:
 
     `ValueError` if the last axis of `n` is not of length 3.
     """
-    n = jnp.asarray(n)
-    if n.ndim < 1 or n.shape[-1] != 3:
-        raise ValueError(f"`n` must have shape (..., 3), got {n.shape}")
+    n = check_points("n", n, 3)
     z = jnp.zeros_like(n[..., 0])
     return jnp.stack(
         [
@@ -97,10 +96,20 @@ def skew(n: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3 3"]:
 
 
 def vee(m: Float[ArrayLike, "*batch 3 3"]) -> Float[Array, "*batch 3"]:
-    """Inverse of `skew`: the vector of the antisymmetric part of `m`, shape `(..., 3)`.
+    """Inverse of `skew`: the vector of the antisymmetric part of `m`.
 
-    `vee(skew(n)) == n`; for a matrix that is not antisymmetric it returns the vector of
-    `(m - mᵀ)/2`. `ValueError` unless `m` has shape `(..., 3, 3)`.
+    **Arguments:**
+
+    - `m`: matrices, shape `(..., 3, 3)`.
+
+    **Returns:**
+
+    Vectors, shape `(..., 3)`: `vee(skew(n)) == n`; for a matrix that is not antisymmetric, the
+    vector of `(m - mᵀ)/2`.
+
+    **Raises:**
+
+    `ValueError` unless `m` has shape `(..., 3, 3)`.
     """
     m = jnp.asarray(m)
     if m.ndim < 2 or m.shape[-2:] != (3, 3):
@@ -116,9 +125,9 @@ def vee(m: Float[ArrayLike, "*batch 3 3"]) -> Float[Array, "*batch 3"]:
 
 
 def vee_rate(dr, r):
-    """``vee(Ṙ Rᵀ)``, the angular velocity of a rotation ``r`` (3, 3) moving at ``dr`` (3, 3, *k),
-    written out entry by entry (a 3 × 3 matmul under ``vmap`` is a batched dot, dearer than these
-    multiply-adds). Trailing axes of ``dr`` (several rates, e.g. one per joint) carry through."""
+    """`vee(Ṙ Rᵀ)`, the angular velocity of a rotation `r` (3, 3) moving at `dr` (3, 3, *k),
+    written out entry by entry (a 3 × 3 matmul under `vmap` is a batched dot, dearer than these
+    multiply-adds). Trailing axes of `dr` (several rates, e.g. one per joint) carry through."""
 
     def m(i, j):  # (Ṙ Rᵀ)[i, j]
         return dr[i, 0] * r[j, 0] + dr[i, 1] * r[j, 1] + dr[i, 2] * r[j, 2]
@@ -138,9 +147,7 @@ def so3_exp(w: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3 3"]:
     Rotation matrices, shape `(..., 3, 3)`. Finite in value and gradient for every `w`,
     `w = 0` included (a Taylor branch).
     """
-    w = jnp.asarray(w)
-    if w.ndim < 1 or w.shape[-1] != 3:
-        raise ValueError(f"`w` must have shape (..., 3), got {w.shape}")
+    w = check_points("w", w, 3)
     t2 = jnp.sum(w * w, -1)[..., None, None]
     small = t2 < _tiny(w.dtype) ** 2 * 1e6
     t2s = jnp.where(small, 1.0, t2)
@@ -157,7 +164,7 @@ def so3_exp(w: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3 3"]:
 
 
 def rotation_angle(r: Float[ArrayLike, "3 3"]) -> Float[Array, ""]:
-    """Rotation angle in ``[0, π]`` of a rotation matrix, via ``atan2`` (accurate near 0 and π).
+    """Rotation angle in `[0, π]` of a rotation matrix, via `atan2` (accurate near 0 and π).
 
     Its gradient is finite everywhere; at angle 0 and π (kinks of the angle as a function of the
     matrix) it is a valid one-sided value (0 along the non-differentiable direction).
@@ -169,22 +176,26 @@ def rotation_angle(r: Float[ArrayLike, "3 3"]) -> Float[Array, ""]:
 
 
 def so3_log(r: Float[ArrayLike, "3 3"]) -> Float[Array, "3"]:
-    """Rotation vector ``w`` with ``so3_exp(w) == r`` and ``|w| <= π``.
+    """Rotation vector `w` with `so3_exp(w) == r` and `|w| <= π`.
 
-    Arguments:
-        r: rotation matrix, shape ``(3, 3)``.
+    Value and gradient are finite everywhere. Near the identity a Taylor branch of `θ / sin θ` is
+    used; near π the axis comes from the symmetric part `(R + Rᵀ)/2 = cos θ I + (1 - cos θ) a aᵀ`
+    (column of largest diagonal), with its sign from the antisymmetric part.
 
-    Returns:
-        Rotation vector, shape ``(3,)``, radians. At exactly π the axis sign is chosen so that
-        its largest component is positive (the two choices are the same rotation).
+    **Arguments:**
 
-    Value and gradient are finite everywhere. Near the identity a Taylor branch of ``θ / sin θ``
-    is used; near π the axis comes from the symmetric part ``(R + Rᵀ)/2 = cos θ I + (1 - cos θ)
-    a aᵀ`` (column of largest diagonal), with its sign from the antisymmetric part.
+    - `r`: a rotation matrix, shape `(3, 3)`.
+
+    **Returns:**
+
+    The rotation vector, shape `(3,)`, radians. At exactly π the axis sign is chosen so that its
+    largest component is positive (the two choices are the same rotation).
+
+    **Raises:**
+
+    `ValueError` if `r` is not of shape `(3, 3)`.
     """
-    r = jnp.asarray(r)
-    if r.shape != (3, 3):
-        raise ValueError(f"so3_log: `r` must have shape (3, 3), got {r.shape}")
+    r = check_shape("r", r, (3, 3))
     s = vee(r)  # sin(θ) a
     c = 0.5 * (jnp.trace(r) - 1.0)  # cos θ
     sn = safe_norm(s)
@@ -240,4 +251,4 @@ def super_fibonacci(n: int) -> np.ndarray:
 
 def rotation_grid(n: int) -> np.ndarray:
     """`n` nearly uniform rotation matrices `(n, 3, 3)`, float64 NumPy."""
-    return quat_to_matrix(super_fibonacci(n))
+    return np.asarray(quat_to_matrix(super_fibonacci(n)))

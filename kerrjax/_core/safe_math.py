@@ -1,5 +1,5 @@
 """Elementwise maths made safe at its singular points ("double where": the unused branch of every
-``jnp.where`` sees a harmless input, so no NaN reaches values or reverse-mode gradients)."""
+`jnp.where` sees a harmless input, so no NaN reaches values or reverse-mode gradients)."""
 
 import jax.numpy as jnp
 
@@ -9,7 +9,7 @@ __all__ = ["normalize", "safe_div", "safe_norm", "safe_sqrt"]
 
 
 def safe_norm(v: Float[ArrayLike, "..."], axis: int = -1, keepdims: bool = False) -> Array:
-    """Euclidean norm along ``axis`` whose gradient at ``v = 0`` is 0 rather than NaN."""
+    """Euclidean norm along `axis` whose gradient at `v = 0` is 0 rather than NaN."""
     v = jnp.asarray(v)
     sq = jnp.sum(v * v, axis=axis, keepdims=keepdims)
     pos = sq > 0
@@ -17,21 +17,21 @@ def safe_norm(v: Float[ArrayLike, "..."], axis: int = -1, keepdims: bool = False
 
 
 def safe_sqrt(x: Float[ArrayLike, "..."]) -> Array:
-    """``sqrt(max(x, 0))`` with a finite gradient (0) at and below 0."""
+    """`sqrt(max(x, 0))` with a finite gradient (0) at and below 0."""
     x = jnp.asarray(x)
     pos = x > 0
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
 
 
 def safe_div(a: Float[ArrayLike, "..."], b: Float[ArrayLike, "..."]) -> Array:
-    """``a / b``, and 0 where ``b == 0``, with finite gradients."""
+    """`a / b`, and 0 where `b == 0`, with finite gradients."""
     a, b = jnp.asarray(a), jnp.asarray(b)
     ok = b != 0
     return jnp.where(ok, a / jnp.where(ok, b, 1.0), 0.0)
 
 
 def normalize(v: Float[ArrayLike, "*n"], axis: int = -1) -> Float[Array, "*n"]:
-    """``v / |v|`` along ``axis``; 0 (with a finite gradient) for ``v = 0``.
+    """`v / |v|` along `axis`; 0 (with a finite gradient) for `v = 0`.
 
     **Arguments:**
 

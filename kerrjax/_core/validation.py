@@ -1,15 +1,22 @@
-"""Trace-time input checks: shapes are static, so a bad one raises ``ValueError`` naming the
-argument, in one style: ``` `name` must have shape (3, 3), got (3,) ```."""
+"""Trace-time input checks: shapes are static, so a bad one raises `ValueError` naming the
+argument, in one style: `` `name` must have shape (3, 3), got (3,) ``."""
 
 import jax.numpy as jnp
+from jax.core import Tracer
 
 from .types import Array
 
-__all__ = ["as_float", "check_points", "check_shape"]
+__all__ = ["as_float", "check_points", "check_shape", "is_traced"]
+
+
+def is_traced(x) -> bool:
+    """Whether `x` is a tracer (its values unknown at trace time, under `jit`, `vmap`, `grad`):
+    the test for checks that need concrete values."""
+    return isinstance(x, Tracer)
 
 
 def as_float(x) -> Array:
-    """``x`` as a JAX array, promoted to the default float dtype if it is not floating."""
+    """`x` as a JAX array, promoted to the default float dtype if it is not floating."""
     x = jnp.asarray(x)
     return x if jnp.issubdtype(x.dtype, jnp.floating) else x.astype(jnp.result_type(float))
 
@@ -24,8 +31,8 @@ def _fmt(shape) -> str:
 
 
 def check_shape(name: str, x, shape: tuple) -> Array:
-    """``x`` as a JAX array; raise ``ValueError`` naming ``name`` unless its shape is ``shape``
-    (``None`` in ``shape`` matches any length)."""
+    """`x` as a JAX array; raise `ValueError` naming `name` unless its shape is `shape`
+    (`None` in `shape` matches any length)."""
     x = jnp.asarray(x)
     if x.ndim != len(shape) or any(s is not None and s != t for s, t in zip(shape, x.shape)):
         raise ValueError(f"`{name}` must have shape {_fmt(shape)}, got {tuple(x.shape)}")
@@ -33,7 +40,7 @@ def check_shape(name: str, x, shape: tuple) -> Array:
 
 
 def check_points(name: str, x, dim: int) -> Array:
-    """``x`` as a JAX array of points ``(..., dim)``; ``ValueError`` naming ``name`` if not."""
+    """`x` as a JAX array of points `(..., dim)`; `ValueError` naming `name` if not."""
     x = jnp.asarray(x)
     if x.ndim < 1 or x.shape[-1] != dim:
         raise ValueError(f"`{name}` must have shape (..., {dim}), got {tuple(x.shape)}")

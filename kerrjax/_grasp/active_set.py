@@ -1,25 +1,25 @@
-"""A batch-last primal active-set (revised simplex) kernel for ``min cᵀx  s.t.  G x >= h``.
+"""A batch-last primal active-set (revised simplex) kernel for `min cᵀx  s.t.  G x >= h`.
 
 For the small LPs of eq. 14 (a handful of variables, a few dozen rows) a vertex method does far
 less work per LP than an interior-point method: each iteration is one ratio test over the rows
 and a rank-one update of an n x n basis inverse, against a gram matrix and a Cholesky
-factorisation per interior-point iteration. It needs a feasible start, which eq. 14 always has
+factorization per interior-point iteration. It needs a feasible start, which eq. 14 always has
 (λ = 0 with d below every margin), so no phase 1 is needed.
 
 Method (a primal simplex for inequality-form LPs with free variables). The *basis* is an n x n
-matrix M whose row k is either an active constraint row ``g_i`` (slot k holds row i) or, while
-slot k is still *free*, the unit row ``e_k`` (the pseudo-constraint "x_k stays put"). Its inverse
-is kept explicitly, so column k of ``M⁻¹`` is the edge direction that moves slot k alone. The
-multipliers ``y = M⁻ᵀ c`` price the edges: a free slot can move either way (gain ``|y_k|``), a
-constraint slot can only leave its row (gain ``-y_k``). The edge of steepest descent (gain per
+matrix M whose row k is either an active constraint row `g_i` (slot k holds row i) or, while
+slot k is still *free*, the unit row `e_k` (the pseudo-constraint "x_k stays put"). Its inverse
+is kept explicitly, so column k of `M⁻¹` is the edge direction that moves slot k alone. The
+multipliers `y = M⁻ᵀ c` price the edges: a free slot can move either way (gain `|y_k|`), a
+constraint slot can only leave its row (gain `-y_k`). The edge of steepest descent (gain per
 unit length, cheap here because n is small) is followed until the first blocking row (a
 two-pass Harris ratio test, which prefers large pivots among near-ties), which then enters the
-basis in that slot (Sherman–Morrison update of ``M⁻¹``). At the end one step of iterative
+basis in that slot (Sherman–Morrison update of `M⁻¹`). At the end one step of iterative
 refinement makes the active rows hold to rounding, and the result is verified (primal
 feasibility and dual signs); anything unverified is reported so the caller can fall back to the
 interior-point method.
 
-Layout: every array carries a trailing batch axis of size B (see :mod:`kerrjax._lp`).
+Layout: every array carries a trailing batch axis of size B (see `kerrjax._grasp.lp`).
 """
 
 import functools
@@ -71,15 +71,15 @@ def _norm(v):
 
 
 def active_set_kernel(c, G, h, x0, max_steps: int, tol: float):
-    """Solve a batch of ``min cᵀx  s.t.  G x >= h`` from feasible starts ``x0``.
+    """Solve a batch of `min cᵀx  s.t.  G x >= h` from feasible starts `x0`.
 
     Shapes (batch-last): c (n, B), G (m, n, B) with rows of unit norm, h (m, B), x0 (n, B)
-    with ``G x0 >= h`` (an element without one is returned FAILED at once). Returns
-    ``(x, z, slots, code, steps, (gap, primal_residual, dual_residual))``: the vertex (or, for
-    ``UNBOUNDED``, a unit improving ray), the multipliers z (m, B) (``c = Gᵀz``, ``z >= 0``),
+    with `G x0 >= h` (an element without one is returned FAILED at once). Returns
+    `(x, z, slots, code, steps, (gap, primal_residual, dual_residual))`: the vertex (or, for
+    `UNBOUNDED`, a unit improving ray), the multipliers z (m, B) (`c = Gᵀz`, `z >= 0`),
     the row index held by each basis slot (n, B; -1 for a slot left free, which happens when
     the optimum is not a vertex), a code (OPTIMAL, UNBOUNDED or FAILED: not verified, or
-    ``max_steps`` reached), and the number of pivots.
+    `max_steps` reached), and the number of pivots.
     """
     n, m, B = c.shape[0], G.shape[0], c.shape[-1]
     dt = c.dtype

@@ -13,28 +13,32 @@ from .._core.results import raise_if, result_from_code
 from .._core.types import Array, ArrayLike, Float
 from .._core.validation import as_float as _as_float
 from .._core.validation import check_shape as _check_shape
+from .._core.validation import is_traced
 from .grasp_matrix import _decompose, _default_rtol, _null_dim, _particular
 from .implicit_diff import custom_root
-from .lp import LPSolution, _chunk_size, _default_tol, solve_lp
+from .lp import LPSolution, _chunk_size, _default_tol, check_method, solve_lp
 from .results import GraspResults
 
 __all__ = ["GraspForces", "SmoothedMargin", "internal_forces", "smoothed_margin"]
 
 
 class GraspForces(eqx.Module):
-    """The answer of :func:`internal_forces`.
+    """The answer of `internal_forces` (eqs. 11–15).
 
-    - ``lam`` (m,): λ*, the optimal internal-force magnitudes (eq. 4). For ``unbounded`` a unit
-      direction (‖λ‖ = 1) in which every margin grows without limit.
-    - ``d``: d*, the max–min margin (eqs. 12–15). ``+inf`` if ``unbounded``; negative (with
-      ``result = impossible``) if no internal force satisfies every constraint.
-    - ``C`` (n,): the contact components ``C_p + N λ*`` (eqs. 2, 4); ``C_p`` if unbounded.
-    - ``C_p`` (n,): the particular solution ``-W⁺F`` (eq. 3).
-    - ``N`` (n, m): the orthonormal null-space basis used (zero columns past the true null
-      dimension, see :func:`kerrjax.null_space`).
-    - ``margins`` (r,): every constraint's margin d_i at λ* (eq. 12, or its Euclidean version).
-    - ``result``: a :class:`kerrjax.GraspResults` code; ``GraspResults[sol.result]`` is its message.
-    - ``lp``: the :class:`kerrjax.LPSolution` of eq. 14 (its ``z`` says which constraints bind).
+    **Fields:**
+
+    - `lam`: λ*, the optimal internal-force magnitudes of eq. 4, shape `(m,)`. For `unbounded`
+      a unit direction (‖λ‖ = 1) in which every margin grows without limit.
+    - `d`: d*, the max–min margin of eqs. 12–15, shape `()`. `+inf` if `unbounded`; negative
+      (with `result = impossible`) if no internal force satisfies every constraint.
+    - `C`: the contact components `C_p + N λ*` (eqs. 2, 4), shape `(n,)`; `C_p` if unbounded.
+    - `C_p`: the particular solution `-W⁺F` (eq. 3), shape `(n,)`.
+    - `N`: the orthonormal null-space basis used, shape `(n, m)` (zero columns past the true
+      null dimension, see `kerrjax.null_space`).
+    - `margins`: every constraint's margin d_i at λ* (eq. 12, or its Euclidean version),
+      shape `(r,)`.
+    - `result`: a `kerrjax.GraspResults` code; `GraspResults[sol.result]` is its message.
+    - `lp`: the `kerrjax.LPSolution` of eq. 14 (its `z` says which constraints bind).
     """
 
     lam: Float[Array, " m"]
@@ -48,13 +52,15 @@ class GraspForces(eqx.Module):
 
     @property
     def feasible(self) -> Array:
-        """True where a grasp satisfying every constraint exists (``d* >= 0``)."""
+        """True where a grasp satisfying every constraint exists (`d* >= 0`: `successful` or
+        `unbounded`).
+        """
         return (self.result == GraspResults.successful) | (self.result == GraspResults.unbounded)
 
 
 def _check_distance(distance):
     if distance not in ("paper", "euclidean"):
-        raise ValueError(f"distance: expected 'paper' or 'euclidean', got {distance!r}")
+        raise ValueError(f"`distance` must be 'paper' or 'euclidean', got {distance!r}")
 
 
 def _check_inputs(W, F, A, P):
@@ -66,20 +72,20 @@ def _check_inputs(W, F, A, P):
     _check_shape("A", A, (None, W.shape[1]))
     _check_shape("P", P, (A.shape[0],))
     if A.shape[0] == 0:
-        raise ValueError("A: expected at least one constraint row (A C >= P), got 0 rows")
+        raise ValueError("`A` must have at least one constraint row (A C >= P), got 0 rows")
     return W, F, A, P
 
 
 def _static_null_dim(W, null_dim):
     """The static null-space width: as given, else from W's rank when W is concrete (the default
-    width when W is traced or not finite -- the latter is then reported as ``nonfinite``)."""
-    if null_dim is None and not isinstance(W, jax.core.Tracer) and not np.isfinite(W).all():
+    width when W is traced or not finite -- the latter is then reported as `nonfinite`)."""
+    if null_dim is None and not is_traced(W) and not np.isfinite(W).all():
         null_dim = W.shape[1] - min(6, W.shape[1])
     return _null_dim(W, null_dim, _default_rtol(W), "null_dim")
 
 
-def _sanitise(W, F, A, P, *extra):
-    """Whether the data (and any ``extra`` arrays) are all finite, and the data with non-finite
+def _sanitize(W, F, A, P, *extra):
+    """Whether the data (and any `extra` arrays) are all finite, and the data with non-finite
     input replaced by a harmless problem (zeros, W = the first columns of I), so that the discarded
     computation stays NaN-free in value and gradient."""
     finite = jnp.all(jnp.stack([jnp.isfinite(x).all() for x in (W, F, A, P, *extra)]))
@@ -89,10 +95,10 @@ def _sanitise(W, F, A, P, *extra):
 
 
 def _polygon(W, F, A, P, null_dim, distance, N=None):
-    """Eq. 11 (λ-space rows) plus the row scaling of the chosen distance, from one factorisation
+    """Eq. 11 (λ-space rows) plus the row scaling of the chosen distance, from one factorization
     of W.
 
-    Returns ``(N, C_p, balance, AN, b, scale, rank)``."""
+    Returns `(N, C_p, balance, AN, b, scale, rank)`."""
     rtol = _default_rtol(W)
     N_own, Wp, rank = _decompose(W, _null_dim(W, null_dim, rtol), rtol)
     N = N_own if N is None else N
@@ -119,60 +125,83 @@ def internal_forces(
     N: Float[ArrayLike, "n m"] | None = None,
     max_steps: int = 100,
     tol: float | None = None,
-    method: Literal["ipm", "active_set"] = "active_set",
+    method: Literal["active_set", "ipm"] = "active_set",
     throw: bool = False,
 ) -> GraspForces:
     """The internal grasp forces with the largest worst-case margin (eqs. 11–15).
 
-    Solves ``max d  s.t.  (A N)_i λ - (P - A C_p)_i >= d`` for all rows i (eq. 14), with
-    ``C = C_p + N λ`` (eqs. 2–4) and ``A C >= P`` the stacked friction/torque/user rows (eq. 10).
+    Solves eq. 14, `max d  s.t.  (A N)_i λ - (P - A C_p)_i >= d` for every row i, with
+    `C = C_p + N λ` (eqs. 2–4) and `A C >= P` the stacked friction, torque and user rows
+    (eq. 10).
 
     **Arguments:**
 
-    - ``W`` (6, n): grasp matrix (:func:`kerrjax.grasp_matrix`).
-    - ``F`` (6,): external wrench on the object (force; moment), ``-F = W C`` (eq. 1).
-    - ``A`` (r, n), ``P`` (r,): constraint rows ``A C >= P`` (:func:`kerrjax.stack_constraints`).
-    - ``distance``: ``"paper"`` (default) is eq. 12's margin ``d_i = (AN)_i λ - (P - A C_p)_i``,
-      in the units of each row (not scaled by the row norm). ``"euclidean"`` divides each row
-      by ``|(AN)_i|``, so that d* is the radius of the largest ball in the polygon and λ* its
+    - `W`: the grasp matrix of eq. 1, shape `(6, n)` (`kerrjax.grasp_matrix`).
+    - `F`: the external wrench on the object (force; moment), shape `(6,)`, with `-F = W C`
+      (eq. 1).
+    - `A`, `P`: the constraint rows `A C >= P`, shapes `(r, n)` and `(r,)`
+      (`kerrjax.stack_constraints`); at least one row.
+    - `distance`: `"paper"` (default) is eq. 12's margin `d_i = (AN)_i λ - (P - A C_p)_i`, in
+      the units of each row (not scaled by the row norm). `"euclidean"` divides each row by
+      `|(AN)_i|`, so that d* is the radius of the largest ball in the polygon and λ* its
       Chebyshev center (rows independent of λ keep their unscaled constant margin).
-    - ``null_dim``: static width of N, see :func:`kerrjax.null_space`. Under ``jit``/``vmap``
-      the default is ``n - min(6, n)``; if W turns out to have a larger null space the result is
-      ``rank_deficient`` (pass a larger ``null_dim``; surplus columns are harmless).
-    - ``N``: optionally, your own orthonormal basis of null(W), shape (n, m), to express λ* in
+    - `null_dim`: the static width of N, see `kerrjax.null_space`. Under `jit`/`vmap` the
+      default is `n - min(6, n)`; if W turns out to have a larger null space the result is
+      `rank_deficient` (pass a larger `null_dim`; surplus columns are harmless).
+    - `N`: optionally, your own orthonormal basis of null(W), shape `(n, m)`, to express λ* in
       (e.g. the paper's). d* and C* do not depend on the choice; λ* does. It is used as given
       (not differentiated as a function of W).
-    - ``max_steps``, ``tol``, ``method``, ``throw``: as in :func:`kerrjax.solve_lp`. The
-      default ``method="active_set"`` starts the primal simplex at the strictly feasible point
-      λ = 0, d = min_i d_i(0) - 1 (eq. 14 always has one), with the interior-point method as
-      its fallback; ``"ipm"`` uses the interior-point method alone. Both give the same answer.
+    - `max_steps`, `tol`, `throw`: as in `kerrjax.solve_lp`.
+    - `method`: as in `kerrjax.solve_lp`. The default `"active_set"` starts the primal simplex at
+      the strictly feasible point λ = 0, d = min_i d_i(0) - 1 (eq. 14 always has one), with the
+      interior-point method as its fallback; `"ipm"` uses the interior-point method alone. Both
+      give the same d* and C*.
 
-    **Returns:** a :class:`GraspForces`. Result codes: ``successful`` (d* >= 0),
-    ``impossible`` (d* < 0: reported, it is how far the best grasp violates its worst
-    constraint), ``unbounded`` (d = +inf: the polygon is open in a direction that raises every
-    margin, e.g. friction rows only), ``unbalanced`` (F not in the range of W), ``rank_deficient``,
-    ``invalid_null_space`` (a given ``N`` is not an orthonormal basis inside null(W)),
-    ``nonfinite`` (NaN/inf input, ``N`` included), ``max_steps_reached`` (d is then the minimum
-    margin that λ attains), ``ill_conditioned`` (the LP solver broke down on badly scaled data,
-    seen with ``method="ipm"`` and a Jacobian entry of 1e9; d = -inf). For ``unbalanced``,
-    ``invalid_null_space`` and ``nonfinite`` no least-squares answer is returned: λ, C, C_p and
-    the margins are zero/-inf and d = -inf.
-    Nothing is NaN.
+    **Returns:**
 
-    **Derivatives:** ``jax.grad``/``jax.jvp`` of ``d``, ``C``, ``lam`` w.r.t. W, F, A, P (and so
-    w.r.t. contact positions, normals, μ, μ_t, torque limits) by implicit differentiation of the
-    LP's KKT conditions (:func:`kerrjax.solve_lp`), of the null space (``dN = -W⁺ dW N``) and of
-    the pseudo-inverse. At non-degenerate optima they equal finite differences. At degenerate
-    optima, where several constraints tie for the minimum in more ways than λ has dimensions,
-    d* is a kink of a piecewise-linear concave function: the gradient returned is finite and is
-    the minimum-norm solution of the linearized KKT system (an element of the superdifferential
-    when the active constraints are linearly independent). Use :func:`smoothed_margin` for
-    design by gradient ascent.
+    A `GraspForces`. Its `result` is one of `kerrjax.GraspResults`:
 
-    **Batching:** under ``jax.vmap`` the whole solve (factorisation, polygon, LP, margins) runs
-    in chunks of about 32 grasps, one after another, so that each chunk's data stays in cache;
-    the answers are those of single calls. Inside ``jax.grad``/``jax.jvp`` the batch is
-    processed whole (the chunked rule has no reverse mode), which is correct but slower.
+    - `successful`: d* >= 0.
+    - `impossible`: d* < 0, reported: it is how far the best grasp violates its worst
+      constraint.
+    - `unbounded`: d = +inf: the polygon is open in a direction that raises every margin (e.g.
+      friction rows only).
+    - `unbalanced`: F is not in the range of W.
+    - `rank_deficient`: W has a larger null space than `null_dim`.
+    - `invalid_null_space`: a given `N` is not an orthonormal basis inside null(W).
+    - `nonfinite`: NaN or inf in the inputs (`N` included).
+    - `max_steps_reached`: d is then the minimum margin that λ attains.
+    - `ill_conditioned`: the LP solver broke down on badly scaled data (seen with
+      `method="ipm"` and a Jacobian entry of 1e9); d = -inf.
+
+    For `unbalanced`, `invalid_null_space` and `nonfinite` no least-squares answer is returned:
+    λ, C, C_p and the margins are zero or -inf and d = -inf. Nothing is NaN.
+
+    **Raises:**
+
+    `ValueError` at trace time for a wrong shape, no constraint rows, an unknown `distance` or
+    `method`, or a `null_dim` outside `[0, n]`. With `throw=True`, an error (after the solve, via
+    `equinox.error_if`) for any result other than `successful` and `impossible`; under `vmap` one
+    failing element raises for the whole batch.
+
+    **Derivatives:**
+
+    `jax.grad`/`jax.jvp` of `d`, `C`, `lam` with respect to W, F, A, P (and so to contact
+    positions, normals, μ, μ_t, torque limits) by implicit differentiation of the LP's KKT
+    conditions (`kerrjax.solve_lp`), of the null space (`dN = -W⁺ dW N`) and of the
+    pseudo-inverse. At non-degenerate optima they equal finite differences. At degenerate optima,
+    where several constraints tie for the minimum in more ways than λ has dimensions, d* is a kink
+    of a piecewise-linear concave function: the gradient returned is finite and is the
+    minimum-norm solution of the linearized KKT system (an element of the superdifferential when
+    the active constraints are linearly independent). Use `smoothed_margin` for design by
+    gradient ascent.
+
+    **Batching:**
+
+    Under `jax.vmap` the whole solve (factorization, polygon, LP, margins) runs in chunks of
+    about 32 grasps, one after another; the answers are those of single calls. Inside
+    `jax.grad`/`jax.jvp` the batch is processed whole (the chunked rule has no reverse mode),
+    which is correct but slower.
     """
     _check_distance(distance)
     W, F, A, P = _check_inputs(W, F, A, P)
@@ -183,8 +212,7 @@ def internal_forces(
     else:
         null_dim = _static_null_dim(W, null_dim)
     tol = _default_tol(W.dtype) if tol is None else float(tol)
-    if method not in ("ipm", "active_set"):
-        raise ValueError(f"method: expected 'ipm' or 'active_set', got {method!r}")
+    check_method(method)
     return _internal_forces(
         W, F, A, P, N, distance, null_dim, int(max_steps), tol, method, bool(throw)
     )
@@ -203,14 +231,14 @@ def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, method, 
 
 @functools.cache
 def _forces_fn(distance, null_dim, max_steps, tol, method):
-    """``(W, F, A, P, N) -> GraspForces`` for one grasp, whose ``vmap`` runs the whole pipeline
-    (null space, polygon, LP, margins) chunk by chunk (:func:`kerrjax._chunks.chunked_vmap`), so
+    """`(W, F, A, P, N) -> GraspForces` for one grasp, whose `vmap` runs the whole pipeline
+    (null space, polygon, LP, margins) chunk by chunk (`kerrjax._core.batching.chunked_vmap`), so
     that a large batch never makes a whole-batch pass over A or AN.
 
-    The chunked batching rule is a ``custom_vmap``, which JAX cannot differentiate in reverse
-    mode; it is wrapped in a ``custom_jvp`` whose rule differentiates the plain function (whose
-    own pieces, the factorisation and the LP, have their implicit derivatives). So ``vmap``
-    alone takes the chunked path, and ``grad``/``jvp`` (under ``vmap`` or not) the plain one.
+    The chunked batching rule is a `custom_vmap`, which JAX cannot differentiate in reverse
+    mode; it is wrapped in a `custom_jvp` whose rule differentiates the plain function (whose
+    own pieces, the factorization and the LP, have their implicit derivatives). So `vmap`
+    alone takes the chunked path, and `grad`/`jvp` (under `vmap` or not) the plain one.
     """
 
     def impl(W, F, A, P, N):
@@ -244,7 +272,7 @@ def _forces_fn(distance, null_dim, max_steps, tol, method):
 
 def _forces_impl(W, F, A, P, N, distance, null_dim, max_steps, tol, method):
     dt = W.dtype
-    finite, W, F, A, P = _sanitise(W, F, A, P)
+    finite, W, F, A, P = _sanitize(W, F, A, P)
     user_N_ok = jnp.ones((), bool)
     if N is not None:
         N_finite = jnp.isfinite(N).all()
@@ -315,16 +343,17 @@ def _forces_impl(W, F, A, P, N, distance, null_dim, max_steps, tol, method):
 
 
 class SmoothedMargin(eqx.Module):
-    """The answer of :func:`smoothed_margin`; unpacks as ``d_T, lam_T = smoothed_margin(...)``.
+    """The answer of `smoothed_margin`; it unpacks as `d_T, lam_T = smoothed_margin(...)`.
 
-    - ``d``: d_T, the maximized soft minimum of the margins. ``+inf`` if ``unbounded``;
-      ``-inf`` (with zero gradients) for ``nonfinite``, ``unbalanced`` and
-      ``invalid_temperature``.
-    - ``lam`` (m,): its maximizer λ_T (0 where ``d`` is not finite).
-    - ``result``: a :class:`kerrjax.GraspResults` code: ``successful``, ``unbounded``, ``nonfinite``
-      (NaN/inf in W, F, A, P or T), ``unbalanced`` (F not in the range of W),
-      ``invalid_temperature`` (T <= 0, traced) or ``max_steps_reached`` (the Newton iterations
-      did not reach a stationary point; d is then a lower bound of d_T).
+    **Fields:**
+
+    - `d`: d_T, the maximized soft minimum of the margins, shape `()`. `+inf` if `unbounded`;
+      `-inf` (with zero gradients) for `nonfinite`, `unbalanced` and `invalid_temperature`.
+    - `lam`: its maximizer λ_T, shape `(m,)` (0 where `d` is not finite).
+    - `result`: a `kerrjax.GraspResults` code: `successful`, `unbounded`, `nonfinite` (NaN or
+      inf in W, F, A, P or T), `unbalanced` (F not in the range of W), `invalid_temperature`
+      (T <= 0, traced) or `max_steps_reached` (the Newton iterations did not reach a stationary
+      point; d is then a lower bound of d_T).
     """
 
     d: Float[Array, ""]
@@ -350,32 +379,39 @@ def smoothed_margin(
     max_steps: int = 50,
     throw: bool = False,
 ) -> SmoothedMargin:
-    """A smooth surrogate of d* for gradient-based grasp design.
+    """A smooth surrogate of d* (eqs. 12–15) for gradient-based grasp design.
 
-    ``d_T = max_λ  -T log Σ_i exp(-d_i(λ) / T)``, the soft minimum of the margins (eq. 12)
-    maximized over λ. It is smooth in W, F, A, P and λ, satisfies
-    ``d* - T log r <= d_T <= d*`` (r rows), and so converges to d* as ``T -> 0``.
+    `d_T = max_λ  -T log Σ_i exp(-d_i(λ) / T)`, the soft minimum of the margins of eq. 12
+    maximized over λ. It is smooth in W, F, A, P and λ, satisfies `d* - T log r <= d_T <= d*`
+    (r rows), and so converges to d* as `T -> 0`. The inner maximization is a smooth concave
+    problem solved by damped Newton steps started at the LP's λ*; its derivative comes from
+    implicit differentiation of the stationarity condition (`jaxopt.implicit_diff.custom_root`),
+    not from the iterations.
 
-    The inner maximization is a smooth concave problem solved by damped Newton steps started at
-    the LP's λ*; its derivative comes from implicit differentiation of the stationarity condition
-    (``jaxopt.implicit_diff.custom_root``), not from the iterations.
+    **Arguments:**
 
-    **Arguments:** as :func:`internal_forces`, plus ``temperature`` T > 0 (units of the margins)
-    and ``max_steps`` Newton iterations. If the LP is unbounded (the soft minimum has no
-    maximizer) ``d`` is ``+inf``. With ``throw=True`` any result other than ``successful`` and
-    ``unbounded`` raises (as in :func:`internal_forces`).
+    - `W`, `F`, `A`, `P`, `distance`, `null_dim`: as in `internal_forces`.
+    - `temperature`: T > 0, shape `()`, in the units of the margins.
+    - `max_steps`: the number of Newton iterations.
+    - `throw`: raise (after the solve) for any result other than `successful` and `unbounded`,
+      as in `internal_forces`.
 
-    **Returns:** a :class:`SmoothedMargin` ``(d, lam, result)``; it unpacks as ``(d_T, λ_T)``.
+    **Returns:**
 
-    **Raises:** ``ValueError`` (at trace time) for wrong shapes, or a concrete temperature that is
-    not positive and finite (a traced one gives ``invalid_temperature``).
+    A `SmoothedMargin` `(d, lam, result)`; it unpacks as `(d_T, λ_T)`. If the LP is unbounded
+    (the soft minimum has no maximizer) `d` is `+inf`.
+
+    **Raises:**
+
+    `ValueError` at trace time for a wrong shape, or a concrete temperature that is not positive
+    and finite (a traced one gives `invalid_temperature`).
     """
     _check_distance(distance)
     W, F, A, P = _check_inputs(W, F, A, P)
     T = jnp.asarray(temperature, W.dtype)
     _check_shape("temperature", T, ())
-    if not isinstance(T, jax.core.Tracer) and not (np.isfinite(T) and float(T) > 0):
-        raise ValueError(f"temperature: expected a positive finite number, got {float(T)}")
+    if not is_traced(T) and not (np.isfinite(T) and float(T) > 0):
+        raise ValueError(f"`temperature` must be a positive finite number, got {float(T)}")
     null_dim = _static_null_dim(W, null_dim)
     return _smoothed_margin(W, F, A, P, T, distance, null_dim, int(max_steps), bool(throw))
 
@@ -384,14 +420,14 @@ def smoothed_margin(
 # jit/vmap/grad it inlines.
 @functools.partial(jax.jit, static_argnums=(5, 6, 7, 8))
 def _smoothed_margin(W, F, A, P, T, distance, null_dim, max_steps, throw):
-    finite, W, F, A, P = _sanitise(W, F, A, P, T)
+    finite, W, F, A, P = _sanitize(W, F, A, P, T)
     T_ok = T > 0
     T = jnp.where(finite & T_ok, T, 1.0)
     N, C_p, balance, AN, b, scale, _ = _polygon(W, F, A, P, null_dim, distance)
     G, h = scale[:, None] * AN, scale * b
     m = N.shape[1]
     # Start at the LP's λ* (eq. 14 in this very basis N), solved from the same polygon: a
-    # second factorisation of W (as internal_forces would do) is not only wasted work, two
+    # second factorization of W (as internal_forces would do) is not only wasted work, two
     # independent batched LAPACK calls can deadlock jaxlib's CPU thread pool on small machines.
     G_lp = jax.lax.stop_gradient(jnp.concatenate([G, -jnp.ones((G.shape[0], 1), G.dtype)], 1))
     h_lp = jax.lax.stop_gradient(h)
@@ -448,7 +484,7 @@ def _smoothed_margin(W, F, A, P, T, distance, null_dim, max_steps, throw):
 
 
 def _dense_solve(matvec, rhs, m):
-    """Solve ``matvec(x) = rhs`` by materializing the (m, m) matrix (m is small)."""
+    """Solve `matvec(x) = rhs` by materializing the (m, m) matrix (m is small)."""
     if m == 0:
         return rhs
     M = jax.vmap(matvec, in_axes=1, out_axes=1)(jnp.eye(m, dtype=rhs.dtype))

@@ -1,29 +1,32 @@
-"""Reading a user's grasp from a JSON or TOML file (``kerrjax grasp FILE``).
+"""Reading a user's grasp from a JSON or TOML file (`kerrjax grasp FILE`).
 
-Format (JSON shown; TOML has the same keys, contacts as ``[[contacts]]`` tables)::
+Format (JSON shown; TOML has the same keys, contacts as `[[contacts]]` tables):
 
-    {
-      "contacts": [
-        {"position": [0, -1, 0], "normal": [0, 1, 0], "model": "soft"},
-        {"position": [0, 1, 0], "frame": [[1, 0, 0], [0, 0, 1], [0, -1, 0]], "model": "soft"}
-      ],
-      "mu": 0.25,              # scalar or one per contact
-      "mu_t": 0.5,             # torsional friction (soft fingers), scalar or one per contact
-      "F": [0, 1, 1, 0, 0, 0], # external wrench (force; moment)
-      "J": [[...], ...],       # optional hand Jacobian, n rows x n_joints columns
-      "tau_min": -5, "tau_max": 5,   # required with J: scalars or one per joint
-      "normal_max": 10,        # optional upper bound on normal forces
-      "facets": null,          # optional: K-facet inscribed pyramid instead of eq. 7
-      "distance": "paper"      # or "euclidean"
-    }
+```
+{
+  "contacts": [
+    {"position": [0, -1, 0], "normal": [0, 1, 0], "model": "soft"},
+    {"position": [0, 1, 0], "frame": [[1, 0, 0], [0, 0, 1], [0, -1, 0]], "model": "soft"}
+  ],
+  "mu": 0.25,              # scalar or one per contact
+  "mu_t": 0.5,             # torsional friction (soft fingers), scalar or one per contact
+  "F": [0, 1, 1, 0, 0, 0], # external wrench (force; moment)
+  "J": [[...], ...],       # optional hand Jacobian, n rows x n_joints columns
+  "tau_min": -5, "tau_max": 5,   # required with J: scalars or one per joint
+  "normal_max": 10,        # optional upper bound on normal forces
+  "facets": null,          # optional: K-facet inscribed pyramid instead of eq. 7
+  "distance": "paper"      # or "euclidean"
+}
+```
 
-``frame`` lists the columns ``t_x, t_y, n`` (each a 3-vector, n the inward normal); give either
-``frame`` or ``normal`` (then the tangents come from :func:`kerrjax.contact_frame`).
+`frame` lists the columns `t_x, t_y, n` (each a 3-vector, n the inward normal); give either
+`frame` or `normal` (then the tangents come from `kerrjax.contact_frame`).
 """
 
 import json
 import pathlib
 import tomllib
+from typing import Any
 
 import numpy as np
 
@@ -49,7 +52,7 @@ class GraspFileError(ValueError):
     """A malformed grasp file; the message names the field and what was expected."""
 
     def __init__(self, field: str, expected: str, got=None):
-        msg = f"{field}: expected {expected}"
+        msg = f"`{field}` must be {expected}"
         if got is not None:
             msg += f", got {got!r}"
         super().__init__(msg)
@@ -83,10 +86,21 @@ def _scalar_or_list(data, key, k, default=None):
     return arr
 
 
-def load_grasp(path) -> dict:
-    """Parse and validate a grasp file; returns plain numpy arrays and names.
+def load_grasp(path: str | pathlib.Path) -> dict[str, Any]:
+    """Parse and validate a grasp file (the format of the module docstring).
 
-    Raises :class:`GraspFileError` (a ``ValueError``) naming the offending field.
+    **Arguments:**
+
+    - `path`: a `.json` or `.toml` file.
+
+    **Returns:**
+
+    A dict of plain NumPy arrays and names: `positions`, `frames`, `model`, `mu`, `mu_t`, `F`,
+    `facets`, `distance`, and `J`, `tau_min`, `tau_max`, `normal_max` where given.
+
+    **Raises:**
+
+    `GraspFileError` (a `ValueError`) naming the offending field.
     """
     path = pathlib.Path(path)
     try:
@@ -130,12 +144,14 @@ def load_grasp(path) -> dict:
         frames.append(R)
         name = c.get("model", "soft")
         try:
+            if not isinstance(name, str):
+                raise ValueError(name)
             models.append(contact_models(name, 1)[0])
         except ValueError:
             raise GraspFileError(f"{f}.model", f"one of {sorted(CONTACT_MODELS)}", name) from None
     k = len(contacts)
     n = num_components(models)
-    out = dict(
+    out: dict[str, Any] = dict(
         positions=np.stack(positions),
         frames=np.stack(frames),
         model=tuple(models),

@@ -1,9 +1,9 @@
 """Grasp matrix, null space, particular solution and constraint rows (paper eqs. 1–11).
 
 Conventions: the contact vector C stacks each contact's components in the paper's order
-(``c_x, c_y, c_normal[, c_torsion]``, see :mod:`kerrjax._contacts`); rows of W are
-(force, moment) about the object's reference point, so that ``-F = W C`` (eq. 1). Constraint rows
-are always returned as a pair ``(A, P)`` meaning ``A C >= P`` (eq. 10).
+(`c_x, c_y, c_normal[, c_torsion]`, see `kerrjax._grasp.contacts`); rows of W are
+(force, moment) about the object's reference point, so that `-F = W C` (eq. 1). Constraint rows
+are always returned as a pair `(A, P)` meaning `A C >= P` (eq. 10).
 """
 
 import functools
@@ -13,10 +13,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._core.linalg import apply_q, back_substitute, householder
 from .._core.types import Array, ArrayLike, Float
 from .._core.validation import as_float as _as_float
 from .._core.validation import check_shape as _check_shape
+from .._core.validation import is_traced
 from .contacts import FORCE_AXES, contact_models, contact_slices, normal_index, num_components
+
+#: A value per contact: a scalar (the same for every contact), or one per contact.
+PerContact = Float[ArrayLike, ""] | Float[ArrayLike, " k"] | Sequence[float]
+#: A value per joint: a scalar (the same for every joint), or one per joint.
+PerJoint = Float[ArrayLike, ""] | Float[ArrayLike, " j"] | Sequence[float]
 
 __all__ = [
     "constraint_polygon",
@@ -36,27 +43,33 @@ def grasp_matrix(
     frames: Float[ArrayLike, "k 3 3"],
     model: str | Sequence[str] = "soft",
 ) -> Float[Array, "6 n"]:
-    """The grasp matrix W of eq. 1, ``-F = W C``.
+    """The grasp matrix W of eq. 1, `-F = W C`.
 
     **Arguments:**
 
-    - ``positions``: (k, 3) contact points in the object frame, relative to the reference point
-      about which moments are taken (length units).
-    - ``frames``: (k, 3, 3) contact frames whose columns are ``(t_x, t_y, n)``, ``n`` the inward
-      surface normal (unit columns; right-handedness is not required but is conventional).
-    - ``model``: a contact model name for every contact, or a sequence of k names
-      (``"frictionless"``, ``"point"``, ``"soft"``); static.
+    - `positions`: the contact points in the object frame, relative to the reference point about
+      which moments are taken, shape `(k, 3)` (length units).
+    - `frames`: the contact frames, shape `(k, 3, 3)`, whose columns are `(t_x, t_y, n)`, `n` the
+      inward surface normal (unit columns; right-handedness is not required but is conventional).
+    - `model`: a contact model name for every contact, or a sequence of k names
+      (`"frictionless"`, `"point"`, `"soft"`); static.
 
-    **Returns:** W of shape (6, n), n the total number of contact components. Column j is the
-    object wrench (force; moment) produced by a unit value of component j: a force along ``u`` at
-    ``p`` gives ``(u, p × u)``; a soft finger's torsion gives ``(0, n)``.
+    **Returns:**
+
+    W, shape `(6, n)`, n the total number of contact components. Column j is the object wrench
+    (force; moment) produced by a unit value of component j: a force along `u` at `p` gives
+    `(u, p × u)`; a soft finger's torsion gives `(0, n)`.
+
+    **Raises:**
+
+    `ValueError` for a wrong shape, no contacts, or an unknown contact model.
     """
     p = _as_float(positions)
     R = _as_float(frames)
     _check_shape("positions", p, (None, 3))
     k = p.shape[0]
     if k == 0:
-        raise ValueError("positions: expected at least one contact, got shape (0, 3)")
+        raise ValueError("`positions` must hold at least one contact, got shape (0, 3)")
     _check_shape("frames", R, (k, 3, 3))
     models = contact_models(model, k)
     cols = []
@@ -74,7 +87,7 @@ def _default_rtol(W) -> float:
 
 
 def _svd_decompose(W, dim: int, rtol: float):
-    """``(N, W⁺, rank)`` from one SVD of W, with the rank tolerance ``rtol · σ_max``."""
+    """`(N, W⁺, rank)` from one SVD of W, with the rank tolerance `rtol · σ_max`."""
     r, n = W.shape
     U, sv, Vt = jnp.linalg.svd(W, full_matrices=True)
     sv = jnp.concatenate([sv, jnp.zeros((max(n - sv.shape[0], 0),), W.dtype)])[:n]
@@ -87,46 +100,25 @@ def _svd_decompose(W, dim: int, rtol: float):
     return N, pinv, jnp.sum(keep).astype(W.dtype)
 
 
-def _qr_batch(W, rtol: float):
-    """Householder QR of Wᵀ for a batch-last stack W of shape (r, n, B), r <= n.
+def _qr_null_space(W, rtol: float):
+    """The null space and pseudo-inverse of a batch-last stack W of shape (r, n, B), r <= n, from
+    the Householder QR of Wᵀ (`kerrjax._core.linalg.householder`).
 
-    With ``Wᵀ = Q R`` (Q: n × n orthogonal, R: r × r upper triangular), ``W = Rᵀ Q₁ᵀ``: the last
-    n - r columns of Q are an orthonormal basis of null(W) and ``W⁺ = Q₁ R⁻ᵀ`` when R is
-    invertible. Every step is an elementwise operation over the batch (cheap and fused on the
-    CPU, where a batched LAPACK SVD of a 6 × 12 matrix costs several microseconds a call).
+    With `Wᵀ = Q R` (Q: n × n orthogonal, R: r × r upper triangular), `W = Rᵀ Q₁ᵀ`: the last
+    n - r columns of Q are an orthonormal basis of null(W) and `W⁺ = Q₁ R⁻ᵀ` when R is
+    invertible. Every step is an elementwise operation over the batch, where a batched LAPACK SVD
+    would be one call per matrix.
 
-    Returns ``(N, W⁺, certified)``: ``certified`` is True where W provably has full row rank at
-    the rank tolerance (``1/‖R⁻¹‖_F``, a lower bound of σ_min, exceeds ``rtol`` times ``‖R‖_F``,
-    an upper bound of σ_max); elsewhere the caller uses the SVD.
+    Returns `(N, W⁺, certified)`: `certified` is True where W provably has full row rank at the
+    rank tolerance (`1/‖R⁻¹‖_F`, a lower bound of σ_min, exceeds `rtol` times `‖R‖_F`, an upper
+    bound of σ_max); elsewhere the caller uses the SVD.
     """
     r, n, B = W.shape
-    A = jnp.swapaxes(W, 0, 1)  # (n, r, B)
-    rows = jnp.arange(n)[:, None]
-    reflectors = []
-    for k in range(r):
-        x = jnp.where(rows >= k, A[:, k, :], 0.0)  # (n, B)
-        alpha = -jnp.where(A[k, k] >= 0, 1.0, -1.0) * jnp.sqrt(jnp.sum(x * x, 0))
-        v = x.at[k].add(-alpha)
-        vv = jnp.sum(v * v, 0)
-        beta = jnp.where(vv > 0, 2.0 / jnp.where(vv > 0, vv, 1.0), 0.0)
-        A = A - v[:, None, :] * (beta * jnp.sum(v[:, None, :] * A, 0))[None]
-        reflectors.append((v, beta))
-    R = A[:r]  # (r, r, B), upper triangular
-    Q = jnp.broadcast_to(jnp.eye(n, dtype=W.dtype)[:, :, None], (n, n, B))
-    for v, beta in reversed(reflectors):  # Q = H_0 H_1 ... H_{r-1}
-        Q = Q - v[:, None, :] * (beta * jnp.sum(v[:, None, :] * Q, 0))[None]
-    # R⁻¹ by back substitution, one row of X = R⁻¹ at a time (X[i] = (e_i - R[i, i+1:] X[i+1:])
-    # / R[i, i]), each an operation over the whole (r, B) row: few, small ops to compile.
+    vs, betas, R, _ = householder(jnp.swapaxes(W, 0, 1))  # Wᵀ = Q [R; 0], R (r, r, B)
+    Q = apply_q(vs, betas, jnp.broadcast_to(jnp.eye(n, dtype=W.dtype)[:, :, None], (n, n, B)))
+    # R⁻¹ by back substitution, one row of X = R⁻¹ at a time, each an operation over (r, B)
+    Rinv = back_substitute(R, jnp.broadcast_to(jnp.eye(r, dtype=W.dtype)[:, :, None], (r, r, B)))
     diag = jnp.stack([R[i, i] for i in range(r)])  # (r, B)
-    inv_diag = 1.0 / jnp.where(diag != 0, diag, 1.0)
-    eye = jnp.eye(r, dtype=W.dtype)
-    X = [None] * r
-    for i in reversed(range(r)):
-        acc = jnp.broadcast_to(eye[i][:, None], (r, B))
-        if i + 1 < r:
-            acc = acc - jnp.sum(R[i, i + 1 :, None, :] * jnp.stack(X[i + 1 :]), axis=0)
-        X[i] = acc * inv_diag[i]
-    Rinv = jnp.stack(X)  # (r, r, B)
     pinv = jnp.sum(Q[:, :r, None, :] * Rinv[None, :, :, :].swapaxes(1, 2), axis=1)  # Q₁ R⁻ᵀ
     lo = 1.0 / jnp.sqrt(jnp.sum(Rinv * Rinv, (0, 1)))
     hi = jnp.sqrt(jnp.sum(R * R, (0, 1)))
@@ -135,20 +127,19 @@ def _qr_batch(W, rtol: float):
     return Q[:, r:], pinv, certified
 
 
-#: W matrices per chunk of a vmapped QR: small enough that a chunk's working set (Q is n × n per
-#: element) stays in L1/L2. Measured on 10,000 6 × 12 grasp matrices: 50–100 per chunk about
-#: 3 us each with the transposes; 1,000 per chunk 2.3× slower, one unchunked batch 9× slower.
+# W matrices per chunk of a vmapped QR: small enough that a chunk's working set (Q is n × n per
+# element) stays in L1/L2.
 _QR_CHUNK = 64
 
 
 @functools.cache
 def _qr_decomposer(dim: int, rtol: float):
-    """``W -> (N, W⁺, rank)`` by the QR of Wᵀ where W certifiably has full row rank, else by the
+    """`W -> (N, W⁺, rank)` by the QR of Wᵀ where W certifiably has full row rank, else by the
     SVD; with a batching rule that runs the QR in batch-last chunks and the SVD only for the
     (rare) uncertified elements of a chunk."""
 
     def qr(Wb):  # (r, n, B) -> batch-last (N, W⁺, certified)
-        return _qr_batch(Wb, rtol)
+        return _qr_null_space(Wb, rtol)
 
     @jax.custom_batching.custom_vmap
     def decompose(W):
@@ -190,11 +181,11 @@ def _qr_decomposer(dim: int, rtol: float):
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(1, 2))
 def _decompose(W, dim: int, rtol: float):
-    """``(N, W⁺, rank)``: a ``dim``-column orthonormal null-space basis (columns past the true
+    """`(N, W⁺, rank)`: a `dim`-column orthonormal null-space basis (columns past the true
     null dimension are zero), the pseudo-inverse and the numerical rank at tolerance
-    ``rtol · σ_max``.
+    `rtol · σ_max`.
 
-    Where W (r × n, r <= n) has full row rank and ``dim = n - r`` (the common case: a grasp that
+    Where W (r × n, r <= n) has full row rank and `dim = n - r` (the common case: a grasp that
     can resist every wrench), N and W⁺ come from a Householder QR of Wᵀ, certified full rank by
     a lower bound of σ_min; otherwise from one SVD. Both are exact bases of the same null space;
     d* and C* do not depend on which (λ* is expressed in it)."""
@@ -206,7 +197,7 @@ def _decompose(W, dim: int, rtol: float):
 
 @_decompose.defjvp
 def _decompose_jvp(dim, rtol, primals, tangents):
-    # Not the factorisation's own derivative (undefined for the repeated zero singular values):
+    # Not the factorization's own derivative (undefined for the repeated zero singular values):
     # any smooth orthonormal basis of null(W) gives the same d* and C*, and dN = -W⁺ dW N keeps
     # W N = 0 and NᵀN = I to first order. The pseudo-inverse has the classical derivative
     # (Golub & Pereyra); the rank is piecewise constant and gets no tangent.
@@ -219,52 +210,62 @@ def _decompose_jvp(dim, rtol, primals, tangents):
 
 
 def _null_dim(W, dim: int | None, rtol: float, name: str = "dim") -> int:
-    n = W.shape[1]
+    n: int = W.shape[1]
     if dim is None:
-        if isinstance(W, jax.core.Tracer):
-            dim = n - min(6, n)
-        else:
-            W = np.asarray(W)
-            if not np.isfinite(W).all():
-                raise ValueError("W: expected finite entries (got NaN/inf), or pass dim")
-            sv = np.linalg.svd(W, compute_uv=False)
-            rank = int(np.sum(sv > rtol * max(sv[0], np.finfo(sv.dtype).tiny))) if sv.size else 0
-            dim = n - rank
+        dim = n - min(6, n) if is_traced(W) else n - _rank(np.asarray(W), rtol)
     dim = int(dim)
     if not 0 <= dim <= n:
-        raise ValueError(f"{name}: expected 0 <= {name} <= n = {n}, got {dim}")
+        raise ValueError(f"`{name}` must be between 0 and n = {n}, got {dim}")
     return dim
+
+
+def _rank(W: np.ndarray, rtol: float) -> int:
+    """The numerical rank of a concrete W, at the tolerance `rtol · σ_max`."""
+    if not np.isfinite(W).all():
+        raise ValueError(
+            "`W` must have finite entries for its rank to be found (or pass `dim`), got NaN/inf"
+        )
+    sv = np.linalg.svd(W, compute_uv=False)
+    return int(np.sum(sv > rtol * max(sv[0], np.finfo(sv.dtype).tiny))) if sv.size else 0
 
 
 def null_space(
     W: Float[ArrayLike, "6 n"], *, dim: int | None = None, rtol: float | None = None
 ) -> Float[Array, "n dim"]:
-    """An orthonormal basis N of null(W), with a rank tolerance (eq. 4).
+    """An orthonormal basis N of null(W) (eq. 4), with a rank tolerance.
 
     The numerical rank is decided at the tolerance below as by an SVD. Where W provably has full
-    row rank at that tolerance (a lower bound of σ_min from the triangular factor exceeds
-    ``rtol`` times an upper bound of σ_max) and ``dim = n - 6``, the basis comes from a
-    Householder QR of Wᵀ, several times cheaper under ``vmap`` on the CPU; otherwise (rank
-    deficient or nearly so, or a ``dim`` other than ``n - 6``) from the SVD. ``vmap`` gives the
-    same basis as a loop.
+    row rank at that tolerance (a lower bound of σ_min from the triangular factor exceeds `rtol`
+    times an upper bound of σ_max) and `dim = n - 6`, the basis comes from a Householder QR of Wᵀ,
+    several times cheaper under `vmap` on the CPU; otherwise (rank deficient or nearly so, or a
+    `dim` other than `n - 6`) from the SVD. `vmap` gives the same basis as a loop.
 
     **Arguments:**
 
-    - ``W``: (6, n) grasp matrix.
-    - ``dim``: static number of columns. ``None`` means: the exact null dimension when W is a
-      concrete array (computed from the singular values), or ``n - min(6, n)`` when W is traced
-      (under ``jit``/``vmap`` shapes must be static). If ``dim`` exceeds the true null dimension,
-      the surplus columns are exactly zero, which leaves every downstream answer (d*, C*)
-      unchanged: pass an upper bound when W may be rank deficient (two point contacts: rank 5).
-    - ``rtol``: singular values at most ``rtol * σ_max`` count as zero
-      (default ``10 · max(6, n) · eps``).
+    - `W`: the grasp matrix, shape `(6, n)`.
+    - `dim`: the static number of columns. `None` means the exact null dimension when W is a
+      concrete array (computed from the singular values), or `n - min(6, n)` when W is traced
+      (under `jit`/`vmap` shapes must be static). If `dim` exceeds the true null dimension, the
+      surplus columns are exactly zero, which leaves every downstream answer (d*, C*) unchanged:
+      pass an upper bound when W may be rank deficient (two point contacts: rank 5).
+    - `rtol`: singular values at most `rtol * σ_max` count as zero (default
+      `10 · max(6, n) · eps`).
 
-    **Returns:** N of shape (n, dim) with ``W N = 0``; its nonzero columns are orthonormal.
+    **Returns:**
 
-    Derivatives: ``dN = -W⁺ dW N``, the derivative of a smooth basis of the moving null space
-    (the SVD's own basis is not differentiable there). Where W loses rank under the perturbation
-    the null space jumps and no derivative exists; the formula then differentiates the basis of
-    the current null space.
+    N, shape `(n, dim)`, with `W N = 0`; its nonzero columns are orthonormal.
+
+    **Raises:**
+
+    `ValueError` for a wrong shape, a `dim` outside `[0, n]`, or (with `dim=None`) a concrete W
+    with NaN or inf entries.
+
+    **Derivatives:**
+
+    `dN = -W⁺ dW N`, the derivative of a smooth basis of the moving null space (the SVD's own
+    basis is not differentiable there). Where W loses rank under the perturbation the null space
+    jumps and no derivative exists; the formula then differentiates the basis of the current null
+    space.
     """
     W = _as_float(W)
     _check_shape("W", W, (6, None))
@@ -275,11 +276,24 @@ def null_space(
 def particular_solution(
     W: Float[ArrayLike, "6 n"], F: Float[ArrayLike, "6"], *, rtol: float | None = None
 ) -> tuple[Float[Array, " n"], Float[Array, ""]]:
-    """The particular solution ``C_p = -W⁺ F`` (eq. 3) and its balance residual.
+    """The particular solution `C_p = -W⁺ F` of eq. 3, and its balance residual.
 
-    **Returns:** ``(C_p, residual)`` where ``residual = |W C_p + F| / max(1, |F|)``. A residual
-    above the solver's tolerance means F is not in the range of W: the grasp cannot balance it
-    (``internal_forces`` reports ``RESULTS.unbalanced`` rather than a least-squares answer).
+    **Arguments:**
+
+    - `W`: the grasp matrix, shape `(6, n)`.
+    - `F`: the external wrench (force; moment), shape `(6,)`.
+    - `rtol`: the rank tolerance of the pseudo-inverse, as in `null_space`.
+
+    **Returns:**
+
+    `(C_p, residual)`: C_p of shape `(n,)`, and `residual = |W C_p + F| / max(1, |F|)`, shape
+    `()`. A residual above the solver's tolerance means F is not in the range of W: the grasp
+    cannot balance it (`internal_forces` reports `GraspResults.unbalanced` rather than a
+    least-squares answer).
+
+    **Raises:**
+
+    `ValueError` for a wrong shape.
     """
     W = _as_float(W)
     F = _as_float(F)
@@ -298,7 +312,7 @@ def _particular(Wp, W, F):
 def _models(model, num_contacts) -> tuple[str, ...]:
     if isinstance(model, str):
         if num_contacts is None:
-            raise ValueError("num_contacts: required when model is a single name")
+            raise ValueError("`num_contacts` must be given when `model` is a single name, got None")
         return contact_models(model, int(num_contacts))
     return contact_models(model, len(model))
 
@@ -308,43 +322,50 @@ def _per_contact(name: str, value, k: int):
     if v.ndim == 0:
         return jnp.broadcast_to(v, (k,))
     if v.shape != (k,):
-        raise ValueError(f"{name}: expected a scalar or shape ({k},), got {tuple(v.shape)}")
+        raise ValueError(f"`{name}` must be a scalar or have shape ({k},), got {tuple(v.shape)}")
     return v
 
 
 def friction_constraints(
     model: str | Sequence[str],
-    mu: Float[ArrayLike, "*k"],
-    mu_t: Float[ArrayLike, "*k"] = 0.0,
+    mu: PerContact,
+    mu_t: PerContact = 0.0,
     *,
     num_contacts: int | None = None,
     facets: int | None = None,
 ) -> tuple[Float[Array, "rows n"], Float[Array, " rows"]]:
-    """Rows ``A C >= P`` for eqs. 5, 7 and 8.
+    """The friction rows `A C >= P` of eqs. 5, 7 and 8.
 
     **Arguments:**
 
-    - ``model``: contact model(s), one name or a sequence of k names (static).
-    - ``mu``: Coulomb friction coefficient, scalar or (k,).
-    - ``mu_t``: torsional friction coefficient of soft fingers (eq. 8), scalar or (k,)
-      (length units: it bounds a moment by a force).
-    - ``num_contacts``: k, needed only when ``model`` is a single name.
-    - ``facets``: ``None`` (default) gives the paper's four planes of eq. 7,
-      ``±c_x + μ c_n >= 0``, ``±c_y + μ c_n >= 0``, which are tangent to the cone (they admit
-      slightly more than the exact cone; the paper suggests lowering μ). An integer ``K >= 3``
-      gives instead the K-facet pyramid *inscribed* in the exact cone (conservative): rows
-      ``μ cos(π/K) c_n - cos(2πj/K) c_x - sin(2πj/K) c_y >= 0``.
+    - `model`: the contact model(s), one name or a sequence of k names (static).
+    - `mu`: the Coulomb friction coefficient, a scalar or shape `(k,)`.
+    - `mu_t`: the torsional friction coefficient of soft fingers (eq. 8), a scalar or shape
+      `(k,)` (length units: it bounds a moment by a force).
+    - `num_contacts`: k, needed only when `model` is a single name.
+    - `facets`: `None` (default) gives the paper's four planes of eq. 7, `±c_x + μ c_n >= 0`,
+      `±c_y + μ c_n >= 0`, which are tangent to the cone (they admit slightly more than the
+      exact cone; the paper suggests lowering μ). An integer `K >= 3` gives instead the K-facet
+      pyramid inscribed in the exact cone (conservative): rows
+      `μ cos(π/K) c_n - cos(2πj/K) c_x - sin(2πj/K) c_y >= 0`.
 
-    **Returns:** ``(A, P)``, P all zeros. Per contact, in order: eq. 5 (``c_n >= 0``), then for
-    ``point``/``soft`` contacts the pyramid rows, then for ``soft`` contacts the two torsion rows
-    ``±c_t + μ_t c_n >= 0``.
+    **Returns:**
+
+    `(A, P)`, P all zeros. Per contact, in order: eq. 5 (`c_n >= 0`), then for `point`/`soft`
+    contacts the pyramid rows, then for `soft` contacts the two torsion rows
+    `±c_t + μ_t c_n >= 0`.
+
+    **Raises:**
+
+    `ValueError` for an unknown model, a missing `num_contacts`, a `mu` or `mu_t` of the wrong
+    length, or `facets < 3`.
     """
     models = _models(model, num_contacts)
     k = len(models)
     mu = _per_contact("mu", mu, k)
     mu_t = _per_contact("mu_t", mu_t, k)
     if facets is not None and int(facets) < 3:
-        raise ValueError(f"facets: expected an integer >= 3 or None, got {facets}")
+        raise ValueError(f"`facets` must be an integer >= 3 or None, got {facets}")
     n = num_components(models)
     rows = []
     for i, (name, (start, _)) in enumerate(zip(models, contact_slices(models))):
@@ -383,15 +404,23 @@ def friction_constraints(
 
 
 def torque_constraints(
-    J: Float[ArrayLike, "n j"], tau_min: Float[ArrayLike, "*j"], tau_max: Float[ArrayLike, "*j"]
-) -> tuple[Float[Array, "2j n"], Float[Array, " 2j"]]:
-    """Rows for the joint-torque limits of eq. 9, ``τ_min <= 𝒥ᵀ C <= τ_max``.
+    J: Float[ArrayLike, "n j"], tau_min: PerJoint, tau_max: PerJoint
+) -> tuple[Float[Array, "2*j n"], Float[Array, " 2*j"]]:
+    """The joint-torque rows of eq. 9, `τ_min <= 𝒥ᵀ C <= τ_max`.
 
-    **Arguments:** ``J`` the hand Jacobian 𝒥 of shape (n, n_joints), so that the joint torques are
-    ``τ = 𝒥ᵀ C`` (torque units per contact-component unit); ``tau_min``, ``tau_max`` scalars or
-    (n_joints,).
+    **Arguments:**
 
-    **Returns:** ``(A, P)`` with ``A = [𝒥ᵀ; -𝒥ᵀ]``, ``P = [τ_min; -τ_max]``.
+    - `J`: the hand Jacobian 𝒥, shape `(n, j)` for j joints, so that the joint torques are
+      `τ = 𝒥ᵀ C` (torque units per contact-component unit).
+    - `tau_min`, `tau_max`: the torque limits, scalars or shape `(j,)`.
+
+    **Returns:**
+
+    `(A, P)` with `A = [𝒥ᵀ; -𝒥ᵀ]`, shape `(2 j, n)`, and `P = [τ_min; -τ_max]`, shape `(2 j,)`.
+
+    **Raises:**
+
+    `ValueError` for a wrong shape.
     """
     J = _as_float(J)
     _check_shape("J", J, (None, None))
@@ -402,11 +431,23 @@ def torque_constraints(
 
 
 def normal_force_limits(
-    model: str | Sequence[str], c_max: Float[ArrayLike, "*k"], *, num_contacts: int | None = None
+    model: str | Sequence[str], c_max: PerContact, *, num_contacts: int | None = None
 ) -> tuple[Float[Array, "k n"], Float[Array, " k"]]:
-    """Upper bounds on the normal forces, ``c_normal <= c_max`` (crushing, sensor range).
+    """Upper bounds on the normal forces, `c_normal <= c_max` (crushing, sensor range).
 
-    **Returns:** ``(A, P)`` with one row ``-c_normal >= -c_max`` per contact.
+    **Arguments:**
+
+    - `model`: the contact model(s), one name or a sequence of k names (static).
+    - `c_max`: the bound, a scalar or shape `(k,)` (force units).
+    - `num_contacts`: k, needed only when `model` is a single name.
+
+    **Returns:**
+
+    `(A, P)` with one row `-c_normal >= -c_max` per contact: shapes `(k, n)` and `(k,)`.
+
+    **Raises:**
+
+    `ValueError` for an unknown model, a missing `num_contacts` or a `c_max` of the wrong length.
     """
     models = _models(model, num_contacts)
     k = len(models)
@@ -419,12 +460,25 @@ def normal_force_limits(
 
 
 def stack_constraints(
-    *pairs: tuple[Float[ArrayLike, "r n"], Float[ArrayLike, " r"]],
+    *pairs: tuple[Float[ArrayLike, "_r n"], Float[ArrayLike, " _r"]],
 ) -> tuple[Float[Array, "rows n"], Float[Array, " rows"]]:
-    """Stack several ``(A, P)`` pairs (friction, torque, normal limits, any user rows) into the
-    single inequality ``A C >= P`` of eq. 10."""
+    """The single inequality `A C >= P` of eq. 10, stacked from several `(A, P)` pairs.
+
+    **Arguments:**
+
+    - `pairs`: friction, torque, normal-limit or any user rows, each `(A, P)` of shapes
+      `(r_i, n)` and `(r_i,)`, with the same n.
+
+    **Returns:**
+
+    `(A, P)`, the rows of every pair in order: shapes `(Σ r_i, n)` and `(Σ r_i,)`.
+
+    **Raises:**
+
+    `ValueError` for no pairs or mismatched shapes (naming the pair).
+    """
     if not pairs:
-        raise ValueError("stack_constraints: expected at least one (A, P) pair")
+        raise ValueError("`pairs` must hold at least one (A, P) pair, got none")
     As, Ps = [], []
     n = None
     for i, (A, P) in enumerate(pairs):
@@ -445,17 +499,29 @@ def constraint_polygon(
     *,
     null_dim: int | None = None,
 ) -> tuple[Float[Array, "r m"], Float[Array, " r"]]:
-    """The λ-space constraint polygon of eq. 11, ``(A N) λ >= P - A C_p``.
+    """The λ-space constraint polygon of eq. 11, `(A N) λ >= P - A C_p`.
 
-    **Returns:** ``(AN, b)`` with ``b = P - A C_p``; N from :func:`null_space` (``null_dim`` is its
-    ``dim``) and C_p from :func:`particular_solution`.
+    **Arguments:**
+
+    - `W`, `F`: the grasp matrix, shape `(6, n)`, and the external wrench, shape `(6,)`.
+    - `A`, `P`: the constraint rows `A C >= P`, shapes `(r, n)` and `(r,)`.
+    - `null_dim`: the width of N, as `dim` in `null_space`.
+
+    **Returns:**
+
+    `(AN, b)` with `b = P - A C_p`, shapes `(r, m)` and `(r,)`; N from `null_space` and C_p from
+    `particular_solution`, both from one factorization of W.
+
+    **Raises:**
+
+    `ValueError` for a wrong shape or `null_dim`.
     """
     W, F, A, P = map(_as_float, (W, F, A, P))
     _check_shape("W", W, (6, None))
     _check_shape("F", F, (6,))
     _check_shape("A", A, (None, W.shape[1]))
     _check_shape("P", P, (A.shape[0],))
-    # One factorisation gives both N and W⁺ (null_space and particular_solution would each
+    # One factorization gives both N and W⁺ (null_space and particular_solution would each
     # factorise W).
     rtol = _default_rtol(W)
     N, Wp, _ = _decompose(W, _null_dim(W, null_dim, rtol, "null_dim"), rtol)
@@ -470,16 +536,28 @@ def hand_jacobian(
     joint_points: Float[ArrayLike, "k j 3"],
     joint_axes: Float[ArrayLike, "k j 3"],
 ) -> Float[Array, "n kj"]:
-    """The hand Jacobian 𝒥 of eq. 9 for fingers of revolute joints, ``τ = 𝒥ᵀ C``.
+    """The hand Jacobian 𝒥 of eq. 9 for fingers of revolute joints, `τ = 𝒥ᵀ C`.
 
     Finger i touches the object at contact i; its joint j is a revolute joint through
-    ``joint_points[i, j]`` with unit axis ``joint_axes[i, j]`` (object frame, the configuration
-    of the grasp). The torque joint j must exert so that its fingertip applies contact
-    components C_i to the object is ``a · ((p_i - o_j) × f_i + m_i)``, with f_i the contact force
-    and m_i the soft-finger torsion moment in the object frame.
+    `joint_points[i, j]` with unit axis `joint_axes[i, j]` (object frame, the configuration of the
+    grasp). The torque joint j must exert so that its fingertip applies contact components C_i to
+    the object is `a · ((p_i - o_j) × f_i + m_i)`, with f_i the contact force and m_i the
+    soft-finger torsion moment in the object frame.
 
-    **Returns:** 𝒥 of shape (n, k · j): column ``i * j + jj`` belongs to joint jj of finger i,
-    and is zero outside finger i's components.
+    **Arguments:**
+
+    - `positions`, `frames`, `model`: the contacts, as in `grasp_matrix`.
+    - `joint_points`: a point on each joint axis, shape `(k, j, 3)` (length units).
+    - `joint_axes`: the unit joint axes, shape `(k, j, 3)`.
+
+    **Returns:**
+
+    𝒥, shape `(n, k · j)`: column `i * j + jj` belongs to joint jj of finger i, and is zero
+    outside finger i's components.
+
+    **Raises:**
+
+    `ValueError` for a wrong shape or an unknown contact model.
     """
     p = _as_float(positions)
     R = _as_float(frames)

@@ -1,8 +1,8 @@
 """The one place kerrjax touches jaxopt.
 
 jaxopt is no longer maintained and emits a DeprecationWarning on import. We use only its implicit
-differentiation decorator, import it lazily (so ``import kerrjax`` never imports jaxopt) and
-silence that one warning so it never reaches users or fails a test run with ``-W error``.
+differentiation decorator, import it lazily (so `import kerrjax` never imports jaxopt) and
+silence that one warning so it never reaches users or fails a test run with `-W error`.
 """
 
 import functools
@@ -20,5 +20,5 @@ def _jaxopt():
 
 
 def custom_root(optimality_fun, **kwargs):
-    """``jaxopt.implicit_diff.custom_root``, imported without its deprecation warning."""
+    """`jaxopt.implicit_diff.custom_root`, imported without its deprecation warning."""
     return _jaxopt().implicit_diff.custom_root(optimality_fun, **kwargs)

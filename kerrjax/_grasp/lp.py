@@ -1,17 +1,17 @@
 """A jittable, batchable, differentiable dense LP solver (for eqs. 14–15).
 
-Problem: ``min cᵀx  subject to  G x >= h,  A x = b``, x free.
+Problem: `min cᵀx  subject to  G x >= h,  A x = b`, x free.
 
-Method: a primal–dual interior-point method on the homogeneous self-dual embedding (Ye, Todd &
-Mizuno 1994; the variant of CVXOPT/ECOS) with Mehrotra's predictor–corrector, inside a bounded
-``lax.while_loop``. The embedding finds an optimum when one exists and otherwise a Farkas
-certificate of infeasibility or an improving ray, so both are *detected*, not guessed. Each Newton
-system is reduced to normal equations ``Gᵀ (Z/S) G`` (plus a Schur complement for equality rows),
-factored by the unrolled Cholesky of :mod:`kerrjax._linalg` so that a ``vmap`` batch of small LPs
-runs as elementwise operations over the batch.
+Two methods. The active-set method (the default) is a batch-last primal simplex started from a
+feasible `x0` (`kerrjax._grasp.active_set`). The interior-point method is a primal–dual method on
+the homogeneous self-dual embedding (Ye, Todd & Mizuno 1994; the variant of CVXOPT/ECOS) with
+Mehrotra's predictor–corrector, inside a bounded `lax.while_loop`: it finds an optimum when one
+exists and otherwise a Farkas certificate of infeasibility or an improving ray, so both are
+detected, not guessed. Each Newton system is reduced to normal equations `Gᵀ (Z/S) G` (plus a
+Schur complement for equality rows), factored by the unrolled Cholesky of `kerrjax._core.linalg`.
 
 Derivatives come from the implicit function theorem on the optimality (KKT) conditions, not from
-the loop: see :func:`solve_lp`.
+the loop: see `solve_lp`.
 """
 
 import functools
@@ -41,18 +41,20 @@ _NONF = GraspResults.nonfinite._value
 
 
 class LPSolution(eqx.Module):
-    """The answer of :func:`solve_lp`.
+    """The answer of `solve_lp`.
 
-    - ``x`` (n,): the minimizer. For ``unbounded`` it is a unit improving ray (``cᵀx < 0``,
-      ``G x >= 0``, ``A x = 0``); for ``infeasible`` and ``nonfinite`` it is zero.
-    - ``z`` (m,): multipliers of ``G x >= h`` (``z >= 0``, ``c = Gᵀz + Aᵀy``); for
-      ``infeasible`` a unit Farkas certificate (``Gᵀz + Aᵀy = 0``, ``hᵀz + bᵀy > 0``).
-    - ``y`` (p,): multipliers of ``A x = b``.
-    - ``value``: ``cᵀx`` at the optimum; ``-inf`` if unbounded, ``+inf`` if infeasible or
+    **Fields:**
+
+    - `x`: the minimizer, shape `(n,)`. For `unbounded` a unit improving ray (`cᵀx < 0`,
+      `G x >= 0`, `A x = 0`); for `infeasible` and `nonfinite` zero.
+    - `z`: the multipliers of `G x >= h`, shape `(m,)` (`z >= 0`, `c = Gᵀz + Aᵀy`); for
+      `infeasible` a unit Farkas certificate (`Gᵀz + Aᵀy = 0`, `hᵀz + bᵀy > 0`).
+    - `y`: the multipliers of `A x = b`, shape `(p,)`.
+    - `value`: `cᵀx` at the optimum, shape `()`; `-inf` if unbounded, `+inf` if infeasible or
       nonfinite. Never NaN.
-    - ``result``: a :class:`kerrjax.GraspResults` code.
-    - ``stats``: ``num_steps``, relative duality ``gap``, relative ``primal_residual`` and
-      ``dual_residual`` at the returned point.
+    - `result`: a `kerrjax.GraspResults` code.
+    - `stats`: `num_steps`, the relative duality `gap`, the relative `primal_residual` and
+      `dual_residual` at the returned point.
     """
 
     x: Float[Array, " n"]
@@ -61,6 +63,12 @@ class LPSolution(eqx.Module):
     value: Float[Array, ""]
     result: GraspResults
     stats: dict[str, Array]
+
+
+def check_method(method) -> None:
+    """`ValueError` unless `method` names one of the two LP methods."""
+    if method not in ("active_set", "ipm"):
+        raise ValueError(f"`method` must be 'active_set' or 'ipm', got {method!r}")
 
 
 def _default_tol(dtype) -> float:
@@ -113,11 +121,10 @@ def _norm(v):
 
 
 def _gram(M, d):
-    """``Mᵀ diag(d) M`` for M (r, c, B), d (r, B), as a nested list ``H[i][j]`` of (B,) arrays.
+    """`Mᵀ diag(d) M` for M (r, c, B), d (r, B), as a nested list `H[i][j]` of (B,) arrays.
 
-    An einsum (a dot, whose result XLA materializes): the unrolled factorisation reads each
-    entry many times, and an elementwise-fused gram would be recomputed inside every reader
-    (measured: about 2x slower per iteration; a plain reduce over rows is slower still).
+    An einsum (a dot, whose result XLA materializes): the unrolled factorization reads each entry
+    many times, and an elementwise-fused gram would be recomputed inside every reader.
     """
     full = jnp.einsum("rib,rjb->ijb", M, d[:, None] * M)
     return [[full[i, j] for j in range(M.shape[1])] for i in range(M.shape[1])]
@@ -127,7 +134,7 @@ def _ipm(c, G, h, A, b, x0, max_steps: int, tol: float, warm: bool) -> _State:
     """The interior-point loop on row-equilibrated, batch-last data.
 
     Shapes: c (n, B), G (m, n, B), h (m, B), A (p, n, B), b (p, B). Internally uses the CVXOPT
-    sign convention ``Gc x + s = hc`` with ``Gc = -G``, ``hc = -h``. Each iteration first
+    sign convention `Gc x + s = hc` with `Gc = -G`, `hc = -h`. Each iteration first
     evaluates the current point from its residuals (which the Newton step needs anyway), then
     steps; elements that have finished are frozen while the others iterate.
     """
@@ -184,15 +191,18 @@ def _ipm(c, G, h, A, b, x0, max_steps: int, tol: float, warm: bool) -> _State:
             sshift = eps * 10.0 * (1.0 + functools.reduce(jnp.maximum, [S[i][i] for i in range(p)]))
             S_solve = spd_solver(S, sshift)
 
-        def solve_K(r1, r2, r3):
-            g = r1 - _mtv(Gc, Dinv * r3)
-            if p:
+            def solve_xy(g, r2):  # the Schur complement of the equality rows
                 Hg = H_solve(g)
                 dy = S_solve(_mv(A, Hg) + r2)
-                dx = Hg - _mv(HiAt, dy)
-            else:
-                dy = jnp.zeros((0, B), dt)
-                dx = H_solve(g)
+                return Hg - _mv(HiAt, dy), dy
+
+        else:
+
+            def solve_xy(g, r2):
+                return H_solve(g), jnp.zeros((0, B), dt)
+
+        def solve_K(r1, r2, r3):
+            dx, dy = solve_xy(r1 - _mtv(Gc, Dinv * r3), r2)
             dz = Dinv * (r3 + _mv(Gc, dx))
             return dx, dy, dz
 
@@ -216,7 +226,7 @@ def _ipm(c, G, h, A, b, x0, max_steps: int, tol: float, warm: bool) -> _State:
             ratio = jnp.where(dv < 0, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
             return jnp.minimum(1.0, jnp.min(ratio, axis=0))
 
-        # Predictor (affine scaling), then corrector (centring + second-order term).
+        # Predictor (affine scaling), then corrector (centering + second-order term).
         _, _, dz_a, ds_a, dtau_a, dkappa_a = direction(0.0, -s * z, -tau * kappa)
         sigma = (1.0 - max_step(ds_a, dz_a, dtau_a, dkappa_a)) ** 3
         xi_s = -s * z + sigma * mu - ds_a * dz_a
@@ -267,8 +277,10 @@ def _ipm(c, G, h, A, b, x0, max_steps: int, tol: float, warm: bool) -> _State:
     return jax.lax.while_loop(lambda st: ~jnp.all(st.done), body, st0)
 
 
-def _solve_batch(c, G, h, A, b, x0, max_steps, tol, warm, method):
-    """Equilibrate rows, run the solver, map back to the caller's problem (batch-last)."""
+def _solve_batch(data, max_steps, tol, warm, method):
+    """Equilibrate rows, run the solver, map back to the caller's problem (batch-last);
+    `data = (c, G, h, A, b, x0)`."""
+    c, G, h, A, b, x0 = data
     finite = jnp.ones(c.shape[-1:], bool)
     for v in (c, G, h, A, b):
         if v.size:
@@ -306,7 +318,7 @@ def _ipm_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol, warm):
 
 
 def _active_set_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol):
-    """The active-set kernel from a feasible ``x0``; the IPM for any element it does not verify
+    """The active-set kernel from a feasible `x0`; the IPM for any element it does not verify
     (infeasible start, max steps, failed checks), run only if the chunk has one."""
     B = c0.shape[-1]
     dt = c0.dtype
@@ -324,13 +336,11 @@ def _active_set_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol):
     return jax.tree.map(lambda a, b: jnp.where(use_ipm, a, b), ipm, out)
 
 
-#: Target number of LP-data entries (G is m x n per LP) per chunk of a vmapped batch. Measured
-#: on 10,000 LPs of 39 x 7: chunks of 32 LPs cost 53 us/LP, 240 to 960 about 37 us/LP, one
-#: unchunked batch 81 us/LP (cache misses, and every element waits for the slowest).
+# Target number of LP-data entries (G is m x n per LP) per chunk of a vmapped batch, so that a
+# chunk's data stays in cache and each chunk iterates only until its own slowest element is done
+# (docs/design/lp-kernels.md). The active-set kernel is lighter per iteration and prefers
+# smaller chunks.
 _CHUNK_ENTRIES = 2**16
-#: The active-set kernel is lighter per iteration and prefers small chunks (measured on the same
-#: LPs: 32 LPs per chunk about 11 us/LP, 256 about 19, 512 about 24; each chunk's data then
-#: stays in L1/L2 and fewer elements wait for the slowest one).
 _CHUNK_ENTRIES_AS = 2**13
 
 
@@ -346,7 +356,7 @@ def _raw_solver(max_steps: int, tol: float, warm: bool, method: str):
     @jax.custom_batching.custom_vmap
     def solve(c, G, h, A, b, x0):
         args = (v[..., None] for v in (c, G, h, A, b, x0))
-        out = _solve_batch(*args, max_steps, tol, warm, method)
+        out = _solve_batch(tuple(args), max_steps, tol, warm, method)
         return jax.tree.map(lambda v: v[..., 0], out)
 
     @solve.def_vmap
@@ -361,9 +371,8 @@ def _raw_solver(max_steps: int, tol: float, warm: bool, method: str):
         ]
 
         def run(chunk_args):
-            out = _solve_batch(
-                *(jnp.moveaxis(v, 0, -1) for v in chunk_args), max_steps, tol, warm, method
-            )
+            data = tuple(jnp.moveaxis(v, 0, -1) for v in chunk_args)
+            out = _solve_batch(data, max_steps, tol, warm, method)
             return jax.tree.map(lambda v: jnp.moveaxis(v, -1, 0), out)
 
         chunk = _chunk_size(axis_size, G.shape[-2] * G.shape[-1], method)
@@ -395,7 +404,7 @@ def _solve_jvp(max_steps, tol, warm, method, primals, tangents):
     # Non-finite data (result nonfinite, zero tangents) must not leak NaN into the masked solve.
     c, G, h, A, b = (jnp.where(jnp.isfinite(v), v, 0.0) for v in (c, G, h, A, b))
     n, m, p = c.shape[0], G.shape[0], A.shape[0]
-    # Linearised KKT conditions (c = Gᵀz + Aᵀy, G x - s = h, A x = b, z∘s = 0):
+    # Linearized KKT conditions (c = Gᵀz + Aᵀy, G x - s = h, A x = b, z∘s = 0):
     #   Gᵀ dz + Aᵀ dy             = dc - dGᵀ z - dAᵀ y
     #   z∘(G dx) + s∘dz           = -z∘(dG x - dh)
     #   A dx                      = db - dA x
@@ -456,45 +465,61 @@ def solve_lp(
     x0: Float[ArrayLike, " n"] | None = None,
     max_steps: int = 100,
     tol: float | None = None,
-    method: Literal["ipm", "active_set"] = "ipm",
+    method: Literal["active_set", "ipm"] = "active_set",
     throw: bool = False,
 ) -> LPSolution:
-    """Solve ``min cᵀx  s.t.  G x >= h,  A x = b`` (x free) by a homogeneous self-dual
-    interior-point method.
+    """Solve the linear program `min cᵀx  s.t.  G x >= h,  A x = b` (x free).
+
+    The solver of eq. 14 (`internal_forces`), usable on its own.
 
     **Arguments:**
 
-    - ``c`` (n,), ``G`` (m, n), ``h`` (m,): objective and inequality rows.
-    - ``A`` (p, n), ``b`` (p,): optional equality rows.
-    - ``x0`` (n,): optional starting point (default 0). It need not be feasible; a strictly
-      feasible one (``G x0 > h``) typically saves an iteration or two. It does not change the
-      answer, and gets no derivative.
-    - ``max_steps``: iteration bound of the ``lax.while_loop`` (static).
-    - ``tol``: relative tolerance on primal and dual residuals and on the duality gap
-      (default 1e-10 in float64, 2e-5 in float32; infeasibility certificates use ``100 * tol``).
-    - ``method``: ``"ipm"`` (default) or ``"active_set"``: a primal simplex (revised, with
-      free variables and an explicit basis inverse) started from ``x0``, which must then be
-      feasible (``G x0 >= h``). For a few variables it needs far less work per LP than the
-      interior-point method (one ratio test and a rank-one update per vertex). Any element
-      it cannot finish and verify — no feasible ``x0``, equality rows, ``4 max_steps`` pivots
-      — is solved by the interior-point method instead (under ``vmap``, the IPM runs only for
-      chunks that contain such an element). Same results, codes and derivatives.
-    - ``throw``: raise (after the solve, via ``eqx.error_if``) if the result is not
-      ``successful``. Under ``vmap`` one failing element raises for the whole batch. Default
-      ``False``: read ``result`` instead.
+    - `c`: the objective, shape `(n,)`.
+    - `G`, `h`: the inequality rows, shapes `(m, n)` and `(m,)`.
+    - `A`, `b`: optional equality rows, shapes `(p, n)` and `(p,)`; both or neither.
+    - `x0`: optional starting point, shape `(n,)`. It does not change the answer and gets no
+      derivative.
+    - `max_steps`: the iteration bound of the `lax.while_loop` (static).
+    - `tol`: the relative tolerance on primal and dual residuals and on the duality gap (default
+      1e-10 in float64, 2e-5 in float32; infeasibility certificates use `100 * tol`).
+    - `method`: `"active_set"` (default) or `"ipm"`. The active-set method is a primal simplex
+      (revised, with free variables and an explicit basis inverse) started from `x0`, which must
+      then be feasible (`G x0 >= h`); for a few variables it needs far less work per LP than the
+      interior-point method (one ratio test and a rank-one update per vertex). Any problem it
+      cannot start or finish and verify (no `x0`, an infeasible `x0`, equality rows, `4 max_steps`
+      pivots) is solved by the homogeneous self-dual interior-point method instead (under `vmap`,
+      the interior-point method runs only for chunks that contain such an element); without `x0`
+      that is what solves. `"ipm"` uses the interior-point method alone. Both give the same
+      optimal value, result codes and derivatives; where the optimum is not unique the active-set
+      method returns a vertex and the interior-point method a point inside the optimal face.
+    - `throw`: raise (after the solve, via `equinox.error_if`) if the result is not
+      `successful`. Under `vmap` one failing element raises for the whole batch. Default `False`:
+      read `result` instead.
 
-    **Returns:** an :class:`LPSolution`.
+    **Returns:**
 
-    **Batching:** write for one LP and ``jax.vmap``; each element stops when it converges
-    (finished elements are frozen and stay finite while the others iterate).
+    An `LPSolution`. Its `result`: `successful`, `infeasible`, `unbounded`, `nonfinite` (NaN
+    or inf in the data) or `max_steps_reached`.
 
-    **Derivatives** (``jax.jvp``/``jax.grad`` w.r.t. c, G, h, A, b) come from the implicit
-    function theorem on the KKT conditions at the returned point, not from the loop. At a
-    non-degenerate optimum (unique primal and dual solutions, strict complementarity) they are the
-    exact derivatives of x, z, y and so of ``value``. At degenerate optima (ties between active
-    sets, where the solution map has a kink) the derivative does not exist; the returned tangent
-    is the minimum-norm least-squares solution of the linearized KKT system, finite.
-    For results other than ``successful`` the tangents are zero.
+    **Raises:**
+
+    `ValueError` at trace time for a wrong shape, `A` without `b` (or `b` without `A`), or an
+    unknown `method`.
+
+    **Batching:**
+
+    Write for one LP and `jax.vmap`; each element stops when it converges (finished elements are
+    frozen and stay finite while the others iterate).
+
+    **Derivatives:**
+
+    `jax.jvp`/`jax.grad` with respect to c, G, h, A, b come from the implicit function theorem on
+    the KKT conditions at the returned point, not from the loop. At a non-degenerate optimum
+    (unique primal and dual solutions, strict complementarity) they are the exact derivatives of
+    x, z, y and so of `value`. At degenerate optima (ties between active sets, where the solution
+    map has a kink) the derivative does not exist; the returned tangent is the minimum-norm
+    least-squares solution of the linearized KKT system, finite. For results other than
+    `successful` the tangents are zero.
     """
     c = jnp.asarray(c)
     dt = jnp.result_type(c, G, h, float) if A is None else jnp.result_type(c, G, h, A, b, float)
@@ -506,7 +531,7 @@ def solve_lp(
     check_shape("G", G, (None, n))
     check_shape("h", h, (G.shape[0],))
     if (A is None) != (b is None):
-        raise ValueError("A, b: give both equality arguments or neither")
+        raise ValueError("`A` and `b` must be given together or not at all, got only one of them")
     if A is None:
         A = jnp.zeros((0, n), dt)
         b = jnp.zeros((0,), dt)
@@ -518,8 +543,9 @@ def solve_lp(
     warm = x0 is not None
     x0 = jnp.asarray(x0, dt) if warm else jnp.zeros((n,), dt)
     check_shape("x0", x0, (n,))
-    if method not in ("ipm", "active_set"):
-        raise ValueError(f"method: expected 'ipm' or 'active_set', got {method!r}")
+    check_method(method)
+    if x0 is None:  # the active-set method starts from x0: without one the IPM solves
+        method = "ipm"
     x, z, y, code, stats = _solve_jit(c, G, h, A, b, x0, int(max_steps), tol, warm, method)
     has_point = (code == _OK) | (code == _MAXS)
     value = jnp.where(has_point, c @ x, jnp.where(code == _UNBND, -jnp.inf, jnp.inf))

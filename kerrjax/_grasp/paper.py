@@ -3,17 +3,17 @@
 What the text gives: W (6 × 8, two soft fingers), F = (0, 1, 1, 0, 0, 0), N and C_p. What it
 omits (figure and hand Jacobian), reconstructed here and documented in the README:
 
-* Contact geometry, read off W column by column: contact 1 at ``(0, -1, 0)`` with inward normal
-  ``+e_y`` and frame ``(t_x, t_y, n) = (e_z, e_x, e_y)``; contact 2 at ``(0, 1, 0)`` with normal
-  ``-e_y`` and frame ``(e_x, e_z, -e_y)``; moments about the center of mass at the origin.
-  :func:`kerrjax.grasp_matrix` of this geometry reproduces the paper's W entry for entry.
+* Contact geometry, read off W column by column: contact 1 at `(0, -1, 0)` with inward normal
+  `+e_y` and frame `(t_x, t_y, n) = (e_z, e_x, e_y)`; contact 2 at `(0, 1, 0)` with normal
+  `-e_y` and frame `(e_x, e_z, -e_y)`; moments about the center of mass at the origin.
+  `kerrjax.grasp_matrix` of this geometry reproduces the paper's W entry for entry.
 * The hand (our choice, consistent with "fingers constrained to move in the plane of the
-  paper"): two planar 2R fingers in the y–z plane, all joint axes ``+e_x``. Finger 1 has joints
-  at ``(0, -2, -1)`` and ``(0, -1.5, -0.5)``, finger 2 the mirror image ``(0, 2, -1)``,
-  ``(0, 1.5, -0.5)``; the fingertips touch the object at the contacts. Joint torques come from
+  paper"): two planar 2R fingers in the y–z plane, all joint axes `+e_x`. Finger 1 has joints
+  at `(0, -2, -1)` and `(0, -1.5, -0.5)`, finger 2 the mirror image `(0, 2, -1)`,
+  `(0, 1.5, -0.5)`; the fingertips touch the object at the contacts. Joint torques come from
   the in-plane force components only; the soft-finger torsion (about ±e_y) and the
   out-of-plane friction component are carried by the finger structure, not by joints.
-* N: the paper's basis ``((c_1n + c_2n)/√2, (c_1t + c_2t)/√2)`` so that λ1 is the squeeze and
+* N: the paper's basis `((c_1n + c_2n)/√2, (c_1t + c_2t)/√2)` so that λ1 is the squeeze and
   λ2 the common torsion, as in its Fig. 3.
 """
 
@@ -34,7 +34,19 @@ __all__ = ["PaperExample", "paper_example"]
 
 
 class PaperExample(eqx.Module):
-    """Everything needed to rerun the paper's Fig. 2/3 example (see the module docstring)."""
+    """Everything needed to rerun the paper's Fig. 2/3 example (see the module docstring).
+
+    **Fields:**
+
+    - `positions`, `frames`, `model`: the two soft-finger contacts, shapes `(2, 3)`, `(2, 3, 3)`.
+    - `W`, `F`: the paper's grasp matrix, shape `(6, 8)`, and external wrench, shape `(6,)`.
+    - `N`: the paper's null-space basis, shape `(8, 2)`.
+    - `J`, `joint_points`, `joint_axes`: the reconstructed hand, shapes `(8, 4)`, `(2, 2, 3)`,
+      `(2, 2, 3)`.
+    - `A`, `P`: the constraint rows of eqs. 5, 7, 8, 9, shapes `(22, 8)` and `(22,)`.
+    - `mu`, `mu_t`, `tau_max`: the coefficients used.
+    - `labels`: a name for each constraint row.
+    """
 
     positions: Array
     frames: Array
@@ -54,11 +66,18 @@ class PaperExample(eqx.Module):
 
 
 def paper_example(mu: float = 0.25, mu_t: float = 0.5, tau_max: float = 5.0) -> PaperExample:
-    """The Fig. 2 grasp with the paper's μ = 0.25, μ_t = 0.5, τ_max = -τ_min = 5.
+    """The Fig. 2 grasp of section 1, with the paper's μ = 0.25, μ_t = 0.5, τ_max = -τ_min = 5.
 
-    Constraint rows, in order: per contact eq. 5, the four planes of eq. 7 (``±c_x``, ``±c_y``),
-    the two of eq. 8; then the joint-torque rows of eq. 9 (τ >= τ_min for the four joints, then
-    τ <= τ_max). ``labels`` names each row.
+    **Arguments:**
+
+    - `mu`, `mu_t`: the Coulomb and torsional friction coefficients (eqs. 7, 8).
+    - `tau_max`: the joint-torque limit, `τ_min = -τ_max` (eq. 9).
+
+    **Returns:**
+
+    A `PaperExample`. Its constraint rows, in order: per contact eq. 5, the four planes of eq. 7
+    (`±c_x`, `±c_y`), the two of eq. 8; then the joint-torque rows of eq. 9 (τ >= τ_min for the
+    four joints, then τ <= τ_max). `labels` names each row.
     """
     dt = jnp.result_type(float)
     positions = jnp.array([[0.0, -1.0, 0.0], [0.0, 1.0, 0.0]], dt)

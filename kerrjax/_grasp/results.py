@@ -5,7 +5,7 @@ from .._core.results import RESULTS
 __all__ = ["GraspResults"]
 
 
-class GraspResults(RESULTS):
+class GraspResults(RESULTS):  # pyright: ignore[reportGeneralTypeIssues]
     """Result codes of `solve_lp`, `internal_forces` and `smoothed_margin`, extending
     `kerrjax.RESULTS` (`successful`, `nonfinite`, `max_steps_reached`).
 
