@@ -52,8 +52,11 @@ from ._rolling import Ellipsoid as Ellipsoid
 from ._rolling import Eq30 as Eq30
 from ._rolling import Plane as Plane
 from ._rolling import PoEFinger as PoEFinger
+from ._rolling import RollConstraints as RollConstraints
+from ._rolling import RollEvents as RollEvents
 from ._rolling import RollResults as RollResults
 from ._rolling import RollSolution as RollSolution
+from ._rolling import RollSteps as RollSteps
 from ._rolling import SmoothMotion as SmoothMotion
 from ._rolling import Sphere as Sphere
 from ._rolling import Superellipsoid as Superellipsoid

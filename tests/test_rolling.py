@@ -11,6 +11,7 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import jaxtyping
 import numpy as np
 import optimistix as optx
 import pytest
@@ -33,13 +34,9 @@ def _run(fk, tip, obj, motion, y0, t1, tol, stabilize, pole_tol, start_tol, dtma
         motion,
         y0,
         ts,
-        rtol=tol,
-        atol=tol * 1e-2,
-        stabilize=stabilize,
-        pole_tol=pole_tol,
-        start_tol=start_tol,
-        max_steps=8192,
-        dtmax=dtmax,
+        steps=kj.RollSteps(rtol=tol, atol=tol * 1e-2, dtmax=dtmax, max_steps=8192),
+        events=kj.RollEvents(pole_tol=pole_tol),
+        constraints=kj.RollConstraints(stabilize=stabilize, start_tol=start_tol),
     )
 
 
@@ -158,7 +155,7 @@ def test_first_step_is_the_hairer_wanner_estimate():
     tests would not match.)"""
     from scipy.integrate._ivp.common import select_initial_step
 
-    from kerrjax._rolling.solve import _pose_twist
+    from kerrjax._rolling.eq30 import pose_twist
 
     y0, motion = _general()
     sol = kj.roll(
@@ -168,15 +165,13 @@ def test_first_step_is_the_hairer_wanner_estimate():
         motion,
         y0,
         jnp.linspace(0.0, 1.0, 3),
-        rtol=1e-8,
-        atol=1e-10,
-        max_steps=1,
+        steps=kj.RollSteps(rtol=1e-8, atol=1e-10, max_steps=1),
         compaction=None,
     )
     assert int(sol.stats["num_accepted_steps"]) == 1
 
     def rhs(t, y):
-        o_b, b_r, do_b, w_b = _pose_twist(motion, t)
+        o_b, b_r, do_b, w_b = pose_twist(motion, t)
         return np.asarray(
             kj.eq30(FK, TIP, OBJ, jnp.asarray(y), (o_b, b_r), jnp.concatenate([do_b, w_b])).rates
         )
@@ -234,7 +229,14 @@ def test_stabilization_and_projection_bound_drift_over_100_s():
 def _run_projected(fk, tip, obj, motion, y0, t1, tol):
     ts = jnp.linspace(0.0, t1, T_SAVE)
     return kj.roll(
-        fk, tip, obj, motion, y0, ts, rtol=tol, atol=tol * 1e-2, project=1, max_steps=8192
+        fk,
+        tip,
+        obj,
+        motion,
+        y0,
+        ts,
+        steps=kj.RollSteps(rtol=tol, atol=tol * 1e-2, max_steps=8192),
+        constraints=kj.RollConstraints(project=1),
     )
 
 
@@ -362,7 +364,7 @@ def test_bad_shapes_raise():
         kj.solve_contact(FK, TIP, OBJ, (jnp.zeros(3),), y0)
     with pytest.raises(ValueError, match="pose"):
         kj.eq30(FK, TIP, OBJ, y0, bad_pose, jnp.zeros(6))
-    with pytest.raises(ValueError, match="obj_omega"):
+    with pytest.raises((ValueError, jaxtyping.TypeCheckError), match="obj_omega"):
         kj.contact_rates(
             TIP, OBJ, y0[3:5], y0[5:], jnp.eye(3), jnp.zeros(3), jnp.eye(3), jnp.zeros(2)
         )
@@ -393,9 +395,7 @@ def test_vmap_over_starts_motions_and_geometry():
                 m,
                 y,
                 ts,
-                rtol=1e-9,
-                atol=1e-11,
-                max_steps=8192,
+                steps=kj.RollSteps(rtol=1e-9, atol=1e-11, max_steps=8192),
                 compaction=compact,
             )
         )
@@ -442,8 +442,7 @@ def test_closures_are_batched_and_differentiated():
             moving,
             y0,
             ts,
-            rtol=1e-11,
-            atol=1e-13,
+            steps=kj.RollSteps(rtol=1e-11, atol=1e-13),
             compaction=kj.Compaction(min_batch=1),
         )
         return jnp.dot(w, sol.y_final), sol.result._value
@@ -477,7 +476,7 @@ def test_roll_batch_equals_lockstep_with_events_codes_and_reversed_time():
         is_leaf=lambda x: x is None,
     )
     ts = jnp.linspace(0.0, -0.6, 4)
-    opts = dict(rtol=1e-9, atol=1e-11)
+    opts = dict(steps=kj.RollSteps(rtol=1e-9, atol=1e-11))
     lock = jax.jit(
         jax.vmap(lambda f, m, y: kj.roll(f, TIP, OBJ, m, y, ts, compaction=None, **opts))
     )(fks, motions, y0s)
@@ -490,8 +489,7 @@ def test_roll_batch_equals_lockstep_with_events_codes_and_reversed_time():
             y,
             ts,
             in_axes=(0, None, None, 0),
-            fractions=(0.6, 0.2),
-            min_width=1,
+            compaction=kj.Compaction(fractions=(0.6, 0.2), min_width=1),
             **opts,
         )
     )(fks, motions, y0s)
@@ -526,36 +524,25 @@ def test_backward_solves_see_the_true_time():
     solve): roll's margin condition and its projecting solver map it back. A backward solve
     with ``project=1`` stays on the contact manifold at the true times (projecting at ``-t``
     would not), and the margin condition is the margin at the true time."""
-    from kerrjax._rolling.solve import _Solve
+    from kerrjax._rolling.solve import SolveConfig, _Solve
 
     y0, motion = _general()
     ts = jnp.linspace(0.0, -0.3, 3)
-    sol = jax.jit(lambda y: kj.roll(FK, TIP, OBJ, motion, y, ts, project=1))(y0)
+    sol = jax.jit(
+        lambda y: kj.roll(FK, TIP, OBJ, motion, y, ts, constraints=kj.RollConstraints(project=1))
+    )(y0)
     assert sol.result == kj.RollResults.successful
     # (the saved rows are projected again at the end, at the true times; y_final is not)
     e_c, e_n = kj.contact_residuals(FK, TIP, OBJ, sol.y_final, motion(ts[-1]))
     assert max(float(jnp.max(jnp.abs(e_c))), float(jnp.max(jnp.abs(e_n)))) < 1e-12
-    p = _Solve(
-        FK,
-        TIP,
-        OBJ,
-        y0,
-        ts,
-        rtol=1e-8,
-        atol=1e-10,
+    config = SolveConfig(
         solver=None,
-        stabilize=0.0,
-        project=0,
-        length_scale=1.0,
-        singular_tol=1e-3,
-        pole_tol=1e-4,
-        events=True,
-        dt0=None,
-        dtmax=None,
+        steps=kj.RollSteps(rtol=1e-8, atol=1e-10),
+        events=kj.RollEvents(singular_tol=1e-3, pole_tol=1e-4),
+        constraints=kj.RollConstraints(project=0, length_scale=1.0, linear_solve="qr"),
         n_joints=None,
-        root_finder=None,
-        linear_solve="qr",
     )
+    p = _Solve(FK, TIP, OBJ, y0, ts, config)
     args = (FK, TIP, OBJ, motion)
     cond = p.event().cond_fn["margin"]
     want = float(jnp.min(p.margins(-0.2, y0, args)))
@@ -568,26 +555,27 @@ def test_roll_batch_rejects_bad_input_and_differentiation():
     ys = jnp.stack([y0, y0])
     ms = jax.tree.map(lambda x: jnp.stack([x, x]), motion)
     ts = jnp.linspace(0.0, 0.2, 3)
-    with pytest.raises(ValueError, match="y0"):
+    with pytest.raises((ValueError, jaxtyping.TypeCheckError), match="y0"):
         kj.roll_batch(FK, TIP, OBJ, ms, y0, ts)
     with pytest.raises(ValueError, match="in_axes"):
         kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, in_axes=(None, None, 1, 0))
     with pytest.raises(ValueError, match="motion"):
         kj.roll_batch(FK, TIP, OBJ, motion, ys, ts)  # unbatched motion marked batched
     with pytest.raises(ValueError, match="fractions"):
-        kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, fractions=(0.5, 1.5))
-    # the options roll_batch has not (None: the same as absent) are accepted as None
+        kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, compaction=kj.Compaction(fractions=(0.5, 1.5)))
+    # the option roll_batch has not (None: the same as absent) is accepted as None
     jax.eval_shape(
-        lambda y: kj.roll_batch(
-            FK, TIP, OBJ, ms, y, ts, adjoint=None, root_finder=None, compaction=None
-        ),
+        lambda y: kj.roll_batch(FK, TIP, OBJ, ms, y, ts, events=kj.RollEvents(root_finder=None)),
         ys,
     )
     with pytest.raises(ValueError, match="strictly monotonic"):
         kj.roll_batch(FK, TIP, OBJ, ms, ys, jnp.array([0.0, 0.2, 0.2]))
-    for bad in ({"adjoint": diffrax.ForwardMode()}, {"root_finder": optx.Newton(1e-9, 1e-9)}):
-        with pytest.raises(ValueError, match=next(iter(bad))):
-            kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, **bad)
+    with pytest.raises(TypeError, match="adjoint"):  # (no such parameter)
+        kj.roll_batch(FK, TIP, OBJ, ms, ys, ts, adjoint=diffrax.ForwardMode())  # pyright: ignore
+    with pytest.raises(ValueError, match="root_finder"):
+        kj.roll_batch(
+            FK, TIP, OBJ, ms, ys, ts, events=kj.RollEvents(root_finder=optx.Newton(1e-9, 1e-9))
+        )
     with pytest.raises(TypeError, match="not differentiable"):
         jax.grad(lambda y: kj.roll_batch(FK, TIP, OBJ, ms, y, ts).y_final.sum())(ys)
 
@@ -599,7 +587,7 @@ def test_compaction_option_is_checked():
         {"fractions": [0.5]},
         {"min_batch": 2.5},
     ):
-        with pytest.raises(ValueError, match="Compaction"):
+        with pytest.raises((ValueError, jaxtyping.TypeCheckError), match="Compaction"):
             kj.Compaction(**bad)
     y0, motion = _general()
     with pytest.raises(TypeError, match="compaction"):
@@ -632,11 +620,10 @@ def forward_jacobian():
                 m,
                 y0,
                 TS_GRAD,
-                rtol=1e-12,
-                atol=1e-14,
-                events=False,
+                steps=kj.RollSteps(rtol=1e-12, atol=1e-14),
+                events=kj.RollEvents(enabled=False),
+                constraints=kj.RollConstraints(start_tol=1.0),
                 adjoint=diffrax.ForwardMode(),
-                start_tol=1.0,
             )
             return jnp.dot(W_LOSS, sol.y_final)
 
@@ -679,7 +666,7 @@ def test_reverse_mode_default_adjoint_matches_forward_mode(forward_jacobian):
 
     def loss(y0, radius):
         obj = kj.Ellipsoid(jnp.stack([radius, 0.4, 0.3]))
-        sol = kj.roll(FK, TIP, obj, motion, y0, TS_GRAD, rtol=1e-12, atol=1e-14)
+        sol = kj.roll(FK, TIP, obj, motion, y0, TS_GRAD, steps=kj.RollSteps(rtol=1e-12, atol=1e-14))
         return jnp.dot(W_LOSS, sol.y_final)
 
     rev = jax.jit(jax.grad(loss, argnums=(0, 1)))(y0, radius)
@@ -714,11 +701,8 @@ def test_fingertip_chart_pole_located_by_root_finder():
             motion,
             y0,
             jnp.linspace(0.0, 1.0, 3),
-            rtol=1e-10,
-            atol=1e-12,
-            pole_tol=1e-3,
-            root_finder=optx.Newton(rtol=1e-10, atol=1e-10),
-            dtmax=0.01,
+            steps=kj.RollSteps(rtol=1e-10, atol=1e-12, dtmax=0.01),
+            events=kj.RollEvents(pole_tol=1e-3, root_finder=optx.Newton(rtol=1e-10, atol=1e-10)),
         )
     )(y0)
     assert sol.result == kj.RollResults.chart_pole

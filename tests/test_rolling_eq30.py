@@ -96,9 +96,9 @@ def test_redundant_finger_gets_minimum_norm_joint_rates():
     motion = kj.SmoothMotion.through(
         pose, v=jnp.array([0.05, -0.03, 0.02]), spin=jnp.array([0.0, 0.2, 0.1])
     )
-    sol = jax.jit(
-        lambda y: kj.roll(fk4, TIP, OBJ, motion, y, jnp.array([0.0, 0.5]), singular_tol=0.01)
-    )(y)
+    ts = jnp.array([0.0, 0.5])
+    events = kj.RollEvents(singular_tol=0.01)
+    sol = jax.jit(lambda y: kj.roll(fk4, TIP, OBJ, motion, y, ts, events=events))(y)
     assert sol.result == kj.RollResults.successful and float(sol.t_final) == 0.5
     assert float(sol.contact_residual[-1]) < 1e-8 and float(sol.normal_residual[-1]) < 1e-8
     np.testing.assert_allclose(sol.sigma_min[0], sv[6], rtol=1e-10)

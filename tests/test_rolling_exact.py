@@ -165,9 +165,9 @@ def _config(torus_r, ut, ub, w_t, w_b):
     obj = kj.Torus(1.0, torus_r)
     t_r = kj.so3_exp(jnp.array([0.3, -0.2, 0.5]))
     ft, fb = kj.surface_frame(TIP, ut), kj.surface_frame(obj, ub)
-    from kerrjax._rolling.solve import _align
+    from kerrjax._rolling.contact import align
 
-    b_r = _align(-fb.n, t_r @ ft.n)
+    b_r = align(-fb.n, t_r @ ft.n)
     rates = kj.contact_rates(TIP, obj, ut, ub, t_r, w_t, b_r, w_b)
     return obj, t_r, b_r, ft, fb, rates
 

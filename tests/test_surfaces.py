@@ -2,6 +2,7 @@
 
 import jax
 import jax.numpy as jnp
+import jaxtyping
 import numpy as np
 import pytest
 
@@ -95,5 +96,6 @@ def test_jit_vmap_grad_over_geometry():
 def test_bad_surface_shapes_raise():
     with pytest.raises(ValueError, match="shape \\(3,\\)"):
         kj.surface_frame(lambda u: jnp.ones(4), U)
-    with pytest.raises(ValueError, match="shape \\(2,\\)"):
+    # (beartype checks the annotated shape first, naming the parameter)
+    with pytest.raises((ValueError, jaxtyping.TypeCheckError), match="shape \\(2,\\)|'u'"):
         kj.surface_frame(kj.Sphere(1.0), jnp.ones(3))

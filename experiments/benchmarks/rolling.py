@@ -107,9 +107,8 @@ def cases(n, seed=0, min_sigma=0.3, path_sigma=None):
                     m,
                     y,
                     jnp.linspace(0.0, 1.0, 21),
-                    rtol=1e-5,
-                    atol=1e-7,
-                    singular_tol=0.1,
+                    steps=kj.RollSteps(rtol=1e-5, atol=1e-7),
+                    events=kj.RollEvents(singular_tol=0.1),
                 )
             )
         )(y0[keep], jax.tree.map(lambda x: x[keep], motions))
@@ -171,10 +170,9 @@ def main(argv=None):
                     m,
                     y,
                     ts,
-                    rtol=RTOL,
-                    atol=ATOL,
-                    singular_tol=0.1,
-                    linear_solve=a.linear_solve,
+                    steps=kj.RollSteps(rtol=RTOL, atol=ATOL),
+                    events=kj.RollEvents(singular_tol=0.1),
+                    constraints=kj.RollConstraints(linear_solve=a.linear_solve),
                     compaction=compaction,
                 )
 
@@ -320,11 +318,8 @@ def drift():
                     m,
                     y,
                     ts,
-                    rtol=rtol,
-                    atol=rtol * 1e-2,
-                    stabilize=k,
-                    project=proj,
-                    max_steps=100_000,
+                    steps=kj.RollSteps(rtol=rtol, atol=rtol * 1e-2, max_steps=100_000),
+                    constraints=kj.RollConstraints(stabilize=k, project=proj),
                 )
             )(y0[0])
             r = np.maximum(np.asarray(sol.contact_residual), np.asarray(sol.normal_residual))

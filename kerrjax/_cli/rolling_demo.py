@@ -1,9 +1,9 @@
-"""Demo of paper section 2 (``kerrjax roll``): a 3R finger rolls its spherical tip on an ellipsoid.
+"""Demo of paper section 2 (`kerrjax roll`): a 3R finger rolls its spherical tip on an ellipsoid.
 
-The object follows a smooth prescribed motion for 2 s; :func:`kerrjax.roll` integrates eq. 30 for
-the joint angles and both contact paths. Prints the residuals of eqs. 23, 24 and 30 and writes
-``rolling.png``: the joint angles over time and the contact paths drawn on the fingertip and on
-the object (each in its own body frame).
+The object follows a smooth prescribed motion for 2 s; `kerrjax.roll` integrates eq. 30 for the
+joint angles and both contact paths. Prints the residuals of eqs. 23, 24 and 30 and writes
+`rolling.png`: the joint angles over time and the contact paths drawn on the fingertip and on the
+object (each in its own body frame).
 """
 
 import pathlib
@@ -12,7 +12,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._rolling import Ellipsoid, RollResults, SmoothMotion, Sphere, finger_3r, place_object, roll
+from .._rolling import (
+    Ellipsoid,
+    RollResults,
+    RollSteps,
+    SmoothMotion,
+    Sphere,
+    finger_3r,
+    place_object,
+    roll,
+)
 
 
 def _solve():
@@ -32,17 +41,19 @@ def _solve():
     )
     y0 = jnp.concatenate([theta0, tip_uv0, obj_uv0])
     ts = jnp.linspace(0.0, 2.0, 201)
-    sol = jax.jit(lambda y0: roll(fk, tip, obj, motion, y0, ts, rtol=1e-10, atol=1e-12))(y0)
+    steps = RollSteps(rtol=1e-10, atol=1e-12)
+    sol = jax.jit(lambda y0: roll(fk, tip, obj, motion, y0, ts, steps=steps))(y0)
     return tip, obj, sol
 
 
 def demo(outdir: pathlib.Path) -> None:
-    """Run the rolling demo, print residuals and write ``outdir / "rolling.png"``.
+    """Run the rolling demo, print residuals and write `outdir / "rolling.png"`.
 
-    Arguments:
-        outdir: folder for the figure (created if missing).
+    **Arguments:**
+
+    - `outdir`: folder for the figure (created if missing).
     """
-    enabled = jax.config.jax_enable_x64
+    enabled = jax.config.read("jax_enable_x64")
     jax.config.update("jax_enable_x64", True)  # the demo's own precision; restored below
     try:
         tip, obj, sol = _solve()
@@ -76,7 +87,7 @@ def demo(outdir: pathlib.Path) -> None:
 
 
 def _surface_mesh(surface, lon=(-np.pi, np.pi), lat=(-np.pi / 2, np.pi / 2), n=40):
-    u, v = np.meshgrid(np.linspace(*lon, n), np.linspace(*lat, n // 2))
+    u, v = np.meshgrid(np.linspace(lon[0], lon[1], n), np.linspace(lat[0], lat[1], n // 2))
     pts = np.asarray(jax.vmap(surface)(jnp.stack([u.ravel(), v.ravel()], axis=1)))
     return [pts[:, i].reshape(u.shape) for i in range(3)]
 

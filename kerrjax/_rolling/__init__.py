@@ -1,23 +1,26 @@
 """Section 2 of the paper: rolling-contact finger kinematics (surfaces as functions, fingers,
-the contact equations 22–29, eq. 30, and `roll`, its integration with diffrax)."""
+the contact equations 22-29, eq. 30, and `roll`, its integration with diffrax)."""
 
+from .contact import place_object as place_object
+from .contact import solve_contact as solve_contact
+from .eq30 import Eq30 as Eq30
+from .eq30 import contact_rates as contact_rates
+from .eq30 import contact_residuals as contact_residuals
+from .eq30 import eq30 as eq30
 from .fingers import DHFinger as DHFinger
 from .fingers import PoEFinger as PoEFinger
 from .fingers import finger_3r as finger_3r
 from .fingers import finger_jacobians as finger_jacobians
 from .fingers import planar_finger as planar_finger
-from .roll import Compaction as Compaction
+from .motions import SmoothMotion as SmoothMotion
+from .options import Compaction as Compaction
+from .options import RollConstraints as RollConstraints
+from .options import RollEvents as RollEvents
+from .options import RollSteps as RollSteps
+from .results import RollResults as RollResults
 from .roll import roll as roll
 from .roll_batch import roll_batch as roll_batch
-from .solve import Eq30 as Eq30
-from .solve import RollResults as RollResults
 from .solve import RollSolution as RollSolution
-from .solve import SmoothMotion as SmoothMotion
-from .solve import contact_rates as contact_rates
-from .solve import contact_residuals as contact_residuals
-from .solve import eq30 as eq30
-from .solve import place_object as place_object
-from .solve import solve_contact as solve_contact
 from .surfaces import Cylinder as Cylinder
 from .surfaces import Ellipsoid as Ellipsoid
 from .surfaces import Plane as Plane

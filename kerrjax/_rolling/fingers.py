@@ -1,18 +1,18 @@
 """Finger kinematics for rolling contact (paper section 2, eqs. 18-19).
 
-A finger is any callable ``fk(theta) -> (O_t, T_r)``: the origin of the fingertip frame T and its
-rotation matrix, both in the palm frame P, as functions of the joint angles ``theta`` (shape
-``(n_joints,)``, radians). Two serial-chain descriptions are built in, both ``equinox.Module``s
+A finger is any callable `fk(theta) -> (O_t, T_r)`: the origin of the fingertip frame T and its
+rotation matrix, both in the palm frame P, as functions of the joint angles `theta` (shape
+`(n_joints,)`, radians). Two serial-chain descriptions are built in, both `equinox.Module`s
 (so link lengths are pytree leaves and can be batched or differentiated):
 
-* :class:`DHFinger` -- standard Denavit-Hartenberg parameters;
-* :class:`PoEFinger` -- product of exponentials of revolute joint axes.
+* `DHFinger` -- standard Denavit-Hartenberg parameters;
+* `PoEFinger` -- product of exponentials of revolute joint axes.
 
-The Jacobians of eqs. 18-19 come from autodiff (:func:`finger_jacobians`): ``J_p = ∂O_t/∂θ`` and
-``J_o`` from ``Ṫ_r T_rᵀ = (J_o θ̇)⊗``, i.e. column ``i`` is ``vee(∂T_r/∂θ_i T_rᵀ)``.
+The Jacobians of eqs. 18-19 come from autodiff (`finger_jacobians`): `J_p = ∂O_t/∂θ` and
+`J_o` from `Ṫ_r T_rᵀ = (J_o θ̇)⊗`, i.e. column `i` is `vee(∂T_r/∂θ_i T_rᵀ)`.
 
-Joint limits are the ``lower``/``upper`` attributes (radians, ``±inf`` for none), watched by
-:func:`kerrjax.roll`.
+Joint limits are the `lower`/`upper` attributes (radians, `±inf` for none), watched by
+`roll`.
 """
 
 import functools
@@ -21,6 +21,7 @@ from collections.abc import Callable
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+from jax.core import Tracer
 
 from .._core.rotations import cos_sin, so3_exp, vee_rate
 from .._core.types import Array, ArrayLike, Float
@@ -55,24 +56,29 @@ def _check_theta(theta, n):
 
 
 def _param(owner, x, default, name, shape):
-    """A finger parameter as a float array of ``shape`` (``default`` everywhere if ``None``)."""
+    """A finger parameter as a float array of `shape` (`default` everywhere if `None`)."""
     x = jnp.full(shape, default, dtype=float) if x is None else jnp.asarray(x, float)
     if x.shape != shape:
-        raise ValueError(f"{owner}: `{name}` must have shape {shape}, got {x.shape}")
+        raise ValueError(f"`{owner}.{name}` must have shape {shape}, got {x.shape}")
     return x
 
 
 class DHFinger(eqx.Module):
     """Serial revolute finger from standard Denavit-Hartenberg parameters.
 
-    Link ``i`` transform: ``Rot_z(θ_i + offset_i) · Trans_z(d_i) · Trans_x(a_i) · Rot_x(alpha_i)``.
-    The fingertip frame T is frame ``n`` followed by the fixed ``tool`` transform.
+    Link `i` transform: `Rot_z(θ_i + offset_i) · Trans_z(d_i) · Trans_x(a_i) · Rot_x(alpha_i)`.
+    The fingertip frame T is frame `n` followed by the fixed `tool` transform.
 
-    Attributes:
-        a, alpha, d, offset: DH parameters, each shape ``(n,)`` (lengths; radians).
-        base_p, base_R: palm-to-frame-0 translation ``(3,)`` and rotation ``(3, 3)``.
-        tool_p, tool_R: frame-n-to-T translation ``(3,)`` and rotation ``(3, 3)``.
-        lower, upper: joint limits, shape ``(n,)``, radians.
+    **Fields:**
+
+    - `a`, `alpha`, `d`, `offset`: DH parameters, each shape `(n,)` (lengths; rad).
+    - `base_p`, `base_R`: palm-to-frame-0 translation `(3,)` and rotation `(3, 3)`.
+    - `tool_p`, `tool_R`: frame-n-to-T translation `(3,)` and rotation `(3, 3)`.
+    - `lower`, `upper`: joint limits, shape `(n,)`, rad.
+
+    **Raises:**
+
+    `ValueError` naming the parameter if one has the wrong shape.
     """
 
     a: Float[Array, " n"]
@@ -102,7 +108,7 @@ class DHFinger(eqx.Module):
     ):
         a = jnp.asarray(a, dtype=float)
         if a.ndim != 1:
-            raise ValueError(f"DHFinger: `a` must have shape (n,), got {a.shape}")
+            raise ValueError(f"`DHFinger.a` must have shape (n,), got {a.shape}")
         n = a.shape[0]
 
         vec = functools.partial(_param, "DHFinger")
@@ -121,8 +127,10 @@ class DHFinger(eqx.Module):
     def n_joints(self) -> int:
         return self.a.shape[0]
 
-    def __call__(self, theta: Float[ArrayLike, " n"]):
-        """Forward kinematics: ``(O_t (3,), T_r (3, 3))`` in the palm frame."""
+    def __call__(
+        self, theta: Float[ArrayLike, " n"]
+    ) -> tuple[Float[Array, "3"], Float[Array, "3 3"]]:
+        """Forward kinematics: `(O_t (3,), T_r (3, 3))` in the palm frame."""
         theta = _check_theta(theta, self.n_joints)
         p, r = self.base_p, self.base_R
         # columns of R updated in closed form (no 3 × 3 products: this fuses well under vmap)
@@ -145,9 +153,9 @@ class DHFinger(eqx.Module):
 class PoEFinger(eqx.Module):
     """Serial revolute finger as a product of exponentials (space form).
 
-    ``g(θ) = exp(ξ̂₁θ₁) ⋯ exp(ξ̂ₙθₙ) g₀`` with revolute twists given by unit ``axes`` (n, 3) through
-    ``points`` (n, 3) in the palm frame at ``θ = 0``; ``g₀ = (home_p, home_R)`` is the fingertip
-    frame at ``θ = 0``. Limits as in :class:`DHFinger`.
+    `g(θ) = exp(ξ̂₁θ₁) ⋯ exp(ξ̂ₙθₙ) g₀` with revolute twists given by unit `axes` (n, 3) through
+    `points` (n, 3) in the palm frame at `θ = 0`; `g₀ = (home_p, home_R)` is the fingertip
+    frame at `θ = 0`. Limits as in `DHFinger`.
     """
 
     axes: Float[Array, "n 3"]
@@ -161,13 +169,13 @@ class PoEFinger(eqx.Module):
         axes = jnp.asarray(axes, dtype=float)
         points = jnp.asarray(points, dtype=float)
         if axes.ndim != 2 or axes.shape[1] != 3:
-            raise ValueError(f"PoEFinger: `axes` must have shape (n, 3), got {axes.shape}")
+            raise ValueError(f"`PoEFinger.axes` must have shape (n, 3), got {axes.shape}")
         n = axes.shape[0]
         if points.shape != (n, 3):
-            raise ValueError(f"PoEFinger: `points` must have shape ({n}, 3), got {points.shape}")
+            raise ValueError(f"`PoEFinger.points` must have shape ({n}, 3), got {points.shape}")
         norms = jnp.linalg.norm(axes, axis=1, keepdims=True)
-        if not isinstance(norms, jax.core.Tracer) and not bool(jnp.all(norms > 0)):
-            raise ValueError("PoEFinger: every joint axis must be a non-zero vector")
+        if not isinstance(norms, Tracer) and not bool(jnp.all(norms > 0)):
+            raise ValueError(f"`PoEFinger.axes` must be non-zero vectors, got {axes}")
         self.axes = axes / norms
         self.points = points
         vec = functools.partial(_param, "PoEFinger")
@@ -181,8 +189,10 @@ class PoEFinger(eqx.Module):
     def n_joints(self) -> int:
         return self.axes.shape[0]
 
-    def __call__(self, theta: Float[ArrayLike, " n"]):
-        """Forward kinematics: ``(O_t (3,), T_r (3, 3))`` in the palm frame."""
+    def __call__(
+        self, theta: Float[ArrayLike, " n"]
+    ) -> tuple[Float[Array, "3"], Float[Array, "3 3"]]:
+        """Forward kinematics: `(O_t (3,), T_r (3, 3))` in the palm frame."""
         theta = _check_theta(theta, self.n_joints)
         p, r = jnp.zeros(3, dtype=theta.dtype), jnp.eye(3, dtype=theta.dtype)
         for i in range(self.n_joints):
@@ -193,10 +203,13 @@ class PoEFinger(eqx.Module):
 
 
 def check_fk(fk: Callable, theta) -> tuple[Array, Array]:
-    """Call ``fk(theta)`` and check that it returns ``(O_t (3,), T_r (3, 3))``; raise otherwise."""
+    """Call `fk(theta)` and check that it returns `(O_t (3,), T_r (3, 3))`; raise otherwise."""
     out = fk(theta)
     if not (isinstance(out, tuple | list) and len(out) == 2):
-        raise ValueError("`fk(theta)` must return a pair (O_t of shape (3,), T_r of shape (3, 3))")
+        raise ValueError(
+            "`fk(theta)` must return a pair (O_t of shape (3,), T_r of shape (3, 3)), "
+            f"got {type(out).__name__}"
+        )
     o, r = jnp.asarray(out[0]), jnp.asarray(out[1])
     if o.shape != (3,) or r.shape != (3, 3):
         raise ValueError(
@@ -208,13 +221,19 @@ def check_fk(fk: Callable, theta) -> tuple[Array, Array]:
 def finger_jacobians(fk: Callable, theta: Float[ArrayLike, " n"]):
     """Finger Jacobians of eqs. 18-19 by forward-mode autodiff.
 
-    Arguments:
-        fk: ``fk(theta) -> (O_t (3,), T_r (3, 3))``.
-        theta: joint angles, shape ``(n,)``, radians.
+    **Arguments:**
 
-    Returns:
-        ``(O_t, T_r, J_p, J_o)``: tip origin ``(3,)``, tip rotation ``(3, 3)``, ``J_p = ∂O_t/∂θ``
-        ``(3, n)`` (length/rad) and ``J_o`` ``(3, n)`` with ``ω_t = J_o θ̇`` (from ``Ṫ_r T_rᵀ``).
+    - `fk`: `fk(theta) -> (O_t (3,), T_r (3, 3))`.
+    - `theta`: joint angles, shape `(n,)`, rad.
+
+    **Returns:**
+
+    `(O_t, T_r, J_p, J_o)`: tip origin `(3,)`, tip rotation `(3, 3)`, `J_p = ∂O_t/∂θ`
+    `(3, n)` (length/rad) and `J_o` `(3, n)` with `ω_t = J_o θ̇` (from `Ṫ_r T_rᵀ`).
+
+    **Raises:**
+
+    `ValueError` if `theta` is not a vector or `fk` returns the wrong shapes.
     """
     theta = jnp.asarray(theta)
     if theta.ndim != 1:
@@ -231,10 +250,10 @@ def finger_jacobians(fk: Callable, theta: Float[ArrayLike, " n"]):
 def finger_3r(lengths=(0.0, 1.0, 1.0), *, tool_p=None, tool_R=None, lower=None, upper=None):
     """A 3R spatial finger (the paper's minimum case): abduction about palm z, two flexion joints.
 
-    DH parameters: joint 1 about ``e_z`` with ``d₁ = lengths[0]``, ``alpha₁ = π/2``; joints 2
-    and 3 parallel, with link lengths ``a₂ = lengths[1]``, ``a₃ = lengths[2]``. The tip frame T
-    sits at the end of link 3 (plus optional ``tool_p``/``tool_R``). With ``lengths[2] = 0`` the
-    tip origin lies on joint 3's axis. Elbow singularity at ``θ₃ ∈ {0, π}``, shoulder
+    DH parameters: joint 1 about `e_z` with `d₁ = lengths[0]`, `alpha₁ = π/2`; joints 2
+    and 3 parallel, with link lengths `a₂ = lengths[1]`, `a₃ = lengths[2]`. The tip frame T
+    sits at the end of link 3 (plus optional `tool_p`/`tool_R`). With `lengths[2] = 0` the
+    tip origin lies on joint 3's axis. Elbow singularity at `θ₃ ∈ {0, π}`, shoulder
     singularity when the tip is on the z axis.
     """
     l1, l2, l3 = (jnp.asarray(x, float) for x in lengths)
@@ -251,10 +270,10 @@ def finger_3r(lengths=(0.0, 1.0, 1.0), *, tool_p=None, tool_R=None, lower=None, 
 
 
 def planar_finger(lengths, *, tool_p=None, tool_R=None, lower=None, upper=None):
-    """A planar finger: ``len(lengths)`` revolute joints about the palm z axis, links along x."""
+    """A planar finger: `len(lengths)` revolute joints about the palm z axis, links along x."""
     lengths = jnp.asarray(lengths, float)
     if lengths.ndim != 1:
-        raise ValueError(f"planar_finger: `lengths` must have shape (n,), got {lengths.shape}")
+        raise ValueError(f"`lengths` must have shape (n,), got {lengths.shape}")
     n = lengths.shape[0]
     return DHFinger(
         a=lengths,

@@ -1,26 +1,26 @@
 """Batched rolling: many trajectories of eq. 30 at about the cost of their own steps.
 
-A plain ``vmap`` of the solve is one batched ``while`` loop in which every element steps until
-the slowest one has finished: a batch costs ``max(steps) × batch``, and step counts of random
-trajectories are skewed (the benchmark's 1,024 at rtol 1e-8: mean 5.8, max 12). :func:`roll_batch`
-runs the same loop on *lanes* that narrow as trajectories finish: all B trajectories step
-together until no more than ``widths[0]`` are unfinished; those are gathered into
-``widths[0]`` lanes and step on until no more than ``widths[1]`` are left; and so on, the last
-lanes running to the end. Finished trajectories are written out as they end, so a narrow level
-costs only its own width.
+A plain `vmap` of the solve is one batched `while` loop in which every element steps until the
+slowest one has finished: a batch costs `max(steps) × batch`, and the step counts of random
+trajectories are skewed. `roll_batch` runs the same loop on *lanes* that narrow as trajectories
+finish: all B trajectories step together until no more than `widths[0]` are unfinished; those
+are gathered into `widths[0]` lanes and step on until no more than `widths[1]` are left; and so
+on, the last lanes running to the end (`Compaction`). Finished trajectories are written out as
+they end, so a narrow level costs only its own width.
 
-The step loop is written here (diffrax's ``diffeqsolve`` runs one fixed batch from start to
-end), from diffrax's own parts: the solver's ``init``/``step`` and dense interpolation, the
-``PIDController``'s ``init``/``adapt_step_size``. It follows ``diffeqsolve``'s loop step for step
-(time normalized to increase, the clip to ``t1``, saving at ``ts`` by interpolation, event
-conditions after every step, ``max_steps``), so every trajectory takes the steps it takes in
-``roll`` and agrees with it to rounding (tested). What it does not have: adjoints (it is the
-forward pass only) and locating an event's time by root finding (``roll``'s ``root_finder``);
-``kerrjax.roll``'s batching rule runs those batches lockstep.
+The step loop is written here (diffrax's `diffeqsolve` runs one fixed batch from start to end),
+from diffrax's own parts: the solver's `init`/`step` and dense interpolation, the
+`PIDController`'s `init`/`adapt_step_size`. It follows `diffeqsolve`'s loop step for step (time
+normalized to increase, the clip to `t1`, saving at `ts` by interpolation, event conditions
+after every step, `max_steps`), so every trajectory takes the steps it takes in `roll` and
+agrees with it to rounding. What it does not have: adjoints (it is the forward pass only) and
+locating an event's time by root finding (`RollEvents.root_finder`); `roll`'s batching rule runs
+those batches lockstep.
 """
 
-import inspect
+from collections.abc import Callable
 
+import diffrax
 import equinox as eqx
 import equinox.internal as eqxi
 import jax
@@ -28,20 +28,20 @@ import jax.numpy as jnp
 import numpy as np
 from diffrax import RESULTS, ODETerm
 
-from .._core.results import raise_if, result_from_code
-from .._core.types import ArrayLike, Float
-from .solve import RollResults, RollSolution, _check_ts, _roll, _Solve
+from .._core.types import Array, ArrayLike, Bool, Float, Int
+from .options import Compaction, RollConstraints, RollEvents, RollSteps
+from .solve import RollSolution, SolveConfig, _Solve, check_ts, throw_if_failed
 
 __all__ = ["roll_batch"]
 
 _STATS = ("num_steps", "num_accepted_steps", "num_rejected_steps")
 
 
-def _leading(tree, name):
+def _leading(tree, name: str) -> int | None:
     sizes = {np.shape(v)[0] if np.ndim(v) else None for v in jax.tree.leaves(tree)}
     if None in sizes or len(sizes) > 1:
         raise ValueError(
-            f"`{name}`: batched (in_axes 0) leaves need one common leading axis, "
+            f"`{name}`: batched (in_axes 0) leaves must have one common leading axis, "
             f"got leading sizes {sorted(s for s in sizes if s is not None)}"
         )
     return sizes.pop() if sizes else None
@@ -61,121 +61,105 @@ def _no_derivative_jvp(primals, tangents):
 
 
 class _Lane(eqx.Module):
-    """One lane of :func:`roll_batch`'s loop: trajectory ``idx`` and diffeqsolve's loop state
-    for it (internal time ``τ = direction × t``)."""
+    """One lane of `roll_batch`'s loop: trajectory `idx` and diffeqsolve's loop state for it
+    (internal time `τ = direction × t`)."""
 
-    idx: jax.Array  # the trajectory in this lane
-    active: jax.Array  # its trajectory has not ended yet
-    tprev: jax.Array
-    tnext: jax.Array
-    y: jax.Array
+    idx: Int[Array, ""]  # the trajectory in this lane
+    active: Bool[Array, ""]  # its trajectory has not ended yet
+    tprev: Float[Array, ""]
+    tnext: Float[Array, ""]
+    y: Float[Array, " m"]
     solver_state: object
     controller_state: object
-    margin: jax.Array  # last value of the margin event's condition
+    margin: Float[Array, ""]  # last value of the margin event's condition
     mask: dict  # diffrax's event mask {"margin", "nonfinite"}
-    result: jax.Array  # diffrax.RESULTS value
-    num_steps: jax.Array
-    num_accepted_steps: jax.Array
-    num_rejected_steps: jax.Array
-    save_index: jax.Array  # next entry of ts to save
+    result: Int[Array, ""]  # diffrax.RESULTS value
+    num_steps: Int[Array, ""]
+    num_accepted_steps: Int[Array, ""]
+    num_rejected_steps: Int[Array, ""]
+    save_index: Int[Array, ""]  # next entry of ts to save
 
 
-def _check_fractions(fractions, name):
-    """The levels' fractions (of :func:`roll_batch` and :class:`kerrjax.Compaction`): numbers
-    in (0, 1), else a ValueError naming ``name``."""
-    try:
-        good = all(isinstance(f, (int, float)) and 0 < f < 1 for f in fractions)
-    except TypeError:
-        good = False
-    if not good:
-        raise ValueError(f"{name} must be numbers in (0, 1), got {fractions!r}")
-
-
-def _widths(B, fractions, min_width):
-    """The lane widths of the levels after the first (static): ``ceil(f · B)`` for each
-    fraction, decreasing, at least ``min_width``."""
-    out = []
-    for f in fractions:
-        w = max(int(np.ceil(f * B)), int(min_width))
-        if w < (out[-1] if out else B):
-            out.append(w)
-    return tuple(out)
+def _diffrax_result(code: Int[Array, ""]) -> RESULTS:
+    """The `diffrax.RESULTS` item of an int32 code."""
+    return eqx.tree_at(lambda r: r._value, RESULTS.successful, code)
 
 
 def roll_batch(
-    fk,
-    tip,
-    obj,
-    motion,
+    fk: Callable,
+    tip: Callable,
+    obj: Callable,
+    motion: Callable,
     y0: Float[ArrayLike, "B m"],
     ts: Float[ArrayLike, " T"],
     *,
-    in_axes=(None, None, None, 0),
-    fractions: tuple = (0.6, 0.15, 0.04),
-    min_width: int = 8,
-    max_steps: int = 4096,
-    start_tol: float = 1e-8,
+    in_axes: tuple = (None, None, None, 0),
+    solver: diffrax.AbstractSolver | None = None,
+    steps: RollSteps = RollSteps(),  # noqa: B008 (immutable modules)
+    events: RollEvents = RollEvents(),  # noqa: B008
+    constraints: RollConstraints = RollConstraints(),  # noqa: B008
+    n_joints: int | None = None,
+    compaction: Compaction = Compaction(),  # noqa: B008
     throw: bool = False,
-    **roll_options,
 ) -> RollSolution:
-    """``jax.vmap(roll)`` over a batch of starts, on lanes that narrow as trajectories finish.
+    """`jax.vmap(roll)` over a batch of starts, on lanes that narrow as trajectories finish.
 
-    ``jax.vmap(kerrjax.roll)`` runs batches of ``Compaction.min_batch`` or more through this
-    function (its batching rule); call it directly to pass ``in_axes`` explicitly. Every
-    trajectory takes the steps it takes in ``roll``, so the answers are the lockstep
-    ``jax.vmap(roll, in_axes=(*in_axes, 0, None))(fk, tip, obj, motion, y0, ts)``'s to rounding,
-    with the same ``stats``. Wrap it in ``jax.jit``.
+    `jax.vmap(roll)` runs batches of `Compaction.min_batch` or more through this loop (its
+    batching rule); call it directly to pass `in_axes` explicitly. Every trajectory takes the
+    steps it takes in `roll`, so the answers are the lockstep
+    `jax.vmap(roll, in_axes=(*in_axes, 0, None))(fk, tip, obj, motion, y0, ts)`'s to rounding,
+    with the same `stats`. Wrap it in `jax.jit`. Not differentiable: use `jax.vmap(roll)` for
+    gradients.
 
-    Arguments:
-        fk, tip, obj, motion: as in :func:`kerrjax.roll`; batched where ``in_axes`` says 0 (a
-            pytree whose every array leaf has leading axis B, e.g. ``jax.vmap(kj.Sphere)(radii)``
-            for B fingertip radii), shared where it says ``None``.
-        y0: (B, n_joints + 4) starts, each satisfying eqs. 23-24 (as in :func:`roll`).
-        ts: (T,) save times, shared by the batch.
-        in_axes: ``0`` or ``None`` for each of ``(fk, tip, obj, motion)``.
-        fractions: the levels (static): when no more than ``ceil(f · B)`` trajectories are
-            unfinished, they move to that many lanes, for each ``f`` in turn. Each level is one
-            more compiled loop. The default (0.6, 0.15, 0.04) was the fastest of those tried for
-            the benchmark's 1,024 on a 2-core CPU.
-        min_width: the narrowest level (static; narrower lanes cost more per trajectory).
-        max_steps: the step budget of each trajectory (``max_steps_reached`` past it).
-        start_tol: the start check of eqs. 23-24.
-        throw: raise (at run time) if any trajectory's result is not successful.
-        roll_options: every other keyword of :func:`roll` (``rtol``, ``atol``, ``solver``,
-            ``singular_tol``, ``events``, ``stabilize``, ``project``, ``dt0``, ``dtmax``, ...)
-            except ``adjoint``, ``compaction`` and ``root_finder``.
+    **Arguments:**
 
-    Returns:
-        A :class:`RollSolution` with a leading batch axis on every field (as from ``vmap``).
+    - `fk`, `tip`, `obj`, `motion`: as in `roll`; batched where `in_axes` says 0 (a pytree
+      whose every array leaf has leading axis B, e.g. `jax.vmap(kj.Sphere)(radii)` for B
+      fingertip radii), shared where it says `None`.
+    - `y0`: starts, shape `(B, n_joints + 4)`, each satisfying eqs. 23-24 (as in `roll`).
+    - `ts`: save times shared by the batch, shape `(T,)`, seconds.
+    - `in_axes`: `0` or `None` for each of `(fk, tip, obj, motion)`.
+    - `solver`, `steps`, `events`, `constraints`, `n_joints`: as in `roll` (`steps.max_steps`
+      is each trajectory's budget); `events.root_finder` must be `None`.
+    - `compaction`: the levels of lanes, a `Compaction` (its `min_batch` is not read).
+    - `throw`: raise (at run time) if any trajectory's result is not successful.
 
-    Not differentiable: under ``jax.grad``/``jax.jvp`` it raises a ``TypeError``; use
-    ``jax.vmap(roll)`` for gradients.
+    **Returns:**
 
-    Raises:
-        ValueError: (at trace time) wrong ``y0``/``ts``/``in_axes`` shapes, batched leaves whose
-        leading axis is not B, fractions outside (0, 1), an ``adjoint``, ``compaction`` or
-        ``root_finder`` option other than ``None``.
+    A `RollSolution` with a leading batch axis B on every field (as from `vmap`).
+
+    **Raises:**
+
+    `ValueError` (at trace time) for wrong `y0`/`ts`/`in_axes` shapes, batched leaves whose
+    leading axis is not B, or a `root_finder`; `TypeError` under `jax.grad`/`jax.jvp`.
     """
-    for bad in ("adjoint", "root_finder", "compaction"):
-        if roll_options.get(bad) is not None:
-            raise ValueError(f"roll_batch: `{bad}` is not an option (see its docstring)")
-    roll_options = {
-        k: v for k, v in roll_options.items() if k not in ("adjoint", "compaction", "root_finder")
-    }
+    if events.root_finder is not None:
+        raise ValueError(
+            f"`events.root_finder` must be None in roll_batch (its loop stops at step ends), "
+            f"got {events.root_finder!r}"
+        )
+    config = SolveConfig(solver, steps, events, constraints, n_joints)
+    sol = batch_solve(fk, tip, obj, motion, y0, ts, tuple(in_axes), config, compaction)
+    return throw_if_failed(sol) if throw else sol
+
+
+def batch_solve(
+    fk, tip, obj, motion, y0, ts, in_axes: tuple, config: SolveConfig, compaction: Compaction
+) -> RollSolution:
+    """The loop of `roll_batch` (its arguments, with the options as one `SolveConfig`)."""
     y0 = jnp.asarray(y0, dtype=float)
     if y0.ndim != 2:
         raise ValueError(f"`y0` must have shape (B, n_joints + 4), got {y0.shape}")
     B = y0.shape[0]
     # (checked here: inside, each trajectory's save times are traced, so roll cannot)
-    ts = _check_ts(ts)
-    in_axes = tuple(in_axes)
+    ts = check_ts(ts)
     if len(in_axes) != 4 or any(a not in (0, None) for a in in_axes):
         raise ValueError(f"`in_axes` must be four entries, each 0 or None, got {in_axes}")
     for name, arg, ax in zip(("fk", "tip", "obj", "motion"), (fk, tip, obj, motion), in_axes):
         if ax == 0 and _leading(arg, name) not in (None, B):
             raise ValueError(f"`{name}`: batched leaves must have leading axis B = {B} (y0)")
-    _check_fractions(fractions, "`fractions`")
-    widths = _widths(B, fractions, min_width)
+    widths = compaction.widths(B)
+    max_steps = config.steps.max_steps
     guard = lambda v: _no_derivative(v) if eqx.is_inexact_array(v) else v  # noqa: E731
     fk, tip, obj, motion, y0, ts = jax.tree.map(guard, (fk, tip, obj, motion, y0, ts))
     batched_args = (fk, tip, obj, motion)
@@ -187,9 +171,7 @@ def roll_batch(
         )
 
     first = take(0)  # one trajectory's arguments, for the checks of the options
-    p = _Solve(
-        first[0], first[1], first[2], y0[0], ts, root_finder=None, **{**_DEFAULTS, **roll_options}
-    )
+    p = _Solve(first[0], first[1], first[2], y0[0], ts, config)
 
     # diffeqsolve's normalized time: tau = direction * t increases from t0 to t1
     direction = p.direction
@@ -201,7 +183,9 @@ def roll_batch(
     term = ODETerm(lambda tau, y, args: direction * p.field(direction * tau, y, args))
     solver, controller = p.solver, p.controller(ts)
     error_order = solver.error_order(term)
-    event = p.events
+    if error_order is None:
+        raise ValueError(f"`solver` must be adaptive (have an error estimate), got {solver!r}")
+    event = p.events.enabled
     ok = RESULTS.successful._value
 
     margin = p.margin_condition  # (at the normalized time tau, as diffrax calls it)
@@ -210,7 +194,7 @@ def roll_batch(
         return p.nonfinite_condition(None, y, None)
 
     def start(idx):
-        """Trajectory ``idx``'s lane at its start, as diffeqsolve initializes its loop."""
+        """Trajectory `idx`'s lane at its start, as diffeqsolve initializes its loop."""
         args, y = take(idx), y0[idx]
         dt0 = p.first_step(ts, y, args)
         dt0 = None if dt0 is None else direction * dt0
@@ -241,14 +225,14 @@ def roll_batch(
         return (lane.tprev < t1) & (lane.result == ok) & (lane.num_steps < max_steps)
 
     def step(lane):
-        """diffeqsolve's loop body for this lane; also the rows it saves at ``ts``."""
+        """diffeqsolve's loop body for this lane; also the rows it saves at `ts`."""
         args = take(lane.idx)
         # (made_jump: always False, as the PID controller without jump_ts returns it; the
         # projecting solver ignores it)
         y1, y_error, dense_info, sstate, sresult = solver.step(
             term, lane.tprev, lane.tnext, lane.y, args, lane.solver_state, False
         )
-        y_error = jnp.where(jnp.isnan(y_error), jnp.inf, y_error)
+        y_error = jax.tree.map(lambda e: jnp.where(jnp.isnan(e), jnp.inf, e), y_error)
         keep, tprev, tnext, _, cstate, cresult = controller.adapt_step_size(
             lane.tprev, lane.tnext, lane.y, y1, args, y_error, error_order, lane.controller_state
         )
@@ -366,16 +350,7 @@ def roll_batch(
     def finish(idx, ys, t_final, y_final, result, margin_hit, nonfinite_hit, stats):
         mask = {"margin": margin_hit, "nonfinite": nonfinite_hit} if event else None
         return p.finish(
-            take(idx),
-            y0[idx],
-            ts,
-            ys,
-            t_final,
-            y_final,
-            result_from_code(result, RESULTS),
-            mask,
-            stats,
-            start_tol,
+            take(idx), y0[idx], ts, ys, t_final, y_final, _diffrax_result(result), mask, stats
         )
 
     sol = jax.vmap(finish)(
@@ -388,21 +363,4 @@ def roll_batch(
         out["nonfinite"],
         {k: out[k] for k in _STATS},
     )
-    sol = eqx.tree_at(lambda s: s.stats, sol, {**sol.stats, "max_steps": max_steps})
-    if throw:
-        sol = eqx.tree_at(
-            lambda s: s.y_final,
-            sol,
-            raise_if(sol.result, sol.y_final, sol.result != RollResults.successful),
-        )
-    return sol
-
-
-# roll's defaults for the options that configure one solve (`_Solve`)
-_DEFAULTS = {
-    k: v.default
-    for k, v in inspect.signature(_roll).parameters.items()
-    if k in inspect.signature(_Solve.__init__).parameters
-    and k != "root_finder"
-    and v.default is not inspect.Parameter.empty
-}
+    return eqx.tree_at(lambda s: s.stats, sol, {**sol.stats, "max_steps": max_steps})

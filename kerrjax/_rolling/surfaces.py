@@ -1,23 +1,23 @@
-"""Parametrized surfaces for rolling contact (paper section 2, the functions ``c(α, β)``).
+"""Parametrized surfaces for rolling contact (paper section 2, the functions `c(α, β)`).
 
-A surface is any callable ``c(u) -> (3,)`` of a parameter vector ``u`` of shape ``(2,)``, written
+A surface is any callable `c(u) -> (3,)` of a parameter vector `u` of shape `(2,)`, written
 in the frame of the body that carries it (T for a fingertip, B for the object). Everything else is
 derived by automatic differentiation -- nobody writes a surface derivative by hand:
 
-* ``J_c = jax.jacfwd(c)`` (3 × 2), the tangent vectors ``∂₁c, ∂₂c`` as columns;
-* the unit normal ``n = normalize(∂₁c × ∂₂c)`` -- **orientation convention**: the normal follows
+* `J_c = jax.jacfwd(c)` (3 × 2), the tangent vectors `∂₁c, ∂₂c` as columns;
+* the unit normal `n = normalize(∂₁c × ∂₂c)` -- **orientation convention**: the normal follows
   the right-hand rule of the parameter order (first parameter, then second). Every built-in
   surface is parametrized so that this normal points *outward* (out of the solid). Use
-  :func:`flipped` to reverse the orientation of a surface (it swaps the two parameters);
-* ``J_n = jax.jacfwd(n)`` (3 × 2).
+  `flipped` to reverse the orientation of a surface (it swaps the two parameters);
+* `J_n = jax.jacfwd(n)` (3 × 2).
 
-The paper's object normal ``B_n`` in eqs. 24 and 29 is the *inward* normal; :func:`kerrjax.roll`
+The paper's object normal `B_n` in eqs. 24 and 29 is the *inward* normal; `roll`
 takes the outward-oriented object surface and negates its normal itself.
 
-The built-in surfaces are small ``equinox.Module`` callables, so their dimensions are pytree leaves:
-``jax.vmap``/``jax.grad`` over a radius work without recompiling. Each has a ``domain`` attribute,
-``(lower, upper)`` bounds of the two parameters (``±inf`` where unbounded), which
-:func:`kerrjax.roll` watches (the "left the parameter domain" result).
+The built-in surfaces are small `equinox.Module` callables, so their dimensions are pytree leaves:
+`jax.vmap`/`jax.grad` over a radius work without recompiling. Each has a `domain` attribute,
+`(lower, upper)` bounds of the two parameters (`±inf` where unbounded), which
+`roll` watches (the "left the parameter domain" result).
 """
 
 from collections.abc import Callable
@@ -50,11 +50,12 @@ _INF = float("inf")
 class SurfaceFrame(eqx.Module):
     """A surface's local geometry at one parameter value (all in the body frame).
 
-    Attributes:
-        c: contact point ``c(u)``, shape ``(3,)``, length units.
-        J_c: tangent Jacobian ``∂c/∂u``, shape ``(3, 2)``.
-        n: unit normal ``normalize(∂₁c × ∂₂c)``, shape ``(3,)`` (outward for built-ins).
-        J_n: normal Jacobian ``∂n/∂u``, shape ``(3, 2)``.
+    **Fields:**
+
+    - `c`: contact point `c(u)`, shape `(3,)`, length units.
+    - `J_c`: tangent Jacobian `∂c/∂u`, shape `(3, 2)`.
+    - `n`: unit normal `normalize(∂₁c × ∂₂c)`, shape `(3,)` (outward for built-ins).
+    - `J_n`: normal Jacobian `∂n/∂u`, shape `(3, 2)`.
     """
 
     c: Float[Array, "3"]
@@ -74,24 +75,27 @@ def _call_surface(surface, u):
     c = jnp.asarray(surface(u))
     if c.shape != (3,):
         raise ValueError(
-            f"a surface must return a point of shape (3,), but {surface!r} returned shape {c.shape}"
+            f"`surface(u)` must return a point of shape (3,), got shape {c.shape} from {surface!r}"
         )
     return c
 
 
 def surface_frame(surface: Callable, u: Float[ArrayLike, "2"]) -> SurfaceFrame:
-    """Point, tangents, unit normal and normal Jacobian of ``surface`` at ``u`` (all autodiff).
+    """Point, tangents, unit normal and normal Jacobian of `surface` at `u` (all autodiff).
 
-    Arguments:
-        surface: callable ``c(u) -> (3,)``.
-        u: surface parameters, shape ``(2,)``.
+    **Arguments:**
 
-    Returns:
-        A :class:`SurfaceFrame`. At a chart pole (``∂₁c × ∂₂c = 0``) the normal is returned as 0
-        with finite derivatives; :func:`chart_quality` detects this.
+    - `surface`: callable `c(u) -> (3,)`.
+    - `u`: surface parameters, shape `(2,)`.
 
-    Raises:
-        ValueError: if ``u`` is not shape ``(2,)`` or the surface does not return shape ``(3,)``.
+    **Returns:**
+
+    A `SurfaceFrame`. At a chart pole (`∂₁c × ∂₂c = 0`) the normal is returned as 0 with
+    finite derivatives; `chart_quality` detects this.
+
+    **Raises:**
+
+    `ValueError` if `u` is not shape `(2,)` or the surface does not return shape `(3,)`.
     """
     u = _check_u(u)
 
@@ -106,7 +110,7 @@ def surface_frame(surface: Callable, u: Float[ArrayLike, "2"]) -> SurfaceFrame:
 
 
 def surface_normal(surface: Callable) -> Callable:
-    """The unit-normal function ``n(u) = normalize(∂₁c × ∂₂c)`` of ``surface`` (shape ``(3,)``)."""
+    """The unit-normal function `n(u) = normalize(∂₁c × ∂₂c)` of `surface` (shape `(3,)`)."""
 
     def n(u):
         u = _check_u(u)
@@ -133,18 +137,18 @@ class _Flipped(eqx.Module):
 
 
 def flipped(surface: Callable) -> Callable:
-    """``surface`` with reversed normal orientation, by swapping its two parameters.
+    """`surface` with reversed normal orientation, by swapping its two parameters.
 
-    The flipped surface's parameters are ``(u₂, u₁)`` of the original: ``flipped(c)(u) ==
-    c(u[::-1])``, so ``∂₁ × ∂₂`` and hence the derived normal change sign.
+    The flipped surface's parameters are `(u₂, u₁)` of the original: `flipped(c)(u) ==
+    c(u[::-1])`, so `∂₁ × ∂₂` and hence the derived normal change sign.
     """
     return _Flipped(surface)
 
 
 def chart_quality(j_c: Float[ArrayLike, "3 2"]) -> Float[Array, ""]:
-    """Squared ratio ``(σ_min / σ_max)²`` of the tangent Jacobian, in ``[0, 1]``.
+    """Squared ratio `(σ_min / σ_max)²` of the tangent Jacobian, in `[0, 1]`.
 
-    0 at a chart pole (e.g. a sphere at latitude ±π/2, where ``∂₁c = 0``), 1 for an orthonormal
+    0 at a chart pole (e.g. a sphere at latitude ±π/2, where `∂₁c = 0`), 1 for an orthonormal
     (conformal) parametrization. Closed form from the 2 × 2 Gram matrix; finite gradients.
     """
     g = jnp.asarray(j_c).T @ jnp.asarray(j_c)
@@ -171,7 +175,7 @@ def _bounds(lo, hi):
 
 
 class Plane(eqx.Module):
-    """The plane ``z = 0``: ``c(u) = (u₁, u₂, 0)``, normal ``+e_z`` (the solid is ``z < 0``)."""
+    """The plane `z = 0`: `c(u) = (u₁, u₂, 0)`, normal `+e_z` (the solid is `z < 0`)."""
 
     def __call__(self, u):
         u = jnp.asarray(u)
@@ -183,10 +187,10 @@ class Plane(eqx.Module):
 
 
 class Sphere(eqx.Module):
-    """Sphere of ``radius`` about the origin; ``u = (longitude, latitude)`` in radians.
+    """Sphere of `radius` about the origin; `u = (longitude, latitude)` in radians.
 
-    ``c(u) = r (cos u₁ cos u₂, sin u₁ cos u₂, sin u₂)``; outward normal. Chart poles at latitude
-    ``±π/2`` (domain of the latitude: the open interval ``(-π/2, π/2)``). ``lower``/``upper``
+    `c(u) = r (cos u₁ cos u₂, sin u₁ cos u₂, sin u₂)`; outward normal. Chart poles at latitude
+    `±π/2` (domain of the latitude: the open interval `(-π/2, π/2)`). `lower`/`upper`
     restrict the domain to a patch, e.g. a hemispherical fingertip cap.
     """
 
@@ -205,10 +209,10 @@ class Sphere(eqx.Module):
 
 
 class Ellipsoid(eqx.Module):
-    """Ellipsoid with semi-axes ``(a, b, c)`` along x, y, z; ``u = (longitude, latitude)``.
+    """Ellipsoid with semi-axes `(a, b, c)` along x, y, z; `u = (longitude, latitude)`.
 
-    ``c(u) = (a cos u₁ cos u₂, b sin u₁ cos u₂, c sin u₂)``; outward normal; poles at ``±π/2``.
-    ``lower``/``upper`` bound the parameter domain as for :class:`Sphere`.
+    `c(u) = (a cos u₁ cos u₂, b sin u₁ cos u₂, c sin u₂)`; outward normal; poles at `±π/2`.
+    `lower`/`upper` bound the parameter domain as for `Sphere`.
     """
 
     semi_axes: Float[ArrayLike, "3"] = _field((1.0, 1.0, 1.0))
@@ -227,9 +231,9 @@ class Ellipsoid(eqx.Module):
 
 
 class Cylinder(eqx.Module):
-    """Circular cylinder of ``radius`` about the z axis; ``u = (angle, height)``; outward normal.
+    """Circular cylinder of `radius` about the z axis; `u = (angle, height)`; outward normal.
 
-    ``c(u) = (r cos u₁, r sin u₁, u₂)``.
+    `c(u) = (r cos u₁, r sin u₁, u₂)`.
     """
 
     radius: Float[ArrayLike, ""] = _field(1.0)
@@ -246,10 +250,10 @@ class Cylinder(eqx.Module):
 
 
 class Torus(eqx.Module):
-    """Torus about the z axis (tube center radius ``major``, tube radius ``minor``); outward normal.
+    """Torus about the z axis (tube center radius `major`, tube radius `minor`); outward normal.
 
-    ``u = (angle about z, angle around the tube)``:
-    ``c(u) = ((R + r cos u₂) cos u₁, (R + r cos u₂) sin u₁, r sin u₂)``.
+    `u = (angle about z, angle around the tube)`:
+    `c(u) = ((R + r cos u₂) cos u₁, (R + r cos u₂) sin u₁, r sin u₂)`.
     """
 
     major: Float[ArrayLike, ""] = _field(2.0)
@@ -273,12 +277,12 @@ def _spow(x, e):
 
 
 class Superellipsoid(eqx.Module):
-    """Superellipsoid (Barr): ``u = (longitude, latitude)``, semi-axes ``(a, b, c)``.
+    """Superellipsoid (Barr): `u = (longitude, latitude)`, semi-axes `(a, b, c)`.
 
-    ``c(u) = (a C(u₂)^ε₁ C(u₁)^ε₂, b C(u₂)^ε₁ S(u₁)^ε₂, c S(u₂)^ε₁)`` with signed powers
-    ``C(x)^e = sign(cos x)|cos x|^e``, ``S`` likewise. ``ε = 1`` gives the ellipsoid; ``ε < 1``
-    is boxier, ``ε > 1`` pinched. Outward normal. The chart is smooth (and the autodiff normal
-    finite) away from the poles and, for ``ε < 1``, away from the lines where a cosine or sine
+    `c(u) = (a C(u₂)^ε₁ C(u₁)^ε₂, b C(u₂)^ε₁ S(u₁)^ε₂, c S(u₂)^ε₁)` with signed powers
+    `C(x)^e = sign(cos x)|cos x|^e`, `S` likewise. `ε = 1` gives the ellipsoid; `ε < 1`
+    is boxier, `ε > 1` pinched. Outward normal. The chart is smooth (and the autodiff normal
+    finite) away from the poles and, for `ε < 1`, away from the lines where a cosine or sine
     vanishes, where the power has an infinite derivative: keep contacts inside an octant.
     """
 
