@@ -21,10 +21,10 @@ from collections.abc import Callable
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jax.core import Tracer
 
 from .._core.rotations import cos_sin, so3_exp, vee_rate
 from .._core.types import Array, ArrayLike, Float
+from .._core.validation import is_traced
 
 __all__ = [
     "DHFinger",
@@ -174,7 +174,7 @@ class PoEFinger(eqx.Module):
         if points.shape != (n, 3):
             raise ValueError(f"`PoEFinger.points` must have shape ({n}, 3), got {points.shape}")
         norms = jnp.linalg.norm(axes, axis=1, keepdims=True)
-        if not isinstance(norms, Tracer) and not bool(jnp.all(norms > 0)):
+        if not is_traced(norms) and not bool(jnp.all(norms > 0)):
             raise ValueError(f"`PoEFinger.axes` must be non-zero vectors, got {axes}")
         self.axes = axes / norms
         self.points = points

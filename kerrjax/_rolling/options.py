@@ -5,10 +5,10 @@ from typing import TYPE_CHECKING
 import equinox as eqx
 import numpy as np
 import optimistix as optx
-from jax.core import Tracer
 from jaxtyping import Real
 
 from .._core.types import Array, ArrayLike
+from .._core.validation import is_traced
 from .eq30 import LinearSolve, check_linear_solve
 
 __all__ = ["Compaction", "RollConstraints", "RollEvents", "RollSteps"]
@@ -22,7 +22,7 @@ else:
 
 def _value(x):
     """`x` as a NumPy value when it is known at trace time, else `None` (a tracer)."""
-    return None if isinstance(x, Tracer) else np.asarray(x)
+    return None if is_traced(x) else np.asarray(x)
 
 
 def _check(owner: str, name: str, x, ok, requirement: str) -> None:

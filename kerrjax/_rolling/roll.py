@@ -21,10 +21,10 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jax.core import Tracer
 from jax.extend.core import ClosedJaxpr, jaxpr_as_fun
 
 from .._core.types import ArrayLike, Float
+from .._core.validation import is_traced
 from .options import Compaction, RollConstraints, RollEvents, RollSteps
 from .roll_batch import batch_solve
 from .solve import RollSolution, SolveConfig, _Solve, check_ts, throw_if_failed
@@ -160,7 +160,7 @@ def roll(
     # inside a Python closure) become explicit arguments of the custom rules below.
     closed, out_shape = jax.make_jaxpr(body, return_shape=True)(dyn)
     consts = list(closed.consts)
-    hoist = [i for i, c in enumerate(consts) if isinstance(c, Tracer)]
+    hoist = [i for i, c in enumerate(consts) if is_traced(c)]
     out_tree = jax.tree.structure(out_shape)
 
     def run(hoisted, dyn):

@@ -10,11 +10,11 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.core import Tracer
 
 from .._core.results import raise_if
 from .._core.safe_math import safe_norm
 from .._core.types import Array, ArrayLike, Bool, Float
+from .._core.validation import is_traced
 from .eq30 import (
     assemble,
     errors,
@@ -92,7 +92,7 @@ def check_ts(ts: Float[ArrayLike, " T"]) -> Float[Array, " T"]:
     ts = jnp.asarray(ts, dtype=float)
     if ts.ndim != 1 or ts.shape[0] < 2:
         raise ValueError(f"`ts` must have shape (T,) with T >= 2, got {ts.shape}")
-    if not isinstance(ts, Tracer):
+    if not is_traced(ts):
         ts_np = np.asarray(ts)
         dts = np.diff(ts_np)
         if not (np.all(np.isfinite(ts_np)) and (np.all(dts > 0) or np.all(dts < 0))):
