@@ -44,7 +44,7 @@ class PublicRedundantAliases(griffe.Extension):
         if not shadowed:
             return
         _resolve_all(pkg)
-        for mod, name, target in shadowed:
+        for mod, name, _target in shadowed:
             submodule = mod.members[name]
             obj = submodule.members.get(name)
             if obj is None:
