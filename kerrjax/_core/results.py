@@ -25,8 +25,9 @@ class RESULTS(eqx.Enumeration):
     max_steps_reached = "The solver reached its maximum number of steps before converging."
 
 
-def result_from_code(code, enumeration: type[RESULTS]):
-    """Wrap an int32 code array (indices into `enumeration`) as an item of `enumeration`."""
+def result_from_code(code, enumeration: type[eqx.Enumeration]):
+    """Wrap an int32 code array (indices into `enumeration`, any equinox enumeration: kerrjax's
+    or diffrax's) as an item of `enumeration`."""
     return eqx.tree_at(lambda r: r._value, enumeration.successful, jnp.asarray(code, jnp.int32))
 
 

@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from diffrax import RESULTS, ODETerm
 
+from .._core.results import result_from_code
 from .._core.types import Array, ArrayLike, Bool, Float, Int
 from .options import Compaction, RollConstraints, RollEvents, RollSteps
 from .solve import RollSolution, SolveConfig, _Solve, check_ts, throw_if_failed
@@ -78,11 +79,6 @@ class _Lane(eqx.Module):
     num_accepted_steps: Int[Array, ""]
     num_rejected_steps: Int[Array, ""]
     save_index: Int[Array, ""]  # next entry of ts to save
-
-
-def _diffrax_result(code: Int[Array, ""]) -> RESULTS:
-    """The `diffrax.RESULTS` item of an int32 code."""
-    return eqx.tree_at(lambda r: r._value, RESULTS.successful, code)
 
 
 def roll_batch(
@@ -350,7 +346,15 @@ def batch_solve(
     def finish(idx, ys, t_final, y_final, result, margin_hit, nonfinite_hit, stats):
         mask = {"margin": margin_hit, "nonfinite": nonfinite_hit} if event else None
         return p.finish(
-            take(idx), y0[idx], ts, ys, t_final, y_final, _diffrax_result(result), mask, stats
+            take(idx),
+            y0[idx],
+            ts,
+            ys,
+            t_final,
+            y_final,
+            result_from_code(result, RESULTS),
+            mask,
+            stats,
         )
 
     sol = jax.vmap(finish)(
