@@ -28,7 +28,8 @@ class RESULTS(eqx.Enumeration):
 def result_from_code(code, enumeration: type[eqx.Enumeration]):
     """Wrap an int32 code array (indices into `enumeration`, any equinox enumeration: kerrjax's
     or diffrax's) as an item of `enumeration`."""
-    return eqx.tree_at(lambda r: r._value, enumeration.successful, jnp.asarray(code, jnp.int32))
+    successful = enumeration.successful  # pyright: ignore[reportAttributeAccessIssue] (any enum)
+    return eqx.tree_at(lambda r: r._value, successful, jnp.asarray(code, jnp.int32))
 
 
 def result_message(result) -> str:
