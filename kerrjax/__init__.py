@@ -81,6 +81,7 @@ from ._rolling import surface_normal as surface_normal
 # --- section 3: workspaces ---
 from ._workspace import DexterousWorkspace as DexterousWorkspace
 from ._workspace import GrashofClass as GrashofClass
+from ._workspace import MarginOptimizer as MarginOptimizer
 from ._workspace import PlanarHand as PlanarHand
 from ._workspace import PlanarWorkspace as PlanarWorkspace
 from ._workspace import SpatialDexterousWorkspace as SpatialDexterousWorkspace

@@ -79,7 +79,9 @@ def workspace(n):
     # n_starts=4: with the default 2 seeds refined, one of the 1727 grid points within 2 cells
     # of the sphere (an outside one, margin -0.063) ends at a local maximum 2.8e-3 below it,
     # which moves the mesh volume by 8e-6 (relative); with 4 every grid margin is exact.
-    return kj.spatial_workspace(congruent_hand(n), resolution=16, chunk=4096, n_starts=4)
+    return kj.spatial_workspace(
+        congruent_hand(n), resolution=16, chunk=4096, optimizer=kj.MarginOptimizer(n_starts=4)
+    )
 
 
 @pytest.mark.parametrize("n", [2, 4])

@@ -245,6 +245,25 @@ def test_degenerate_spatial_hands():
         kj.spatial_workspace_margin(pts, SH(O, np.ones(2), C))
 
 
+def test_margin_optimizer_is_validated_and_hashes_by_value():
+    opt = kj.MarginOptimizer()
+    assert (opt.n_seeds, opt.n_starts, opt.n_iter, opt.n_newton) == (128, 2, 20, 10)
+    # Equal options are one cache key (one compilation), different ones are not.
+    assert hash(kj.MarginOptimizer(n_starts=4)) == hash(kj.MarginOptimizer(n_starts=4))
+    assert kj.MarginOptimizer(n_starts=4) == kj.MarginOptimizer(n_starts=4)
+    assert kj.MarginOptimizer(n_starts=4) != opt
+    msg = "`MarginOptimizer.n_starts` must be an integer >= 1, got 0"
+    with pytest.raises(ValueError, match=msg):
+        kj.MarginOptimizer(n_starts=0)
+    with pytest.raises(ValueError, match=r"`MarginOptimizer.n_seeds` must be an integer >= 1"):
+        kj.MarginOptimizer(n_seeds=0)
+    with pytest.raises(ValueError, match=r"`MarginOptimizer.n_newton` must be an integer >= 0"):
+        kj.MarginOptimizer(n_newton=-1)
+    with pytest.raises(ValueError, match=r"`MarginOptimizer.n_starts` must be at most `n_seeds`"):
+        kj.MarginOptimizer(n_seeds=8, n_starts=9)
+    assert kj.MarginOptimizer(n_iter=0, n_newton=0).n_iter == 0
+
+
 def test_orientation_workspace():
     pts = points(6, n=16, scale=(0.5, 0.5, 1.0))
     frac, mrng, m = (np.asarray(a) for a in kj.spatial_orientation_range(pts, SH(O, R, C)))

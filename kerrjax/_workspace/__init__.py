@@ -32,6 +32,7 @@ from .planar import planar_workspace_sample as planar_workspace_sample
 from .results import WorkspaceResults as WorkspaceResults
 from .s7 import s7_mechanism as s7_mechanism
 from .s7 import s7_surface as s7_surface
+from .spatial import MarginOptimizer as MarginOptimizer
 from .spatial import SpatialWorkspace as SpatialWorkspace
 from .spatial import pair_surface_meridian as pair_surface_meridian
 from .spatial import spatial_boundary_labels as spatial_boundary_labels

@@ -7,8 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .fourbar import BoundaryPiece, GrashofClass, analytic_boundary, hand_grashof
-from .hand import PlanarHand
-from .planar import _margin_flat, bounding_box
+from .hand import PlanarHand, outer_box
+from .planar import _margin_flat
 from .polylines import polyline_length, shoelace
 from .results import WorkspaceResults, workspace_result
 
@@ -146,7 +146,7 @@ def planar_workspace(
     g = hand_grashof(hand)
     d = np.linalg.norm(np.asarray(hand.offsets), axis=1)
     inner = d - np.asarray(hand.radii) > 0
-    box = bounding_box(hand)
+    box = outer_box(hand)
     if box is None:
         z = np.zeros(0)
         analytic_none = [] if analytic else None

@@ -13,42 +13,61 @@ inside the mapped function, or a stacked hand) and `jax.grad` with respect to an
 Shapes are checked when a hand is built, not when it is unflattened by a transformation.
 """
 
+from collections.abc import Callable
+from typing import ClassVar
+
 import equinox as eqx
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .._core.types import Array, ArrayLike, Float
-from .._core.validation import check_shape
+from .._core.validation import check_points, check_shape
 
 __all__ = ["PlanarHand", "SpatialHand"]
 
 
-def _build(
-    centers: ArrayLike,
-    radii: ArrayLike,
-    contacts: ArrayLike,
-    q: ArrayLike | None,
-    n: int | None,
-    dim: int,
-    min_fingers: int,
-) -> tuple[Array, Array, Array, Array]:
-    """The four fields, shape-checked and promoted to one floating dtype."""
-    centers = check_shape("centers", centers, (n, dim))
-    m = centers.shape[0]
-    if m < min_fingers:
-        raise ValueError(f"`centers` must have at least {min_fingers} rows, got {centers.shape}")
-    radii = check_shape("radii", radii, (m,))
-    contacts = check_shape("contacts", contacts, (m, dim))
-    q = jnp.mean(contacts, axis=0) if q is None else check_shape("q", q, (dim,))
-    dtype = jnp.result_type(centers, radii, contacts, q, float)
-    return (
-        centers.astype(dtype),
-        radii.astype(dtype),
-        contacts.astype(dtype),
-        jnp.asarray(q).astype(dtype),
-    )
+class _Hand(eqx.Module):
+    """The fields and constructor that `PlanarHand` and `SpatialHand` share: `n` fingers in
+    `dim` dimensions, with `n` fixed by the class (`_n_fingers`, `None` for any `n >= 2`) and
+    `dim` by `_dim`. The four fields are shape-checked and promoted to one floating dtype."""
+
+    centers: Float[Array, "n dim"]
+    radii: Float[Array, " n"]
+    contacts: Float[Array, "n dim"]
+    q: Float[Array, " dim"]
+
+    _n_fingers: ClassVar[int | None]
+    _dim: ClassVar[int]
+
+    def __init__(
+        self,
+        centers: ArrayLike,
+        radii: ArrayLike,
+        contacts: ArrayLike,
+        q: ArrayLike | None = None,
+    ):
+        dim = self._dim
+        centers = check_shape("centers", centers, (self._n_fingers, dim))
+        m = centers.shape[0]
+        if m < 2:
+            raise ValueError(f"`centers` must have at least 2 rows, got {centers.shape}")
+        radii = check_shape("radii", radii, (m,))
+        contacts = check_shape("contacts", contacts, (m, dim))
+        q = jnp.mean(contacts, axis=0) if q is None else check_shape("q", q, (dim,))
+        dtype = jnp.result_type(centers, radii, contacts, q, float)
+        self.centers = centers.astype(dtype)
+        self.radii = radii.astype(dtype)
+        self.contacts = contacts.astype(dtype)
+        self.q = jnp.asarray(q).astype(dtype)
+
+    @property
+    def offsets(self) -> Float[Array, "n dim"]:
+        """`u_i = c_i - q`, shape `(n, dim)`, object frame [length]."""
+        return self.contacts - self.q
 
 
-class PlanarHand(eqx.Module):
+class PlanarHand(_Hand):
     """A planar two-finger hand with circular fingertip workspaces (paper section 3, Figs. 6-10).
 
     **Arguments:**
@@ -69,29 +88,12 @@ class PlanarHand(eqx.Module):
     got (2, 3)".
     """
 
-    centers: Float[Array, "2 2"]
-    radii: Float[Array, "2"]
-    contacts: Float[Array, "2 2"]
-    q: Float[Array, "2"]
-
-    def __init__(
-        self,
-        centers: ArrayLike,
-        radii: ArrayLike,
-        contacts: ArrayLike,
-        q: ArrayLike | None = None,
-    ):
-        self.centers, self.radii, self.contacts, self.q = _build(
-            centers, radii, contacts, q, n=2, dim=2, min_fingers=2
-        )
-
-    @property
-    def offsets(self) -> Float[Array, "2 2"]:
-        """`u_i = c_i - q`, shape `(2, 2)`, object frame [length]."""
-        return self.contacts - self.q
+    _n_fingers = 2
+    _dim = 2
+    __init__ = _Hand.__init__  # the shared constructor (not a dataclass one: for pyright)
 
 
-class SpatialHand(eqx.Module):
+class SpatialHand(_Hand):
     """A spatial hand of `n >= 2` fingers with spherical fingertip workspaces (paper section 3,
     Figs. 11-13, which draw `n = 3`).
 
@@ -113,31 +115,14 @@ class SpatialHand(eqx.Module):
     shape (3,), got (2, 3)".
     """
 
-    centers: Float[Array, "n 3"]
-    radii: Float[Array, " n"]
-    contacts: Float[Array, "n 3"]
-    q: Float[Array, "3"]
-
-    def __init__(
-        self,
-        centers: ArrayLike,
-        radii: ArrayLike,
-        contacts: ArrayLike,
-        q: ArrayLike | None = None,
-    ):
-        self.centers, self.radii, self.contacts, self.q = _build(
-            centers, radii, contacts, q, n=None, dim=3, min_fingers=2
-        )
+    _n_fingers = None
+    _dim = 3
+    __init__ = _Hand.__init__  # the shared constructor (not a dataclass one: for pyright)
 
     @property
     def n_fingers(self) -> int:
         """The number of fingers `n` (static)."""
         return self.radii.shape[-1]
-
-    @property
-    def offsets(self) -> Float[Array, "n 3"]:
-        """`u_i = c_i - q`, shape `(n, 3)`, object frame [length]."""
-        return self.contacts - self.q
 
 
 def require_fingers(hand: SpatialHand, n: int, what: str) -> None:
@@ -147,3 +132,30 @@ def require_fingers(hand: SpatialHand, n: int, what: str) -> None:
             f"`hand` must have {n} fingers for {what}, got {hand.n_fingers} "
             f"(`centers` of shape {tuple(hand.centers.shape)})"
         )
+
+
+def outer_box(hand: PlanarHand | SpatialHand) -> tuple[np.ndarray, np.ndarray] | None:
+    """The axis-aligned box of the intersection of the outer disks or balls (radius
+    `d_i + r_i` about `O_i`, `d_i = |u_i|`; paper: the outer boundaries of S1-S3), which
+    contains the workspace, as NumPy `(lo, hi)`; `None` if they do not meet."""
+    c = np.asarray(hand.centers)
+    outer = np.linalg.norm(np.asarray(hand.offsets), axis=1) + np.asarray(hand.radii)
+    lo = np.max(c - outer[:, None], axis=0)
+    hi = np.min(c + outer[:, None], axis=0)
+    if np.any(hi <= lo):
+        return None
+    return lo, hi
+
+
+def on_points(
+    fn: Callable, points: ArrayLike, hand: PlanarHand | SpatialHand, *, flatten: bool = False
+):
+    """`fn(points, centers, radii, offsets)` on palm points checked to shape `(..., dim)`
+    (`ValueError` naming `points` if not) in the hand's dtype. With `flatten`, `fn` gets them as
+    `(m, dim)` and each of its outputs is reshaped to `points.shape[:-1]`."""
+    dim = hand.centers.shape[-1]
+    points = check_points("points", points, dim).astype(hand.radii.dtype)
+    if not flatten:
+        return fn(points, hand.centers, hand.radii, hand.offsets)
+    out = fn(points.reshape(-1, dim), hand.centers, hand.radii, hand.offsets)
+    return jax.tree.map(lambda a: a.reshape(points.shape[:-1]), out)

@@ -21,12 +21,11 @@ from .._core.rotations import rotation_grid
 from .._core.rotations import so3_exp as exp
 from .._core.safe_math import safe_norm
 from .._core.types import Array, ArrayLike, Float
-from .._core.validation import check_points
 from .extract import contour_region, grid_axes, planar_margin_grid
-from .hand import PlanarHand, SpatialHand
-from .planar import _batched, _overlap_one, bounding_box
+from .hand import PlanarHand, SpatialHand, on_points, outer_box
+from .planar import _batched, _overlap_one
 from .results import WorkspaceResults, workspace_result
-from .spatial import _optimize, _Opts, _seed_cache, spatial_workspace
+from .spatial import MarginOptimizer, _optimize, _seed_cache, spatial_workspace
 
 __all__ = [
     "DexterousWorkspace",
@@ -90,7 +89,7 @@ def planar_dexterous_workspace(
 
     A `DexterousWorkspace`; `result` is `WorkspaceResults.empty` if no point has the range.
     """
-    box = bounding_box(hand)
+    box = outer_box(hand)
     if box is None:
         z = np.zeros(0)
         return DexterousWorkspace(
@@ -156,6 +155,7 @@ def spatial_orientation_range(
     n_rotations: int = 4096,
     n_axes: int = 48,
     n_angles: int = 90,
+    optimizer: MarginOptimizer = MarginOptimizer(),  # noqa: B008 (immutable modules)
 ) -> tuple[Float[Array, "*batch"], Float[Array, "*batch"], Float[Array, "*batch"]]:
     """The orientation workspace of a spatial hand at palm points `p`.
 
@@ -171,6 +171,7 @@ def spatial_orientation_range(
     - `n_rotations`: the super-Fibonacci rotations of the feasible fraction (static).
     - `n_axes`: the rotation axes of the smallest range (static).
     - `n_angles`: the steps of a half turn about each axis (static).
+    - `optimizer`: the `MarginOptimizer` of the margin and of `R*` (static).
 
     **Returns:**
 
@@ -188,13 +189,8 @@ def spatial_orientation_range(
 
     `ValueError` if `points` is not of shape `(..., 3)`.
     """
-    points = check_points("points", points, 3)
-    centers, radii, u = hand.centers, hand.radii, hand.offsets
-    fn = _orient_fn(n_rotations, n_axes, n_angles, _Opts())
-    flat = points.reshape(-1, 3).astype(radii.dtype)
-    frac, rng, m = fn(flat, centers, radii, u)
-    shp = points.shape[:-1]
-    return frac.reshape(shp), rng.reshape(shp), m.reshape(shp)
+    fn = _orient_fn(n_rotations, n_axes, n_angles, optimizer)
+    return on_points(fn, points, hand, flatten=True)
 
 
 class SpatialDexterousWorkspace(eqx.Module):
@@ -233,6 +229,7 @@ def spatial_dexterous_workspace(
     n_axes: int = 48,
     n_angles: int = 90,
     chunk: int = 2048,
+    optimizer: MarginOptimizer = MarginOptimizer(),  # noqa: B008 (immutable modules)
 ) -> SpatialDexterousWorkspace:
     """The dexterous workspace of a spatial hand: the grid points of its workspace
     (`spatial_workspace` at `resolution`) where the smallest range of rotation about any axis
@@ -251,13 +248,14 @@ def spatial_dexterous_workspace(
     - `resolution`: cells along the longest side of the grid box.
     - `n_rotations`, `n_axes`, `n_angles`: as for `spatial_orientation_range` (static).
     - `chunk`: points per batch.
+    - `optimizer`: the `MarginOptimizer` of the workspace's margin and of `R*` (static).
 
     **Returns:**
 
     A `SpatialDexterousWorkspace`; `result` is `WorkspaceResults.empty` for an empty
     workspace.
     """
-    W = spatial_workspace(hand, resolution=resolution)
+    W = spatial_workspace(hand, resolution=resolution, optimizer=optimizer)
     shape = W.member.shape
     frac = np.zeros(shape)
     rng = np.zeros(shape)
@@ -266,7 +264,7 @@ def spatial_dexterous_workspace(
             W.x, W.y, W.z, W.member, frac, rng, 0.0, 0.0, float(required), workspace_result(False)
         )
     centers, radii, u = hand.centers, hand.radii, hand.offsets
-    fn = _orient_fn(n_rotations, n_axes, n_angles, _Opts())
+    fn = _orient_fn(n_rotations, n_axes, n_angles, optimizer)
     idx = np.flatnonzero(W.member.ravel())
     ii, jj, kk = np.unravel_index(idx, shape)
     pts = np.stack([W.x[ii], W.y[jj], W.z[kk]], -1)

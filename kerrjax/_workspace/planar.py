@@ -28,8 +28,8 @@ import numpy as np
 
 from .._core.safe_math import normalize, safe_div, safe_norm, safe_sqrt
 from .._core.types import Array, ArrayLike, Bool, Float, PRNGKeyArray
-from .._core.validation import check_points, check_shape
-from .hand import PlanarHand
+from .._core.validation import check_shape
+from .hand import PlanarHand, on_points, outer_box
 
 __all__ = [
     "planar_workspace_member",
@@ -252,8 +252,7 @@ def planar_workspace_member(
 
     `ValueError` if `points` is not of shape `(..., 2)`.
     """
-    points = check_points("points", points, 2)
-    return _member_flat(points.astype(hand.radii.dtype), hand.centers, hand.radii, hand.offsets)
+    return on_points(_member_flat, points, hand)
 
 
 def planar_workspace_margin(
@@ -283,8 +282,7 @@ def planar_workspace_margin(
 
     `ValueError` if `points` is not of shape `(..., 2)`.
     """
-    points = check_points("points", points, 2)
-    return _margin_flat(points.astype(hand.radii.dtype), hand.centers, hand.radii, hand.offsets)
+    return on_points(_margin_flat, points, hand)
 
 
 def planar_orientation_range(
@@ -309,10 +307,7 @@ def planar_orientation_range(
 
     `ValueError` if `points` is not of shape `(..., 2)`.
     """
-    points = check_points("points", points, 2)
-    return _batched(
-        _overlap_one, points.astype(hand.radii.dtype), hand.centers, hand.radii, hand.offsets
-    )
+    return on_points(functools.partial(_batched, _overlap_one), points, hand)
 
 
 def planar_workspace_sample(
@@ -373,25 +368,7 @@ def _rotate(v, phi):
 
 
 # ---------------------------------------------------------------------------------------------
-# Bounding geometry, and an independent area reference.
-
-
-def annulus_bounds(hand: PlanarHand) -> tuple[np.ndarray, np.ndarray]:
-    """Inner and outer radii of the annuli about `O_i` that contain W (paper: S1, S2)."""
-    d = np.linalg.norm(np.asarray(hand.offsets), axis=1)
-    r = np.asarray(hand.radii)
-    return np.maximum(d - r, 0.0), d + r
-
-
-def bounding_box(hand: PlanarHand) -> tuple[np.ndarray, np.ndarray] | None:
-    """Axis-aligned box containing W (intersection of the boxes of the outer disks), or None."""
-    c = np.asarray(hand.centers)
-    _, outer = annulus_bounds(hand)
-    lo = np.max(c - outer[:, None], axis=0)
-    hi = np.min(c + outer[:, None], axis=0)
-    if np.any(hi <= lo):
-        return None
-    return lo, hi
+# An independent area reference.
 
 
 def reference_area(
@@ -409,7 +386,7 @@ def reference_area(
     of the midpoint rule on a function with square-root end behavior, O(h^1.5).
     """
     centers, radii, u = hand.centers, hand.radii, hand.offsets
-    box = bounding_box(hand)
+    box = outer_box(hand)
     if box is None:
         return 0.0
     lo, hi = box

@@ -10,7 +10,7 @@ maximizing the smallest distance margin
 so that p is in W iff M(p) >= 0. The maximization has three stages:
 
 1. seeds: a fixed near-uniform set of rotations (super-Fibonacci spiral); the best
-   ``n_starts`` of them are refined;
+   ``MarginOptimizer.n_starts`` of them are refined;
 2. ascent: a proximal bundle (SQP) method for the max-min. Each step maximizes the linearized
    ``min_i (f_i + g_i.w) - mu |w|^2 / 2`` (an n-variable simplex QP in the dual, solved by
    enumerating its supports of at most 4 fingers) and is accepted only if the true minimum
@@ -44,13 +44,15 @@ from .._core.rotations import so3_exp as exp
 from .._core.safe_math import safe_norm
 from .._core.types import Array, ArrayLike, Bool, Float
 from .._core.validation import check_points, check_shape
+from .._rolling.options import _check_count
 from .extract import grid_axes
 from .fourbar import coupler_curve
-from .hand import PlanarHand, SpatialHand, require_fingers
+from .hand import PlanarHand, SpatialHand, on_points, outer_box, require_fingers
 from .polylines import point_segment_distance
 from .results import WorkspaceResults, workspace_result
 
 __all__ = [
+    "MarginOptimizer",
     "SpatialWorkspace",
     "spatial_workspace",
     "spatial_workspace_margin",
@@ -58,6 +60,49 @@ __all__ = [
     "spatial_shell_bounds",
     "spatial_workspace_volume_smooth",
 ]
+
+
+class MarginOptimizer(eqx.Module):
+    """How the spatial workspace margin `M(p) = max_R min_i (r_i - |p + R u_i - O_i|)` is
+    maximized over SO(3) (paper section 3; the stages are those of the module
+    `kerrjax._workspace.spatial`): seeding, a proximal bundle ascent from the best seeds, then a
+    Newton polish on the KKT system of the active fingers. Taken as `optimizer=` by every
+    function that computes the margin.
+
+    All fields are static (they fix shapes and loop lengths): each distinct optimizer compiles
+    once, and equal optimizers share the compilation.
+
+    **Fields:**
+
+    - `n_seeds`: rotations of the super-Fibonacci seeding grid.
+    - `n_starts`: the best seeds refined, at most `n_seeds`. The default 2 was exact on every
+        three-finger point checked; a four-finger hand needed 4 (see the spatial-workspace
+        design notes).
+    - `n_iter`: proximal bundle ascent steps per start (0 leaves the ascent out).
+    - `n_newton`: Newton steps on the active fingers' KKT system after the ascent (0 turns the
+        polish off; where a finger is only weakly active it needs up to ~8).
+
+    **Raises:**
+
+    `ValueError` naming the field if a count is not an integer of the right size, e.g.
+    "`MarginOptimizer.n_starts` must be an integer >= 1, got 0".
+    """
+
+    n_seeds: int = eqx.field(static=True, default=128)
+    n_starts: int = eqx.field(static=True, default=2)
+    n_iter: int = eqx.field(static=True, default=20)
+    n_newton: int = eqx.field(static=True, default=10)
+
+    def __check_init__(self):
+        _check_count("MarginOptimizer", "n_seeds", self.n_seeds, 1)
+        _check_count("MarginOptimizer", "n_starts", self.n_starts, 1)
+        _check_count("MarginOptimizer", "n_iter", self.n_iter, 0)
+        _check_count("MarginOptimizer", "n_newton", self.n_newton, 0)
+        if self.n_starts > self.n_seeds:
+            raise ValueError(
+                f"`MarginOptimizer.n_starts` must be at most `n_seeds` = {self.n_seeds}, "
+                f"got {self.n_starts}"
+            )
 
 
 def _fvals(R, p, centers, radii, u):
@@ -158,13 +203,6 @@ def _min_norm_hull(G, active):
         norms.append(jnp.where(ok, jnp.sum(x * x), big))
     norms = jnp.stack(norms)
     return jnp.stack(cands)[jnp.argmin(norms)]
-
-
-class _Opts(eqx.Module):
-    n_seeds: int = eqx.field(static=True, default=128)
-    n_starts: int = eqx.field(static=True, default=2)
-    n_iter: int = eqx.field(static=True, default=20)
-    n_newton: int = eqx.field(static=True, default=10)
 
 
 def _simplex_qp(c, Q):
@@ -357,13 +395,13 @@ def _active_lambda(R, p, centers, radii, u):
     return _min_norm_hull(g, active), f
 
 
-def _margin_core(p, centers, radii, u, seeds_key, opts):
+def _margin_core(p, centers, radii, u, opts):
     """M(p) with Danskin derivatives: the optimizer runs on stop-gradient inputs (so no
     derivative is traced through its loops, and ``grad`` compiles it once, not twice), and
     the derivative comes from ``sum_i lam_i f_i(R*)`` at the fixed maximizer R* and KKT
     multipliers lam, whose value is replaced by the optimizer's (equal at the optimum)."""
     sg = jax.lax.stop_gradient
-    seeds = _seed_cache(seeds_key, radii.dtype)
+    seeds = _seed_cache(opts.n_seeds, radii.dtype)
     args = (sg(p), sg(centers), sg(radii), sg(u))
     m, R = _optimize(*args, seeds, opts)
     lam, _ = _active_lambda(R, *args)
@@ -385,10 +423,7 @@ def spatial_workspace_margin(
     points: Float[ArrayLike, "*batch 3"],
     hand: SpatialHand,
     *,
-    n_seeds: int = 128,
-    n_starts: int = 2,
-    n_iter: int = 20,
-    n_newton: int = 10,
+    optimizer: MarginOptimizer = MarginOptimizer(),  # noqa: B008 (immutable modules)
 ) -> Float[Array, "*batch"]:
     """The workspace margin `M(p) = max_R min_i (r_i - |p + R u_i - O_i|)` at palm points `p`.
 
@@ -405,9 +440,8 @@ def spatial_workspace_margin(
 
     - `points`: palm points `p`, shape `(..., 3)`, any batch shape [length].
     - `hand`: a `SpatialHand` of any number of fingers `n >= 2`.
-    - `n_seeds`, `n_starts`, `n_iter`, `n_newton`: the optimizer (static): rotations of the
-        seeding grid, seeds refined, ascent iterations per seed, and Newton steps on the
-        active fingers' KKT system after the ascent (0 turns the polish off).
+    - `optimizer`: the maximization over SO(3), a `MarginOptimizer` (seeds, starts, ascent and
+        Newton steps; static).
 
     **Returns:**
 
@@ -417,19 +451,14 @@ def spatial_workspace_margin(
 
     `ValueError` if `points` is not of shape `(..., 3)`.
     """
-    points = check_points("points", points, 3)
-    centers, radii, u = hand.centers, hand.radii, hand.offsets
-    opts = _Opts(n_seeds, n_starts, n_iter, n_newton)
-    flat = points.reshape(-1, 3).astype(radii.dtype)
-    out = _vmargin(opts)(flat, centers, radii, u)
-    return out.reshape(points.shape[:-1])
+    return on_points(_vmargin(optimizer), points, hand, flatten=True)
 
 
 @functools.cache
 def _vmargin(opts):
     return jax.jit(
         jax.vmap(
-            lambda p, c, r, u: _margin_core(p, c, r, u, opts.n_seeds, opts),
+            lambda p, c, r, u: _margin_core(p, c, r, u, opts),
             in_axes=(0, None, None, None),
         )
     )
@@ -439,16 +468,13 @@ def spatial_workspace_member(
     points: Float[ArrayLike, "*batch 3"],
     hand: SpatialHand,
     *,
-    n_seeds: int = 128,
-    n_starts: int = 2,
-    n_iter: int = 20,
-    n_newton: int = 10,
+    optimizer: MarginOptimizer = MarginOptimizer(),  # noqa: B008 (immutable modules)
 ) -> Bool[Array, "*batch"]:
     """Membership of palm points in the total workspace of a spatial hand (paper section 3):
-    `spatial_workspace_margin(points, hand, ...) >= 0`, with the same arguments, shape
-    `points.shape[:-1]`. A point reported inside is inside (the margin is attained)."""
-    kw = dict(n_seeds=n_seeds, n_starts=n_starts, n_iter=n_iter, n_newton=n_newton)
-    return spatial_workspace_margin(points, hand, **kw) >= 0
+    `spatial_workspace_margin(points, hand, optimizer=optimizer) >= 0`, with the same
+    arguments, shape `points.shape[:-1]`. A point reported inside is inside (the margin is
+    attained)."""
+    return spatial_workspace_margin(points, hand, optimizer=optimizer) >= 0
 
 
 def spatial_shell_bounds(
@@ -488,10 +514,7 @@ def spatial_workspace_volume_smooth(
     z: Float[ArrayLike, " nz"],
     temperature: float | Float[ArrayLike, ""] | None = None,
     chunk: int = 4096,
-    n_seeds: int = 128,
-    n_starts: int = 2,
-    n_iter: int = 20,
-    n_newton: int = 10,
+    optimizer: MarginOptimizer = MarginOptimizer(),  # noqa: B008 (immutable modules)
 ) -> Float[Array, ""]:
     """Smoothed workspace volume `sum_p sigmoid(M(p) / tau) hx hy hz` over the grid `x` by `y`
     by `z` (`M` the margin of `spatial_workspace_margin`).
@@ -514,8 +537,7 @@ def spatial_workspace_volume_smooth(
         the sigmoid's slope at the boundary, `1 / (4 tau) = 1 / h`, is that of the fraction of
         a cell inside the workspace).
     - `chunk`: grid points per batch (`lax.map`), which bounds the memory.
-    - `n_seeds`, `n_starts`, `n_iter`, `n_newton`: the margin's optimizer (static), as for
-        `spatial_workspace_margin`.
+    - `optimizer`: the margin's `MarginOptimizer` (static).
 
     **Returns:**
 
@@ -535,8 +557,7 @@ def spatial_workspace_volume_smooth(
     hs = [a[1] - a[0] for a in axes]
     hmax = jnp.maximum(jnp.maximum(hs[0], hs[1]), hs[2])
     tau = hmax / 4 if temperature is None else jnp.asarray(temperature, dt)
-    opts = _Opts(n_seeds, n_starts, n_iter, n_newton)
-    return _smooth_volume(opts, int(chunk))(centers, radii, u, *axes, tau)
+    return _smooth_volume(optimizer, int(chunk))(centers, radii, u, *axes, tau)
 
 
 @functools.cache
@@ -547,7 +568,7 @@ def _smooth_volume(opts, chunk):
         grid = jnp.stack(jnp.meshgrid(x, y, z, indexing="ij"), -1).reshape(-1, 3)
 
         def one(p):
-            return jax.nn.sigmoid(_margin_core(p, centers, radii, u, opts.n_seeds, opts) / tau)
+            return jax.nn.sigmoid(_margin_core(p, centers, radii, u, opts) / tau)
 
         vals = jax.lax.map(one, grid, batch_size=min(chunk, grid.shape[0]))
         return jnp.sum(vals) * (x[1] - x[0]) * (y[1] - y[0]) * (z[1] - z[0])
@@ -599,20 +620,9 @@ class SpatialWorkspace(eqx.Module):
     result: WorkspaceResults
 
 
-def spatial_bounding_box(hand: SpatialHand) -> tuple[np.ndarray, np.ndarray] | None:
-    """The box of the intersection of the outer balls (radius `d_i + r_i` about `O_i`), or
-    None if they do not meet."""
-    c = np.asarray(hand.centers)
-    outer = np.linalg.norm(np.asarray(hand.offsets), axis=1) + np.asarray(hand.radii)
-    lo = np.max(c - outer[:, None], axis=0)
-    hi = np.min(c + outer[:, None], axis=0)
-    if np.any(hi <= lo):
-        return None
-    return lo, hi
-
-
-def _margin_on_grid(lo, hi, resolution, padding, chunk, centers, radii, u, opts):
+def _margin_on_grid(lo, hi, resolution, padding, chunk, hand, opts):
     """Margin on a padded cubic grid over [lo, hi]; far-outside points keep the shell bound."""
+    centers, radii, u = hand.centers, hand.radii, hand.offsets
     (x, y, z), h = grid_axes(lo, hi, resolution, padding)
     shape = (len(x), len(y), len(z))
     margin = np.empty(shape).reshape(-1)
@@ -650,10 +660,7 @@ def spatial_workspace(
     resolution: int = 48,
     padding: int = 2,
     chunk: int = 32768,
-    n_seeds: int = 128,
-    n_starts: int = 2,
-    n_iter: int = 20,
-    n_newton: int = 10,
+    optimizer: MarginOptimizer = MarginOptimizer(),  # noqa: B008 (immutable modules)
 ) -> SpatialWorkspace:
     """The total workspace of a spatial hand with spherical fingertip workspaces.
 
@@ -677,8 +684,7 @@ def spatial_workspace(
     - `resolution`: cells along the longest side of the box.
     - `padding`: extra cells on every side.
     - `chunk`: points per optimization batch.
-    - `n_seeds`, `n_starts`, `n_iter`, `n_newton`: the optimizer (static), as for
-        `spatial_workspace_margin`.
+    - `optimizer`: the margin's `MarginOptimizer` (static).
 
     **Returns:**
 
@@ -687,9 +693,7 @@ def spatial_workspace(
     """
     from skimage import measure
 
-    centers, radii, u = hand.centers, hand.radii, hand.offsets
-    opts = _Opts(n_seeds, n_starts, n_iter, n_newton)
-    box = spatial_bounding_box(hand)
+    box = outer_box(hand)
     empty = SpatialWorkspace(
         0.0,
         np.zeros((0, 3)),
@@ -709,7 +713,7 @@ def spatial_workspace(
     coarse = max(12, min(24, resolution // 3))
     lo, hi = box
     for _ in range(4):
-        (xc, yc, zc), hc, mc, _ = _margin_on_grid(lo, hi, coarse, 1, chunk, centers, radii, u, opts)
+        (xc, yc, zc), hc, mc, _ = _margin_on_grid(lo, hi, coarse, 1, chunk, hand, optimizer)
         near = mc >= -np.sqrt(3) * hc
         if not near.any():
             return empty
@@ -721,7 +725,7 @@ def spatial_workspace(
         if shrink > 0.5:
             break
     (x, y, z), h, margin, n_exact = _margin_on_grid(
-        lo, hi, resolution, padding, chunk, centers, radii, u, opts
+        lo, hi, resolution, padding, chunk, hand, optimizer
     )
     member = margin >= 0
     if not member.any():
@@ -756,10 +760,7 @@ def spatial_boundary_labels(
     hand: SpatialHand,
     *,
     tol: float = 1e-6,
-    n_seeds: int = 128,
-    n_starts: int = 2,
-    n_iter: int = 20,
-    n_newton: int = 10,
+    optimizer: MarginOptimizer = MarginOptimizer(),  # noqa: B008 (immutable modules)
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Which of the surfaces S1-S7 of paper section 3 (Figs. 11-13) each boundary point lies
     on, from the active fingers at the optimal rotation: one active finger `i` gives `S_i`
@@ -776,8 +777,7 @@ def spatial_boundary_labels(
     - `hand`: a three-finger `SpatialHand`.
     - `tol`: a finger is active if its margin is within `tol` times the hand size
         (`max r_i + max d_i`) of the smallest.
-    - `n_seeds`, `n_starts`, `n_iter`, `n_newton`: the optimizer (static), as for
-        `spatial_workspace_margin`.
+    - `optimizer`: the margin's `MarginOptimizer` (static).
 
     **Returns:**
 
@@ -793,8 +793,7 @@ def spatial_boundary_labels(
     verts = np.asarray(points, float).reshape(-1, 3)
     if len(verts) == 0:
         return np.zeros(0, int), np.zeros((0, 3, 3)), np.zeros((0, 3))
-    opts = _Opts(n_seeds, n_starts, n_iter, n_newton)
-    _, R, f = _optimize_batch(jnp.asarray(verts), centers, radii, u, opts)
+    _, R, f = _optimize_batch(jnp.asarray(verts), centers, radii, u, optimizer)
     f = np.asarray(f)
     scale = float(np.max(np.asarray(radii)) + np.max(np.linalg.norm(np.asarray(u), axis=1)))
     act = f - f.min(1, keepdims=True) <= tol * scale
