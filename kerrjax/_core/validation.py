@@ -6,7 +6,7 @@ from jax.core import Tracer
 
 from .types import Array
 
-__all__ = ["as_float", "check_points", "check_shape", "is_traced"]
+__all__ = ["as_float", "check_count", "check_points", "check_shape", "is_traced"]
 
 
 def is_traced(x) -> bool:
@@ -45,3 +45,10 @@ def check_points(name: str, x, dim: int) -> Array:
     if x.ndim < 1 or x.shape[-1] != dim:
         raise ValueError(f"`{name}` must have shape (..., {dim}), got {tuple(x.shape)}")
     return x
+
+
+def check_count(owner: str, name: str, x, minimum: int) -> None:
+    """Raise ``ValueError`` naming ``owner.name`` unless ``x`` is a Python ``int >= minimum`` (a
+    static option of an options Module: a step budget, a number of seeds)."""
+    if not (isinstance(x, int) and not isinstance(x, bool) and x >= minimum):
+        raise ValueError(f"`{owner}.{name}` must be an integer >= {minimum}, got {x!r}")

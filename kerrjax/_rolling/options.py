@@ -8,7 +8,7 @@ import optimistix as optx
 from jaxtyping import Real
 
 from .._core.types import Array, ArrayLike
-from .._core.validation import is_traced
+from .._core.validation import check_count, is_traced
 from .eq30 import LinearSolve, check_linear_solve
 
 __all__ = ["Compaction", "RollConstraints", "RollEvents", "RollSteps"]
@@ -30,11 +30,6 @@ def _check(owner: str, name: str, x, ok, requirement: str) -> None:
     v = _value(x)
     if v is not None and not (v.shape == () and bool(ok(v))):
         raise ValueError(f"`{owner}.{name}` must be {requirement}, got {x!r}")
-
-
-def _check_count(owner: str, name: str, x, minimum: int) -> None:
-    if not (isinstance(x, int) and not isinstance(x, bool) and x >= minimum):
-        raise ValueError(f"`{owner}.{name}` must be an integer >= {minimum}, got {x!r}")
 
 
 class RollSteps(eqx.Module):
@@ -69,7 +64,7 @@ class RollSteps(eqx.Module):
             _check("RollSteps", "dt0", self.dt0, lambda v: v != 0, "a non-zero number")
         if self.dtmax is not None:
             _check("RollSteps", "dtmax", self.dtmax, lambda v: v > 0, "a number > 0")
-        _check_count("RollSteps", "max_steps", self.max_steps, 1)
+        check_count("RollSteps", "max_steps", self.max_steps, 1)
 
 
 class RollEvents(eqx.Module):
@@ -155,7 +150,7 @@ class RollConstraints(eqx.Module):
             "RollConstraints", "length_scale", self.length_scale, lambda v: v > 0, "a number > 0"
         )
         _check("RollConstraints", "start_tol", self.start_tol, lambda v: v >= 0, "a number >= 0")
-        _check_count("RollConstraints", "project", self.project, 0)
+        check_count("RollConstraints", "project", self.project, 0)
         check_linear_solve(self.linear_solve)
 
 
@@ -186,8 +181,8 @@ class Compaction(eqx.Module):
     min_batch: int = eqx.field(static=True, default=128)
 
     def __check_init__(self):
-        _check_count("Compaction", "min_width", self.min_width, 1)
-        _check_count("Compaction", "min_batch", self.min_batch, 1)
+        check_count("Compaction", "min_width", self.min_width, 1)
+        check_count("Compaction", "min_batch", self.min_batch, 1)
         good = isinstance(self.fractions, tuple) and all(
             isinstance(f, int | float) and not isinstance(f, bool) and 0 < f < 1
             for f in self.fractions

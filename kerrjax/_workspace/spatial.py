@@ -43,8 +43,7 @@ from .._core.rotations import rotation_grid
 from .._core.rotations import so3_exp as exp
 from .._core.safe_math import safe_norm
 from .._core.types import Array, ArrayLike, Bool, Float
-from .._core.validation import check_points, check_shape
-from .._rolling.options import _check_count
+from .._core.validation import check_count, check_points, check_shape
 from .extract import grid_axes
 from .fourbar import coupler_curve
 from .hand import PlanarHand, SpatialHand, on_points, outer_box, require_fingers
@@ -94,10 +93,10 @@ class MarginOptimizer(eqx.Module):
     n_newton: int = eqx.field(static=True, default=10)
 
     def __check_init__(self):
-        _check_count("MarginOptimizer", "n_seeds", self.n_seeds, 1)
-        _check_count("MarginOptimizer", "n_starts", self.n_starts, 1)
-        _check_count("MarginOptimizer", "n_iter", self.n_iter, 0)
-        _check_count("MarginOptimizer", "n_newton", self.n_newton, 0)
+        check_count("MarginOptimizer", "n_seeds", self.n_seeds, 1)
+        check_count("MarginOptimizer", "n_starts", self.n_starts, 1)
+        check_count("MarginOptimizer", "n_iter", self.n_iter, 0)
+        check_count("MarginOptimizer", "n_newton", self.n_newton, 0)
         if self.n_starts > self.n_seeds:
             raise ValueError(
                 f"`MarginOptimizer.n_starts` must be at most `n_seeds` = {self.n_seeds}, "
