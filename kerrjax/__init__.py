@@ -7,7 +7,7 @@ changes no global JAX setting: enable float64 yourself with
 ``jax.config.update("jax_enable_x64", True)``.
 """
 
-import importlib.metadata
+from importlib.metadata import version as _version
 
 # isort: split
 # --- the shared core ---
@@ -119,4 +119,4 @@ from ._workspace import spatial_workspace_member as spatial_workspace_member
 from ._workspace import spatial_workspace_volume_smooth as spatial_workspace_volume_smooth
 from ._workspace import two_link_finger as two_link_finger
 
-__version__ = importlib.metadata.version("kerrjax")
+__version__ = _version("kerrjax")

@@ -1,7 +1,7 @@
 """Figures (needs the optional `plot` extra: `pip install "kerrjax[plot]"`).
 
 Section 1: `constraint_polygon_figure` draws the λ1–λ2 constraint polygon of eq. 11 (the
-paper's Fig. 3). Sections 2 and 3 add their figures in their own modules.
+paper's Fig. 3).
 """
 
 from collections.abc import Sequence

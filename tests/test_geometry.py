@@ -81,6 +81,8 @@ def test_log_jacobian_near_pi_matches_finite_differences():
 def test_normalize_zero_vector_grad_finite():
     assert np.all(np.isfinite(jax.jacrev(kj.normalize)(jnp.zeros(3))))
     np.testing.assert_allclose(kj.normalize(jnp.array([3.0, 0, 4.0])), [0.6, 0, 0.8])
+    # safe at zero, but not silent: a NaN input stays NaN (it is not mapped to the zero vector)
+    assert np.all(np.isnan(kj.normalize(jnp.array([jnp.nan, 1.0, 0.0]))))
 
 
 def test_cos_sin_and_materialize_equal_the_plain_functions_with_derivatives():

@@ -594,6 +594,25 @@ def test_compaction_option_is_checked():
         kj.roll(FK, TIP, OBJ, motion, y0, jnp.linspace(0.0, 0.2, 3), compaction=64)
 
 
+def test_roll_options_are_checked():
+    bad = [
+        (kj.RollSteps, {"rtol": -1.0}, "RollSteps.rtol"),
+        (kj.RollSteps, {"dt0": 0.0}, "RollSteps.dt0"),
+        (kj.RollSteps, {"dtmax": 0.0}, "RollSteps.dtmax"),
+        (kj.RollSteps, {"max_steps": 0}, "RollSteps.max_steps"),
+        (kj.RollEvents, {"singular_tol": -1e-3}, "RollEvents.singular_tol"),
+        (kj.RollEvents, {"enabled": "no"}, "RollEvents.enabled"),
+        (kj.RollConstraints, {"project": -1}, "RollConstraints.project"),
+    ]
+    for cls, kwargs, name in bad:
+        with pytest.raises((ValueError, jaxtyping.TypeCheckError), match=name.split(".")[1]):
+            cls(**kwargs)
+    assert kj.RollSteps(dt0=-0.1).dt0 == -0.1  # a magnitude: its sign follows `ts`
+    y0, motion = _general()
+    with pytest.raises((TypeError, jaxtyping.TypeCheckError), match="compaction"):
+        kj.roll_batch(FK, TIP, OBJ, motion, y0[None], jnp.linspace(0.0, 0.2, 3), compaction=None)
+
+
 def _loss_parts(y0, radius, amp, motion):
     m = eqx.tree_at(lambda m: m.lin_amp, motion, amp)
     return kj.Ellipsoid(jnp.stack([radius, 0.4, 0.3])), m

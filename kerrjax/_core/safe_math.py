@@ -12,8 +12,8 @@ def safe_norm(v: Float[ArrayLike, "..."], axis: int = -1, keepdims: bool = False
     """Euclidean norm along `axis` whose gradient at `v = 0` is 0 rather than NaN."""
     v = jnp.asarray(v)
     sq = jnp.sum(v * v, axis=axis, keepdims=keepdims)
-    pos = sq > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
+    zero = sq == 0  # (not `sq > 0`: a NaN input stays NaN)
+    return jnp.where(zero, 0.0, jnp.sqrt(jnp.where(zero, 1.0, sq)))
 
 
 def safe_sqrt(x: Float[ArrayLike, "..."]) -> Array:

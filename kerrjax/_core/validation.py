@@ -49,6 +49,7 @@ def check_points(name: str, x, dim: int) -> Array:
 
 def check_count(owner: str, name: str, x, minimum: int) -> None:
     """Raise ``ValueError`` naming ``owner.name`` unless ``x`` is a Python ``int >= minimum`` (a
-    static option of an options Module: a step budget, a number of seeds)."""
+    static option of an options Module: a step budget, a number of seeds; a NumPy integer would
+    be a static array to equinox)."""
     if not (isinstance(x, int) and not isinstance(x, bool) and x >= minimum):
         raise ValueError(f"`{owner}.{name}` must be an integer >= {minimum}, got {x!r}")

@@ -47,8 +47,8 @@ class RollSteps(eqx.Module):
 
     **Raises:**
 
-    `ValueError` naming the field if a tolerance is negative, `dt0` or `dtmax` is not positive,
-    or `max_steps` is not a positive integer.
+    `ValueError` naming the field if a tolerance is negative, `dt0` is zero, `dtmax` is not
+    positive, or `max_steps` is not a positive integer.
     """
 
     rtol: Scalar = 1e-8
@@ -107,6 +107,8 @@ class RollEvents(eqx.Module):
     def __check_init__(self):
         _check("RollEvents", "singular_tol", self.singular_tol, lambda v: v >= 0, "a number >= 0")
         _check("RollEvents", "pole_tol", self.pole_tol, lambda v: v >= 0, "a number >= 0")
+        if not isinstance(self.enabled, bool):
+            raise ValueError(f"`RollEvents.enabled` must be a bool, got {self.enabled!r}")
 
 
 class RollConstraints(eqx.Module):

@@ -129,6 +129,8 @@ def roll_batch(
     `ValueError` (at trace time) for wrong `y0`/`ts`/`in_axes` shapes, batched leaves whose
     leading axis is not B, or a `root_finder`; `TypeError` under `jax.grad`/`jax.jvp`.
     """
+    if not isinstance(compaction, Compaction):
+        raise TypeError(f"`compaction` must be a kerrjax.Compaction, got {compaction!r}")
     if events.root_finder is not None:
         raise ValueError(
             f"`events.root_finder` must be None in roll_batch (its loop stops at step ends), "

@@ -1,6 +1,7 @@
 """Section 3 of the paper: hand workspaces (planar two-finger hands and their four-bar
 boundaries, spatial hands of two or more fingers, orientation and dexterous workspaces).
-Every function takes one hand, a `PlanarHand` or a `SpatialHand`."""
+Every function of a disk or ball hand takes one hand, a `PlanarHand` or a `SpatialHand`; the
+`general_planar_*` functions take one margin function per finger instead."""
 
 from .extract import PlanarWorkspace as PlanarWorkspace
 from .extract import planar_workspace as planar_workspace
