@@ -1,4 +1,5 @@
-# pre-commit install; then ruff (lint + format) and pyright run on every commit.
+# pre-commit install (with the project's venv active: pyright runs from it); then ruff (lint + format)
+# and pyright run on every commit.
 repos:
   - repo: https://github.com/astral-sh/ruff-pre-commit
     rev: v0.17.7
