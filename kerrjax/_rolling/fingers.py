@@ -36,18 +36,6 @@ __all__ = [
 ]
 
 
-def _rz(t):
-    c, s = jnp.cos(t), jnp.sin(t)
-    z, o = jnp.zeros_like(t), jnp.ones_like(t)
-    return jnp.stack([jnp.stack([c, -s, z]), jnp.stack([s, c, z]), jnp.stack([z, z, o])])
-
-
-def _rx(t):
-    c, s = jnp.cos(t), jnp.sin(t)
-    z, o = jnp.zeros_like(t), jnp.ones_like(t)
-    return jnp.stack([jnp.stack([o, z, z]), jnp.stack([z, c, -s]), jnp.stack([z, s, c])])
-
-
 def _check_theta(theta, n):
     theta = jnp.asarray(theta)
     if theta.shape != (n,):
