@@ -63,6 +63,7 @@ nav:
       - LP kernels: design/lp-kernels.md
       - Rolling solver: design/rolling-solver.md
       - Spatial workspaces: design/spatial-workspace.md
+      - Sharding: design/sharding.md
   - API:
       - Core: api/core.md
       - "Section 1: grasp forces": api/grasp.md

@@ -15,6 +15,7 @@ from ._core import RESULTS as RESULTS
 from ._core import normalize as normalize
 from ._core import result_message as result_message
 from ._core import rotation_angle as rotation_angle
+from ._core import sharded as sharded
 from ._core import skew as skew
 from ._core import so3_exp as so3_exp
 from ._core import so3_log as so3_log

@@ -1,6 +1,6 @@
 """The shared core: types, validation, rotations (one SO(3)), small dense linear algebra,
-batching and the base result enumeration. Sections import from here, never from each other's
-private modules."""
+batching, sharding over devices and the base result enumeration. Sections import from here,
+never from each other's private modules."""
 
 from .results import RESULTS as RESULTS
 from .results import result_message as result_message
@@ -10,3 +10,4 @@ from .rotations import so3_exp as so3_exp
 from .rotations import so3_log as so3_log
 from .rotations import vee as vee
 from .safe_math import normalize as normalize
+from .sharding import sharded as sharded

@@ -21,6 +21,7 @@ __all__ = [
     "apply_q",
     "householder",
     "lstsq",
+    "lu_solve",
     "sigma_min",
     "sigma_min_estimate",
     "singular_values",
@@ -190,6 +191,32 @@ def forward_substitute_t(r, c):
             acc = acc - r[j, i] * z[j]
         z[i] = acc / _nonzero(r[i, i])
     return jnp.stack(z)
+
+
+def lu_solve(a, b):
+    """Solve the square system `a x = b` by Gaussian elimination with partial pivoting, as
+    LAPACK's `getrf`/`getrs` do, in plain XLA operations (unrolled; `a` is small, n × n).
+
+    For code that runs on several CPU devices at once, where a batched LAPACK call can deadlock
+    XLA's CPU runtime (docs/design/sharding.md). As LAPACK's, the answer of an exactly singular
+    system is not finite (a zero pivot divides), which callers test for.
+    """
+    n = a.shape[0]
+    m = jnp.concatenate([a, b[:, None]], 1)
+    rows = jnp.arange(n)
+    for k in range(n - 1):
+        p = k + jnp.argmax(jnp.abs(m[k:, k]))
+        swap = jnp.where(rows == k, p, jnp.where(rows == p, k, rows))
+        m = m[swap]
+        f = m[k + 1 :, k] / m[k, k]
+        m = m.at[k + 1 :].add(-f[:, None] * m[k])
+    x = [None] * n
+    for i in reversed(range(n)):
+        acc = m[i, n]
+        for j in range(i + 1, n):
+            acc = acc - m[i, j] * x[j]
+        x[i] = acc / m[i, i]
+    return jnp.stack(x)
 
 
 def lstsq(a, b):

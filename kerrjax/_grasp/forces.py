@@ -10,6 +10,7 @@ import numpy as np
 
 from .._core.batching import chunked_vmap
 from .._core.results import raise_if, result_from_code
+from .._core.sharding import per_shard
 from .._core.types import Array, ArrayLike, Float
 from .._core.validation import as_float as _as_float
 from .._core.validation import check_shape as _check_shape
@@ -248,8 +249,7 @@ def _forces_fn(distance, null_dim, max_steps, tol, method):
     def batched(W, F, A, P, N):
         return impl(W, F, A, P, N)
 
-    @batched.def_vmap
-    def batched_rule(axis_size, in_batched, W, F, A, P, N):
+    def rule(axis_size, in_batched, W, F, A, P, N):
         def full(v, b):
             return v if b else jnp.broadcast_to(v, (axis_size, *v.shape))
 
@@ -258,6 +258,9 @@ def _forces_fn(distance, null_dim, max_steps, tol, method):
         chunk = _chunk_size(axis_size, A.shape[-2] * (m + 1), method)
         out = chunked_vmap(impl, args, axis_size, chunk)
         return out, jax.tree.map(lambda _: True, out)
+
+    # (a batch sharded over devices runs the chunk loop on each device's own shard)
+    batched.def_vmap(functools.partial(per_shard, rule))
 
     @jax.custom_jvp
     def forces(W, F, A, P, N):

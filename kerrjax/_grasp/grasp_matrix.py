@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._core.linalg import apply_q, back_substitute, householder
+from .._core.sharding import per_shard
 from .._core.types import Array, ArrayLike, Float
 from .._core.validation import as_float as _as_float
 from .._core.validation import check_shape as _check_shape
@@ -147,7 +148,6 @@ def _qr_decomposer(dim: int, rtol: float):
         rank = jnp.asarray(W.shape[0], W.dtype)
         return jax.lax.cond(ok, lambda: (N, pinv, rank), lambda: _svd_decompose(W, dim, rtol))
 
-    @decompose.def_vmap
     def decompose_vmap(axis_size, in_batched, W):
         (batched,) = in_batched
         if not batched:
@@ -176,6 +176,8 @@ def _qr_decomposer(dim: int, rtol: float):
         out = jax.tree.map(lambda v: v.reshape(k * chunk, *v.shape[2:])[:axis_size], out)
         return out, (True, True, True)
 
+    # (a batch sharded over devices runs the chunks on each device's own shard)
+    decompose.def_vmap(functools.partial(per_shard, decompose_vmap))
     return decompose
 
 

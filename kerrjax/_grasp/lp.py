@@ -24,6 +24,7 @@ import numpy as np
 
 from .._core.linalg import spd_solver
 from .._core.results import raise_if, result_from_code
+from .._core.sharding import per_shard
 from .._core.types import Array, ArrayLike, Float
 from .._core.validation import check_shape
 from .active_set import FAILED as _AS_FAILED
@@ -359,7 +360,6 @@ def _raw_solver(max_steps: int, tol: float, warm: bool, method: str):
         out = _solve_batch(tuple(args), max_steps, tol, warm, method)
         return jax.tree.map(lambda v: v[..., 0], out)
 
-    @solve.def_vmap
     def solve_vmap(axis_size, in_batched, c, G, h, A, b, x0):
         # The kernel is batch-last. Large batches run in chunks (sequentially, by lax.map) so
         # that each chunk's data stays in cache and each chunk iterates only until its own
@@ -388,6 +388,8 @@ def _raw_solver(max_steps: int, tol: float, warm: bool, method: str):
             out = jax.tree.map(lambda v: v.reshape(k * chunk, *v.shape[2:])[:axis_size], out)
         return out, jax.tree.map(lambda _: True, out)
 
+    # (a batch sharded over devices runs the chunks on each device's own shard)
+    solve.def_vmap(functools.partial(per_shard, solve_vmap))
     return solve
 
 

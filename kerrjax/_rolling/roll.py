@@ -15,6 +15,7 @@ both custom rules explicitly, so closures can be batched and differentiated (a b
 closures runs the lockstep loop).
 """
 
+import functools
 from collections.abc import Callable
 
 import diffrax
@@ -23,6 +24,7 @@ import jax
 import jax.numpy as jnp
 from jax.extend.core import ClosedJaxpr, jaxpr_as_fun
 
+from .._core.sharding import explain_vmap_sharding, per_shard
 from .._core.types import ArrayLike, Float
 from .._core.validation import is_traced
 from .options import Compaction, RollConstraints, RollEvents, RollSteps
@@ -139,8 +141,12 @@ def roll(
     `Compaction` nor `None`.
     """
     config = SolveConfig(solver, steps, events, constraints, n_joints)
+    explain = explain_vmap_sharding(
+        "kj.roll", "kj.sharded(jax.vmap(kj.roll ...), mesh) or kj.roll_batch on the sharded starts"
+    )
     if compaction is None:
-        sol = _solve(fk, tip, obj, motion, y0, ts, config, adjoint)
+        with explain:
+            sol = _solve(fk, tip, obj, motion, y0, ts, config, adjoint)
         return throw_if_failed(sol) if throw else sol
     if not isinstance(compaction, Compaction):
         raise TypeError(f"`compaction` must be a kerrjax.Compaction or None, got {compaction!r}")
@@ -158,7 +164,8 @@ def roll(
 
     # One trace of the solve; the tracers it closes over (a batched or differentiated value
     # inside a Python closure) become explicit arguments of the custom rules below.
-    closed, out_shape = jax.make_jaxpr(body, return_shape=True)(dyn)
+    with explain:
+        closed, out_shape = jax.make_jaxpr(body, return_shape=True)(dyn)
     consts = list(closed.consts)
     hoist = [i for i, c in enumerate(consts) if is_traced(c)]
     out_tree = jax.tree.structure(out_shape)
@@ -172,7 +179,6 @@ def roll(
 
     batched = jax.custom_batching.custom_vmap(run)
 
-    @batched.def_vmap
     def _rule(axis_size, in_batched, hoisted, dyn):
         out_batched = jax.tree.map(lambda _: True, out_shape)
         h_b, d_b = in_batched
@@ -198,6 +204,9 @@ def roll(
         sol = batch_solve(fk_, tip_, obj_, motion_, y0_, ts_, axes_, config, compaction)
         out = eqx.partition(sol, eqx.is_array)[0]
         return jax.tree.map(lambda o, s: o.astype(s.dtype), out, out_shape), out_batched
+
+    # (a batch sharded over devices runs on each device's own shard)
+    batched.def_vmap(functools.partial(per_shard, _rule))
 
     if isinstance(adjoint, _FORWARD_ADJOINTS):
         solve = jax.custom_jvp(batched)

@@ -29,6 +29,7 @@ import numpy as np
 from diffrax import RESULTS, ODETerm
 
 from .._core.results import result_from_code
+from .._core.sharding import map_shards
 from .._core.types import Array, ArrayLike, Bool, Float, Int
 from .options import Compaction, RollConstraints, RollEvents, RollSteps
 from .solve import RollSolution, SolveConfig, _Solve, check_ts, throw_if_failed
@@ -138,6 +139,9 @@ def roll_batch(
         )
     config = SolveConfig(solver, steps, events, constraints, n_joints)
     sol = batch_solve(fk, tip, obj, motion, y0, ts, tuple(in_axes), config, compaction)
+    # the step budget per trajectory, as `jax.vmap(roll)` gives it (and laid out as the batch)
+    budget = jnp.full_like(sol.stats["num_steps"], config.steps.max_steps)
+    sol = eqx.tree_at(lambda s: s.stats, sol, {**sol.stats, "max_steps": budget})
     return throw_if_failed(sol) if throw else sol
 
 
@@ -156,6 +160,26 @@ def batch_solve(
     for name, arg, ax in zip(("fk", "tip", "obj", "motion"), (fk, tip, obj, motion), in_axes):
         if ax == 0 and _leading(arg, name) not in (None, B):
             raise ValueError(f"`{name}`: batched leaves must have leading axis B = {B} (y0)")
+    # A batch sharded over devices runs its own lanes on each device (`map_shards`): lanes
+    # narrow per shard, and nothing is gathered.
+    batched = [
+        ax == 0 and eqx.is_array(v)
+        for a, ax in zip((fk, tip, obj, motion), in_axes)
+        for v in jax.tree.leaves(a)
+    ]
+    batched += [True, False]  # y0, ts
+
+    def local(_, fk, tip, obj, motion, y0, ts):
+        return _lanes(fk, tip, obj, motion, y0, ts, in_axes, config, compaction)
+
+    return map_shards(local, B, batched, fk, tip, obj, motion, y0, ts)
+
+
+def _lanes(
+    fk, tip, obj, motion, y0, ts, in_axes: tuple, config: SolveConfig, compaction: Compaction
+) -> RollSolution:
+    """`batch_solve` on one device's batch (checked arguments)."""
+    B = y0.shape[0]
     widths = compaction.widths(B)
     max_steps = config.steps.max_steps
     guard = lambda v: _no_derivative(v) if eqx.is_inexact_array(v) else v  # noqa: E731

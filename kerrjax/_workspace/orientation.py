@@ -20,6 +20,7 @@ import numpy as np
 from .._core.rotations import rotation_grid
 from .._core.rotations import so3_exp as exp
 from .._core.safe_math import safe_norm
+from .._core.sharding import local_mesh, sharded
 from .._core.types import Array, ArrayLike, Float
 from .extract import contour_region, grid_axes, planar_margin_grid
 from .hand import PlanarHand, SpatialHand, on_points, outer_box
@@ -148,6 +149,12 @@ def _orient_fn(n_rot, n_axes, n_angles, opts):
     return jax.jit(jax.vmap(one, in_axes=(0, None, None, None)))
 
 
+@functools.cache
+def _orient_spread(n_rot, n_axes, n_angles, opts, mesh):
+    """`_orient_fn` with its points split over the devices of `mesh`."""
+    return sharded(_orient_fn(n_rot, n_axes, n_angles, opts), mesh, in_axes=(0, None, None, None))
+
+
 def spatial_orientation_range(
     points: Float[ArrayLike, "*batch 3"],
     hand: SpatialHand,
@@ -230,6 +237,7 @@ def spatial_dexterous_workspace(
     n_angles: int = 90,
     chunk: int = 2048,
     optimizer: MarginOptimizer = MarginOptimizer(),  # noqa: B008 (immutable modules)
+    mesh: jax.sharding.Mesh | None = None,
 ) -> SpatialDexterousWorkspace:
     """The dexterous workspace of a spatial hand: the grid points of its workspace
     (`spatial_workspace` at `resolution`) where the smallest range of rotation about any axis
@@ -249,13 +257,16 @@ def spatial_dexterous_workspace(
     - `n_rotations`, `n_axes`, `n_angles`: as for `spatial_orientation_range` (static).
     - `chunk`: points per batch.
     - `optimizer`: the `MarginOptimizer` of the workspace's margin and of `R*` (static).
+    - `mesh`: the devices each batch is split over (as in `spatial_workspace`); default every
+        device of this process.
 
     **Returns:**
 
     A `SpatialDexterousWorkspace`; `result` is `WorkspaceResults.empty` for an empty
     workspace.
     """
-    W = spatial_workspace(hand, resolution=resolution, optimizer=optimizer)
+    mesh = local_mesh(mesh)
+    W = spatial_workspace(hand, resolution=resolution, optimizer=optimizer, mesh=mesh)
     shape = W.member.shape
     frac = np.zeros(shape)
     rng = np.zeros(shape)
@@ -264,7 +275,8 @@ def spatial_dexterous_workspace(
             W.x, W.y, W.z, W.member, frac, rng, 0.0, 0.0, float(required), workspace_result(False)
         )
     centers, radii, u = hand.centers, hand.radii, hand.offsets
-    fn = _orient_fn(n_rotations, n_axes, n_angles, optimizer)
+    fn = _orient_spread(n_rotations, n_axes, n_angles, optimizer, mesh)
+    chunk = -(-chunk // mesh.devices.size) * mesh.devices.size  # (an even split)
     idx = np.flatnonzero(W.member.ravel())
     ii, jj, kk = np.unravel_index(idx, shape)
     pts = np.stack([W.x[ii], W.y[jj], W.z[kk]], -1)

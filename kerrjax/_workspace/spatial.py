@@ -39,9 +39,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._core.linalg import lu_solve
 from .._core.rotations import rotation_grid
 from .._core.rotations import so3_exp as exp
 from .._core.safe_math import safe_norm
+from .._core.sharding import local_mesh, map_shards, shardable, sharded
 from .._core.types import Array, ArrayLike, Bool, Float
 from .._core.validation import check_count, check_points, check_shape
 from .extract import grid_axes
@@ -336,7 +338,7 @@ def _newton(R0, p, centers, radii, u, n_newton):
         rhs = jnp.concatenate(
             [-(g.T @ lam), (1.0 - jnp.sum(lam))[None], jnp.where(act, t - f, -lam)]
         )
-        x = jnp.linalg.solve(M, rhs)
+        x = lu_solve(M, rhs)  # (not jnp.linalg.solve: see docs/design/sharding.md)
         x = jnp.where(jnp.all(jnp.isfinite(x)), x, 0.0)
         Rn = exp(x[:3]) @ R
         fn = radii - safe_norm(p - centers + u @ Rn.T)
@@ -455,12 +457,15 @@ def spatial_workspace_margin(
 
 @functools.cache
 def _vmargin(opts):
-    return jax.jit(
-        jax.vmap(
-            lambda p, c, r, u: _margin_core(p, c, r, u, opts),
-            in_axes=(0, None, None, None),
-        )
-    )
+    def margins(p, c, r, u):
+        return jax.vmap(lambda p: _margin_core(p, c, r, u, opts))(p)
+
+    def run(p, c, r, u):
+        # points sharded on explicit mesh axes: each device solves its own points
+        return map_shards(lambda _, *a: margins(*a), p.shape[0], [True] + [False] * 3, p, c, r, u)
+
+    # (and a batch of hands sharded so: each device solves its own hands)
+    return jax.jit(shardable(run))
 
 
 def spatial_workspace_member(
@@ -572,7 +577,8 @@ def _smooth_volume(opts, chunk):
         vals = jax.lax.map(one, grid, batch_size=min(chunk, grid.shape[0]))
         return jnp.sum(vals) * (x[1] - x[0]) * (y[1] - y[0]) * (z[1] - z[0])
 
-    return jax.jit(run)
+    # (a batch of hands sharded on explicit mesh axes: each device takes its own hands)
+    return jax.jit(shardable(run))
 
 
 def _optimize_batch_impl(pts, centers, radii, u, opts):
@@ -587,6 +593,16 @@ def _optimize_batch_impl(pts, centers, radii, u, opts):
 
 
 _optimize_batch = jax.jit(_optimize_batch_impl, static_argnums=(4,))
+
+
+@functools.cache
+def _optimize_spread(opts, mesh):
+    """`_optimize_batch` with its points split over the devices of `mesh`."""
+    return sharded(
+        lambda pts, c, r, u: _optimize_batch_impl(pts, c, r, u, opts),
+        mesh,
+        in_axes=(0, None, None, None),
+    )
 
 
 class SpatialWorkspace(eqx.Module):
@@ -619,8 +635,9 @@ class SpatialWorkspace(eqx.Module):
     result: WorkspaceResults
 
 
-def _margin_on_grid(lo, hi, resolution, padding, chunk, hand, opts):
-    """Margin on a padded cubic grid over [lo, hi]; far-outside points keep the shell bound."""
+def _margin_on_grid(lo, hi, resolution, padding, chunk, hand, opts, mesh):
+    """Margin on a padded cubic grid over [lo, hi]; far-outside points keep the shell bound.
+    Each batch of points is split over the devices of `mesh`."""
     centers, radii, u = hand.centers, hand.radii, hand.offsets
     (x, y, z), h = grid_axes(lo, hi, resolution, padding)
     shape = (len(x), len(y), len(z))
@@ -642,13 +659,16 @@ def _margin_on_grid(lo, hi, resolution, padding, chunk, hand, opts):
     # size compiles the optimizer once, ~4 s).
     size = next((s for s in (1 << 10, 1 << 13, 1 << 16) if s >= len(need)), 1 << 16)
     size = int(min(chunk, size))
+    devices = mesh.devices.size
+    size = -(-size // devices) * devices  # (an even split over the devices)
+    run = _optimize_spread(opts, mesh)
     for s in range(0, len(need), size):
         idx = need[s : s + size]
         n_real = len(idx)
         pad = np.concatenate([idx, np.full(size - n_real, idx[0])]) if n_real < size else idx
         ii, jj, kk = np.unravel_index(pad, shape)
         pts = jnp.asarray(np.stack([x[ii], y[jj], z[kk]], -1))
-        m, _, _ = _optimize_batch(pts, centers, radii, u, opts)
+        m, _, _ = run(pts, centers, radii, u)
         margin[idx] = np.asarray(m)[:n_real]
     return (x, y, z), h, margin.reshape(shape), len(need)
 
@@ -660,6 +680,7 @@ def spatial_workspace(
     padding: int = 2,
     chunk: int = 32768,
     optimizer: MarginOptimizer = MarginOptimizer(),  # noqa: B008 (immutable modules)
+    mesh: jax.sharding.Mesh | None = None,
 ) -> SpatialWorkspace:
     """The total workspace of a spatial hand with spherical fingertip workspaces.
 
@@ -684,6 +705,10 @@ def spatial_workspace(
     - `padding`: extra cells on every side.
     - `chunk`: points per optimization batch.
     - `optimizer`: the margin's `MarginOptimizer` (static).
+    - `mesh`: the devices each batch is split over, a 1-D `jax.sharding.Mesh`; default every
+        device of this process (`jax.local_devices()`; several CPU devices need
+        `XLA_FLAGS=--xla_force_host_platform_device_count=D` before JAX starts). The answer
+        does not depend on it.
 
     **Returns:**
 
@@ -692,6 +717,7 @@ def spatial_workspace(
     """
     from skimage import measure
 
+    mesh = local_mesh(mesh)
     box = outer_box(hand)
     empty = SpatialWorkspace(
         0.0,
@@ -712,7 +738,7 @@ def spatial_workspace(
     coarse = max(12, min(24, resolution // 3))
     lo, hi = box
     for _ in range(4):
-        (xc, yc, zc), hc, mc, _ = _margin_on_grid(lo, hi, coarse, 1, chunk, hand, optimizer)
+        (xc, yc, zc), hc, mc, _ = _margin_on_grid(lo, hi, coarse, 1, chunk, hand, optimizer, mesh)
         near = mc >= -np.sqrt(3) * hc
         if not near.any():
             return empty
@@ -724,7 +750,7 @@ def spatial_workspace(
         if shrink > 0.5:
             break
     (x, y, z), h, margin, n_exact = _margin_on_grid(
-        lo, hi, resolution, padding, chunk, hand, optimizer
+        lo, hi, resolution, padding, chunk, hand, optimizer, mesh
     )
     member = margin >= 0
     if not member.any():
