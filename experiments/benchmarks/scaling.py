@@ -38,14 +38,14 @@ def worker(args):
     )
     import jax
 
+    sys.path.insert(0, HERE)
+    from grasp_lp import make_grasp  # (it turns float64 on: set the precision after it)
+
     jax.config.update("jax_enable_x64", args.dtype == "float64")
     import jax.numpy as jnp
     import numpy as np
 
     import kerrjax as kj
-
-    sys.path.insert(0, HERE)
-    from grasp_lp import make_grasp
 
     devices = jax.devices()[: args.devices]
     mesh = jax.make_mesh((args.devices,), ("batch",), devices=devices)
@@ -66,8 +66,13 @@ def worker(args):
 
     rows, saved = [], {}
     # LP batch
-    keys = jax.random.split(jax.random.PRNGKey(0), args.n_lp)
-    grasps = jax.jit(jax.vmap(make_grasp))(keys)
+    # (the grasps are drawn once, in float64, and shared: jax.random draws other numbers in
+    # float32, so each precision must read the same file)
+    if not os.path.exists(args.inputs):
+        keys = jax.random.split(jax.random.PRNGKey(0), args.n_lp)
+        np.savez(args.inputs, *jax.jit(jax.vmap(make_grasp))(keys))
+    with np.load(args.inputs) as z:
+        grasps = tuple(jnp.asarray(z[f"arr_{i}"]) for i in range(4))
     sol, t, c = timed(wrap(jax.vmap(kj.internal_forces), 0), *grasps)
     rows.append(("LP", args.n_lp, t, c))
     saved["LP"] = np.asarray(sol.d)
@@ -104,6 +109,7 @@ def worker(args):
         json.dumps(
             {
                 "backend": jax.default_backend(),
+                "dtype": str(jnp.asarray(1.0).dtype),
                 "device": str(devices[0].device_kind),
                 "rows": [
                     {"name": n, "size": s, "rate": s / t, "compile": c} for n, s, t, c in rows
@@ -122,6 +128,7 @@ def main():
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--dtype", default="float64", help=argparse.SUPPRESS)
     ap.add_argument("--save", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--inputs", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
         args.devices = args.devices[0]
@@ -135,12 +142,14 @@ def main():
             cmd = [sys.executable, __file__, "--worker", "--devices", str(d), "--dtype", dtype]
             cmd += ["--n-lp", str(args.n_lp), "--n-roll", str(args.n_roll)]
             cmd += ["--n-points", str(args.n_points), "--save", save]
+            cmd += ["--inputs", os.path.join(tmp, "grasps.npz")]
             env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
             run = subprocess.run(cmd, capture_output=True, text=True, env=env)
             if run.returncode:
                 sys.exit(f"worker {dtype} x{d} failed:\n{run.stderr[-4000:]}")
             line = [x for x in run.stdout.splitlines() if x.startswith("{")][-1]
             results[dtype, d] = json.loads(line)
+            assert results[dtype, d]["dtype"] == dtype, results[dtype, d]["dtype"]
             print(f"  ran {dtype} on {d} device(s)", file=sys.stderr, flush=True)
 
     import numpy as np
@@ -153,9 +162,10 @@ def main():
     print(
         f"{'batch':16} {'dtype':8} "
         + " ".join(f"{f'{d} dev /s':>12}" for d in args.devices)
-        + f" {'speed-up':>9} {'compile s':>10} {'f32 err':>9}"
+        + f" {'speed-up':>9} {'compile s':>10} {'f32 err median/max':>19}"
     )
     ref = np.load(os.path.join(tmp, f"float64-{args.devices[0]}.npz"))
+    notes = []
     for i, row in enumerate(first["rows"]):
         for dtype in ("float64", "float32"):
             rates = [results[dtype, d]["rows"][i]["rate"] for d in args.devices]
@@ -167,14 +177,30 @@ def main():
                 a, b = np.asarray(got[name], float), np.asarray(ref[name], float)
                 if name == "roll":  # (trajectories both precisions finished)
                     ok = got["roll_ok"] & ref["roll_ok"]
+                    notes.append(
+                        f"roll float32: {int(got['roll_ok'].sum())} of {len(ok)} trajectories "
+                        f"successful (float64: {int(ref['roll_ok'].sum())})"
+                    )
                     a, b = a[ok], b[ok]
                 both = np.isfinite(a) & np.isfinite(b)
-                err = f"{np.max(np.abs(a - b)[both], initial=0.0):9.1e}"
+                d = np.zeros(1)
+                if len(a):
+                    d = np.where(both, np.abs(a - b), 0.0).reshape(len(a), -1).max(-1)
+                if name == "LP":
+                    same = np.isfinite(a) == np.isfinite(b)
+                    notes.append(
+                        f"LP float32: |d* - d*_64| median {np.median(d):.1e}, 99th percentile "
+                        f"{np.percentile(d, 99):.1e}, max {d.max():.1e}; finite/infinite verdict "
+                        f"differs on {int((~same).sum())} of {len(a)}"
+                    )
+                err = f"{np.median(d):.1e}/{d.max():.1e}"
             print(
                 f"{row['name']:16} {dtype:8} "
                 + " ".join(f"{r:12.0f}" for r in rates)
-                + f" {rates[-1] / rates[0]:8.2f}x {comp:10.1f} {err:>9}"
+                + f" {rates[-1] / rates[0]:8.2f}x {comp:10.1f} {err:>19}"
             )
+    for note in notes:
+        print(note)
 
 
 if __name__ == "__main__":
