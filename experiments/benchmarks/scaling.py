@@ -7,7 +7,8 @@ stream of work on the machine's cores):
 - **LP**: `jax.vmap(kj.internal_forces)` on N random three-soft-finger grasps (39 rows, 7 LP
   variables; the grasps of `grasp_lp.py`);
 - **roll**: `jax.vmap(kj.roll)` on B trajectories of the README's finger on an ellipsoid, each
-  with its own motion amplitude (1 s, rtol 1e-6: a tolerance float32 can meet);
+  with its own motion amplitude (1 s, rtol 1e-6 and a start check of 1e-5: tolerances float32
+  can meet);
 - **spatial margin**: `kj.spatial_workspace_margin` on M palm points of a three-finger hand.
 
 Each (devices, dtype) runs in its own process (the device count and the default dtype are
@@ -90,7 +91,9 @@ def worker(args):
     y0 = jnp.broadcast_to(jnp.concatenate([th0, ut0, ub0]), (args.n_roll, 7))
     ts = jnp.linspace(0.0, 1.0, 11)
     steps = kj.RollSteps(rtol=1e-6, atol=1e-8)
-    roll = jax.vmap(lambda m, y: kj.roll(fk, tip, obj, m, y, ts, steps=steps))
+    # (a start check float32 can pass: the default 1e-8 is below a float32 start's residual)
+    loose = kj.RollConstraints(start_tol=1e-5)
+    roll = jax.vmap(lambda m, y: kj.roll(fk, tip, obj, m, y, ts, steps=steps, constraints=loose))
     sol, t, c = timed(wrap(roll, 0), motions, y0)
     rows.append(("roll", args.n_roll, t, c))
     saved["roll"] = np.asarray(sol.theta)
