@@ -24,13 +24,17 @@ from ._core import vee as vee
 # isort: split
 # --- section 1: internal grasp forces ---
 from ._grasp import CONTACT_MODELS as CONTACT_MODELS
+from ._grasp import Cones as Cones
+from ._grasp import FrictionCones as FrictionCones
 from ._grasp import GraspForces as GraspForces
 from ._grasp import GraspResults as GraspResults
 from ._grasp import LPSolution as LPSolution
 from ._grasp import PaperExample as PaperExample
 from ._grasp import SmoothedMargin as SmoothedMargin
+from ._grasp import SOCPSolution as SOCPSolution
 from ._grasp import constraint_polygon as constraint_polygon
 from ._grasp import contact_frame as contact_frame
+from ._grasp import friction_cones as friction_cones
 from ._grasp import friction_constraints as friction_constraints
 from ._grasp import grasp_matrix as grasp_matrix
 from ._grasp import hand_jacobian as hand_jacobian
@@ -41,6 +45,7 @@ from ._grasp import paper_example as paper_example
 from ._grasp import particular_solution as particular_solution
 from ._grasp import smoothed_margin as smoothed_margin
 from ._grasp import solve_lp as solve_lp
+from ._grasp import solve_socp as solve_socp
 from ._grasp import stack_constraints as stack_constraints
 from ._grasp import torque_constraints as torque_constraints
 

@@ -1,6 +1,9 @@
 """Section 1 of the paper: internal grasp forces (contacts, the grasp matrix W and its null
 space, friction and torque rows, the max-min margin LP of eqs. 12–15 and its solvers)."""
 
+from .cone_algebra import Cones as Cones
+from .cones import FrictionCones as FrictionCones
+from .cones import friction_cones as friction_cones
 from .contacts import CONTACT_MODELS as CONTACT_MODELS
 from .contacts import contact_frame as contact_frame
 from .forces import GraspForces as GraspForces
@@ -21,3 +24,5 @@ from .lp import solve_lp as solve_lp
 from .paper import PaperExample as PaperExample
 from .paper import paper_example as paper_example
 from .results import GraspResults as GraspResults
+from .socp import SOCPSolution as SOCPSolution
+from .socp import solve_socp as solve_socp

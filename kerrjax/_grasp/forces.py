@@ -15,10 +15,12 @@ from .._core.types import Array, ArrayLike, Float
 from .._core.validation import as_float as _as_float
 from .._core.validation import check_shape as _check_shape
 from .._core.validation import is_traced
+from .cones import FrictionCones
 from .grasp_matrix import _decompose, _default_rtol, _null_dim, _particular
 from .implicit_diff import custom_root
 from .lp import LPSolution, _chunk_size, _default_tol, check_method, solve_lp
 from .results import GraspResults
+from .socp import Cones, SOCPSolution, solve_socp
 
 __all__ = ["GraspForces", "SmoothedMargin", "internal_forces", "smoothed_margin"]
 
@@ -37,9 +39,10 @@ class GraspForces(eqx.Module):
     - `N`: the orthonormal null-space basis used, shape `(n, m)` (zero columns past the true
       null dimension, see `kerrjax.null_space`).
     - `margins`: every constraint's margin d_i at λ* (eq. 12, or its Euclidean version),
-      shape `(r,)`.
+      shape `(r,)`; with exact `cones`, the r linear rows' margins followed by each cone's.
     - `result`: a `kerrjax.GraspResults` code; `GraspResults[sol.result]` is its message.
-    - `lp`: the `kerrjax.LPSolution` of eq. 14 (its `z` says which constraints bind).
+    - `lp`: the `kerrjax.LPSolution` of eq. 14 (its `z` says which constraints bind); with exact
+      `cones`, the `kerrjax.SOCPSolution` of the cone program.
     """
 
     lam: Float[Array, " m"]
@@ -49,7 +52,7 @@ class GraspForces(eqx.Module):
     N: Float[Array, "n m"]
     margins: Float[Array, " r"]
     result: GraspResults
-    lp: LPSolution
+    lp: LPSolution | SOCPSolution
 
     @property
     def feasible(self) -> Array:
@@ -64,7 +67,7 @@ def _check_distance(distance):
         raise ValueError(f"`distance` must be 'paper' or 'euclidean', got {distance!r}")
 
 
-def _check_inputs(W, F, A, P):
+def _check_inputs(W, F, A, P, allow_empty=False):
     W, F, A, P = map(_as_float, (W, F, A, P))
     dt = jnp.result_type(W, F, A, P)
     W, F, A, P = (x.astype(dt) for x in (W, F, A, P))
@@ -72,9 +75,22 @@ def _check_inputs(W, F, A, P):
     _check_shape("F", F, (6,))
     _check_shape("A", A, (None, W.shape[1]))
     _check_shape("P", P, (A.shape[0],))
-    if A.shape[0] == 0:
+    if A.shape[0] == 0 and not allow_empty:
         raise ValueError("`A` must have at least one constraint row (A C >= P), got 0 rows")
     return W, F, A, P
+
+
+def _check_cones(cones, n: int) -> None:
+    if not isinstance(cones, FrictionCones):
+        raise ValueError(
+            f"`cones` must be a kerrjax.FrictionCones (kerrjax.friction_cones), got "
+            f"{type(cones).__name__}"
+        )
+    if cones.num_components != n:
+        raise ValueError(
+            f"`cones` must be built for the {n} contact components of W, got cones for "
+            f"{cones.num_components}"
+        )
 
 
 def _static_null_dim(W, null_dim):
@@ -124,6 +140,7 @@ def internal_forces(
     distance: Literal["paper", "euclidean"] = "paper",
     null_dim: int | None = None,
     N: Float[ArrayLike, "n m"] | None = None,
+    cones: FrictionCones | None = None,
     max_steps: int = 100,
     tol: float | None = None,
     method: Literal["active_set", "ipm"] = "active_set",
@@ -152,6 +169,13 @@ def internal_forces(
     - `N`: optionally, your own orthonormal basis of null(W), shape `(n, m)`, to express λ* in
       (e.g. the paper's). d* and C* do not depend on the choice; λ* does. It is used as given
       (not differentiated as a function of W).
+    - `cones`: optional exact friction cones (`kerrjax.friction_cones`). Each cone adds the
+      margin `μ c_n - ‖(c_x, c_y)‖ >= d` beside the linear rows' (with `distance="euclidean"`
+      that margin divided by `√(1 + μ²)`, the distance of the contact force to the cone's
+      surface), and the problem is solved as a second-order cone program
+      (`kerrjax.solve_socp`; `method` is then not used). Leave the pyramid rows out of `A, P`
+      (`friction_constraints(..., pyramid=False)` keeps eq. 5 and the torsion rows). `A` may
+      then have no rows.
     - `max_steps`, `tol`, `throw`: as in `kerrjax.solve_lp`.
     - `method`: as in `kerrjax.solve_lp`. The default `"active_set"` starts the primal simplex at
       the strictly feasible point λ = 0, d = min_i d_i(0) - 1 (eq. 14 always has one), with the
@@ -205,7 +229,11 @@ def internal_forces(
     which is correct but slower.
     """
     _check_distance(distance)
-    W, F, A, P = _check_inputs(W, F, A, P)
+    W, F, A, P = _check_inputs(W, F, A, P, allow_empty=cones is not None)
+    cone_mu, cone_index = None, None
+    if cones is not None:
+        _check_cones(cones, W.shape[1])
+        cone_mu, cone_index = jnp.asarray(cones.mu, W.dtype), cones.index
     if N is not None:
         N = jnp.asarray(N, W.dtype)
         _check_shape("N", N, (W.shape[1], None))
@@ -215,13 +243,17 @@ def internal_forces(
     tol = _default_tol(W.dtype) if tol is None else float(tol)
     check_method(method)
     return _internal_forces(
-        W, F, A, P, N, distance, null_dim, int(max_steps), tol, method, bool(throw)
-    )
+        W, F, A, P, N, cone_mu, distance, null_dim, int(max_steps), tol, method, bool(throw),
+        cone_index,
+    )  # fmt: skip
 
 
-@functools.partial(jax.jit, static_argnums=(5, 6, 7, 8, 9, 10))
-def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, method, throw):
-    sol = _forces_fn(distance, null_dim, max_steps, tol, method)(W, F, A, P, N)
+@functools.partial(jax.jit, static_argnums=(6, 7, 8, 9, 10, 11, 12))
+def _internal_forces(
+    W, F, A, P, N, cone_mu, distance, null_dim, max_steps, tol, method, throw, cone_index
+):
+    fn = _forces_fn(distance, null_dim, max_steps, tol, method, cone_index)
+    sol = fn(W, F, A, P, N, cone_mu)
     if throw:
         result = sol.result
         sol = raise_if(
@@ -231,7 +263,7 @@ def _internal_forces(W, F, A, P, N, distance, null_dim, max_steps, tol, method, 
 
 
 @functools.cache
-def _forces_fn(distance, null_dim, max_steps, tol, method):
+def _forces_fn(distance, null_dim, max_steps, tol, method, cone_index=None):
     """`(W, F, A, P, N) -> GraspForces` for one grasp, whose `vmap` runs the whole pipeline
     (null space, polygon, LP, margins) chunk by chunk (`kerrjax._core.batching.chunked_vmap`), so
     that a large batch never makes a whole-batch pass over A or AN.
@@ -242,20 +274,23 @@ def _forces_fn(distance, null_dim, max_steps, tol, method):
     alone takes the chunked path, and `grad`/`jvp` (under `vmap` or not) the plain one.
     """
 
-    def impl(W, F, A, P, N):
-        return _forces_impl(W, F, A, P, N, distance, null_dim, max_steps, tol, method)
+    def impl(W, F, A, P, N, cone_mu):
+        return _forces_impl(
+            W, F, A, P, N, cone_mu, distance, null_dim, max_steps, tol, method, cone_index
+        )
 
     @jax.custom_batching.custom_vmap
-    def batched(W, F, A, P, N):
-        return impl(W, F, A, P, N)
+    def batched(W, F, A, P, N, cone_mu):
+        return impl(W, F, A, P, N, cone_mu)
 
-    def rule(axis_size, in_batched, W, F, A, P, N):
+    def rule(axis_size, in_batched, W, F, A, P, N, cone_mu):
         def full(v, b):
             return v if b else jnp.broadcast_to(v, (axis_size, *v.shape))
 
-        args = jax.tree.map(full, (W, F, A, P, N), tuple(in_batched))
+        args = jax.tree.map(full, (W, F, A, P, N, cone_mu), tuple(in_batched))
         m = null_dim if N is None else N.shape[-1]
-        chunk = _chunk_size(axis_size, A.shape[-2] * (m + 1), method)
+        rows = A.shape[-2] + 3 * len(cone_index or ())
+        chunk = _chunk_size(axis_size, rows * (m + 1), "ipm" if cone_index else method)
         out = chunked_vmap(impl, args, axis_size, chunk)
         return out, jax.tree.map(lambda _: True, out)
 
@@ -263,8 +298,8 @@ def _forces_fn(distance, null_dim, max_steps, tol, method):
     batched.def_vmap(functools.partial(per_shard, rule))
 
     @jax.custom_jvp
-    def forces(W, F, A, P, N):
-        return batched(W, F, A, P, N)
+    def forces(W, F, A, P, N, cone_mu):
+        return batched(W, F, A, P, N, cone_mu)
 
     @forces.defjvp
     def forces_jvp(primals, tangents):
@@ -273,9 +308,10 @@ def _forces_fn(distance, null_dim, max_steps, tol, method):
     return forces
 
 
-def _forces_impl(W, F, A, P, N, distance, null_dim, max_steps, tol, method):
+def _forces_impl(W, F, A, P, N, cone_mu, distance, null_dim, max_steps, tol, method, cone_index):
     dt = W.dtype
-    finite, W, F, A, P = _sanitize(W, F, A, P)
+    extra = () if cone_mu is None else (cone_mu,)
+    finite, W, F, A, P = _sanitize(W, F, A, P, *extra)
     user_N_ok = jnp.ones((), bool)
     if N is not None:
         N_finite = jnp.isfinite(N).all()
@@ -289,21 +325,31 @@ def _forces_impl(W, F, A, P, N, distance, null_dim, max_steps, tol, method):
         ) & (jnp.max(jnp.abs(N.T @ N - eye), initial=0.0) <= tol_N)
     N, C_p, balance, AN, b, scale, rank = _polygon(W, F, A, P, null_dim, distance, N)
     m = N.shape[1]
-    # Eq. 14: variables λ_d = (λ, d); min -d  s.t.  [scale·AN | -1] λ_d >= scale·b.
-    G = jnp.concatenate([scale[:, None] * AN, -jnp.ones((AN.shape[0], 1), dt)], axis=1)
-    c = jnp.zeros((m + 1,), dt).at[m].set(-1.0)
-    # A strictly feasible start: λ = 0 and d one unit below every row's margin there.
-    x0 = jnp.zeros((m + 1,), dt).at[m].set(jnp.min(-scale * b, initial=0.0) - 1.0)
-    lp = solve_lp(
-        c, G, scale * b, x0=jax.lax.stop_gradient(x0), max_steps=max_steps, tol=tol, method=method
-    )
+    if cone_index is None:
+        # Eq. 14: variables λ_d = (λ, d); min -d  s.t.  [scale·AN | -1] λ_d >= scale·b.
+        G = jnp.concatenate([scale[:, None] * AN, -jnp.ones((AN.shape[0], 1), dt)], axis=1)
+        c = jnp.zeros((m + 1,), dt).at[m].set(-1.0)
+        # A strictly feasible start: λ = 0 and d one unit below every row's margin there.
+        x0 = jnp.zeros((m + 1,), dt).at[m].set(jnp.min(-scale * b, initial=0.0) - 1.0)
+        lp = solve_lp(
+            c, G, scale * b, x0=jax.lax.stop_gradient(x0), max_steps=max_steps, tol=tol,
+            method=method,
+        )  # fmt: skip
+    else:
+        cone_mu = jnp.where(finite, cone_mu, 0.0)
+        lp = _cone_program(AN, b, scale, N, C_p, cone_mu, cone_index, distance, max_steps, tol)
     lam = lp.x[:m]
     code = lp.result._value
     unbounded = code == GraspResults.unbounded._value
     has_point = (code == GraspResults.successful._value) | (
         code == GraspResults.max_steps_reached._value
     )
-    margins = jnp.where(unbounded, jnp.inf, scale * (AN @ lam - b))
+    margins = scale * (AN @ lam - b)
+    if cone_index is not None:
+        cones = FrictionCones(cone_mu, cone_index, W.shape[1])
+        cone_m = cones.margins(C_p + N @ lam, euclidean=distance == "euclidean")
+        margins = jnp.concatenate([margins, cone_m])
+    margins = jnp.where(unbounded, jnp.inf, margins)
     # At max_steps the LP's d variable may lag its rows: report the margin λ attains (eq. 13).
     d_point = jnp.where(
         code == GraspResults.max_steps_reached._value, jnp.min(margins, initial=jnp.inf), lp.x[m]
@@ -343,6 +389,30 @@ def _forces_impl(W, F, A, P, N, distance, null_dim, max_steps, tol, method):
         lp=lp,
     )
     return sol
+
+
+def _cone_program(AN, b, scale, N, C_p, mu, cone_index, distance, max_steps, tol):
+    """Eq. 14 with exact cones, as a second-order cone program in `x = (λ, d)`: the linear rows
+    `scale·(AN λ - b) - d >= 0`, then per cone `(μ c_n - d/κ, c_x, c_y) ∈ Q³` with
+    `c = C_p + N λ` and κ = 1 (paper) or `1/√(1 + μ²)` (Euclidean)."""
+    dt = AN.dtype
+    m = N.shape[1]
+    r = AN.shape[0]
+    idx = jnp.asarray(cone_index, int).reshape(-1, 3)
+    inv_kappa = jnp.sqrt(1.0 + mu**2) if distance == "euclidean" else jnp.ones_like(mu)
+    Nx, Ny, Nn = N[idx[:, 0]], N[idx[:, 1]], N[idx[:, 2]]  # (k, m)
+    zero = jnp.zeros((idx.shape[0], 1), dt)
+    G_t = jnp.concatenate([mu[:, None] * Nn, -inv_kappa[:, None]], axis=1)
+    G_x = jnp.concatenate([Nx, zero], axis=1)
+    G_y = jnp.concatenate([Ny, zero], axis=1)
+    G_cone = jnp.stack([G_t, G_x, G_y], axis=1).reshape(-1, m + 1)
+    h_cone = -jnp.stack([mu * C_p[idx[:, 2]], C_p[idx[:, 0]], C_p[idx[:, 1]]], axis=1).reshape(-1)
+    G_lin = jnp.concatenate([scale[:, None] * AN, -jnp.ones((r, 1), dt)], axis=1)
+    G = jnp.concatenate([G_lin, G_cone])
+    h = jnp.concatenate([scale * b, h_cone])
+    c = jnp.zeros((m + 1,), dt).at[m].set(-1.0)
+    K = Cones(r, (3,) * idx.shape[0])
+    return solve_socp(c, G, h, K, max_steps=max_steps, tol=tol)
 
 
 class SmoothedMargin(eqx.Module):

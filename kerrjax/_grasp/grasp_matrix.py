@@ -335,6 +335,7 @@ def friction_constraints(
     *,
     num_contacts: int | None = None,
     facets: int | None = None,
+    pyramid: bool = True,
 ) -> tuple[Float[Array, "rows n"], Float[Array, " rows"]]:
     """The friction rows `A C >= P` of eqs. 5, 7 and 8.
 
@@ -350,6 +351,8 @@ def friction_constraints(
       exact cone; the paper suggests lowering μ). An integer `K >= 3` gives instead the K-facet
       pyramid inscribed in the exact cone (conservative): rows
       `μ cos(π/K) c_n - cos(2πj/K) c_x - sin(2πj/K) c_y >= 0`.
+    - `pyramid`: `False` leaves the pyramid rows out (eqs. 5 and 8 only), for use beside the
+      exact cones of `kerrjax.friction_cones`.
 
     **Returns:**
 
@@ -380,7 +383,7 @@ def friction_constraints(
             return r
 
         rows.append(row([(inormal, 1.0)]))  # eq. 5
-        if name in ("point", "soft"):
+        if name in ("point", "soft") and pyramid:
             if facets is None:  # eq. 7
                 for col in (start, start + 1):
                     for sign in (1.0, -1.0):

@@ -350,6 +350,33 @@ def _chunk_size(batch: int, entries_per_lp: int, method: str = "ipm") -> int:
     return max(32, min(batch, target // max(entries_per_lp, 1)))
 
 
+def map_batch_last(solve_batch, args, in_batched, axis_size: int, chunk: int):
+    """A batching rule's body for a batch-last kernel `solve_batch(args) -> outputs`: broadcast
+    the unbatched arguments, then run the batch in chunks of `chunk` (sequentially, by `lax.map`)
+    so that each chunk's data stays in cache and each chunk iterates only until its own slowest
+    element has converged; each chunk is transposed to batch-last on its own (in cache), not the
+    whole batch at once. Returns the outputs with the batch axis first."""
+    args = [
+        v if batched else jnp.broadcast_to(v, (axis_size, *v.shape))
+        for v, batched in zip(args, in_batched)
+    ]
+
+    def run(chunk_args):
+        data = tuple(jnp.moveaxis(v, 0, -1) for v in chunk_args)
+        out = solve_batch(data)
+        return jax.tree.map(lambda v: jnp.moveaxis(v, -1, 0), out)
+
+    if chunk >= axis_size:
+        return run(args)
+    k = -(-axis_size // chunk)
+    pad = k * chunk - axis_size
+    # Padding repeats the last element (a valid problem), then is dropped.
+    args = [jnp.concatenate([v, jnp.repeat(v[-1:], pad, 0)], 0) for v in args]
+    args = [v.reshape(k, chunk, *v.shape[1:]) for v in args]
+    out = jax.lax.map(run, args)
+    return jax.tree.map(lambda v: v.reshape(k * chunk, *v.shape[2:])[:axis_size], out)
+
+
 @functools.cache
 def _raw_solver(max_steps: int, tol: float, warm: bool, method: str):
     """The un-differentiated solve for one LP, with a batching rule into the batch-last kernel."""
@@ -361,31 +388,14 @@ def _raw_solver(max_steps: int, tol: float, warm: bool, method: str):
         return jax.tree.map(lambda v: v[..., 0], out)
 
     def solve_vmap(axis_size, in_batched, c, G, h, A, b, x0):
-        # The kernel is batch-last. Large batches run in chunks (sequentially, by lax.map) so
-        # that each chunk's data stays in cache and each chunk iterates only until its own
-        # slowest element has converged; each chunk is transposed on its own (in cache), not
-        # the whole batch at once.
-        args = [
-            v if batched else jnp.broadcast_to(v, (axis_size, *v.shape))
-            for v, batched in zip((c, G, h, A, b, x0), in_batched)
-        ]
-
-        def run(chunk_args):
-            data = tuple(jnp.moveaxis(v, 0, -1) for v in chunk_args)
-            out = _solve_batch(data, max_steps, tol, warm, method)
-            return jax.tree.map(lambda v: jnp.moveaxis(v, -1, 0), out)
-
         chunk = _chunk_size(axis_size, G.shape[-2] * G.shape[-1], method)
-        if chunk >= axis_size:
-            out = run(args)
-        else:
-            k = -(-axis_size // chunk)
-            pad = k * chunk - axis_size
-            # Padding repeats the last element (a valid LP), then is dropped.
-            args = [jnp.concatenate([v, jnp.repeat(v[-1:], pad, 0)], 0) for v in args]
-            args = [v.reshape(k, chunk, *v.shape[1:]) for v in args]
-            out = jax.lax.map(run, args)
-            out = jax.tree.map(lambda v: v.reshape(k * chunk, *v.shape[2:])[:axis_size], out)
+        out = map_batch_last(
+            lambda data: _solve_batch(data, max_steps, tol, warm, method),
+            (c, G, h, A, b, x0),
+            in_batched,
+            axis_size,
+            chunk,
+        )
         return out, jax.tree.map(lambda _: True, out)
 
     # (a batch sharded over devices runs the chunks on each device's own shard)
