@@ -1,6 +1,8 @@
 """Section 1 of the paper: internal grasp forces (contacts, the grasp matrix W and its null
 space, friction and torque rows, the max-min margin LP of eqs. 12–15 and its solvers)."""
 
+from .closure import ForceClosure as ForceClosure
+from .closure import force_closure as force_closure
 from .cone_algebra import Cones as Cones
 from .cones import FrictionCones as FrictionCones
 from .cones import friction_cones as friction_cones
