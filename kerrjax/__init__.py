@@ -25,6 +25,8 @@ from ._core import vee as vee
 # --- section 1: internal grasp forces ---
 from ._grasp import CONTACT_MODELS as CONTACT_MODELS
 from ._grasp import Cones as Cones
+from ._grasp import FerrariCanny as FerrariCanny
+from ._grasp import FerrariCannyResults as FerrariCannyResults
 from ._grasp import ForceClosure as ForceClosure
 from ._grasp import FrictionCones as FrictionCones
 from ._grasp import GraspForces as GraspForces
@@ -35,6 +37,8 @@ from ._grasp import SmoothedMargin as SmoothedMargin
 from ._grasp import SOCPSolution as SOCPSolution
 from ._grasp import constraint_polygon as constraint_polygon
 from ._grasp import contact_frame as contact_frame
+from ._grasp import ferrari_canny as ferrari_canny
+from ._grasp import ferrari_canny_exact as ferrari_canny_exact
 from ._grasp import force_closure as force_closure
 from ._grasp import friction_cones as friction_cones
 from ._grasp import friction_constraints as friction_constraints

@@ -91,7 +91,9 @@ def test_pyramid_closure_matches_convex_hull(seed, models):
         p = rng.normal(size=(k, 3))
         p /= np.linalg.norm(p, axis=1, keepdims=True)
         R.append(np.stack([random_frame(rng, -p[i] + 0.6 * rng.normal(size=3)) for i in range(k)]))
-        P.append(p), MU.append(rng.uniform(0.1, 0.9, k)), MUT.append(rng.uniform(0.0, 0.2, k))
+        P.append(p)
+        MU.append(rng.uniform(0.1, 0.9, k))
+        MUT.append(rng.uniform(0.0, 0.2, k))
     P, R, MU, MUT = (jnp.asarray(np.array(v)) for v in (P, R, MU, MUT))
 
     def both(p, R, mu, mu_t):

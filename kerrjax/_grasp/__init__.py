@@ -8,6 +8,10 @@ from .cones import FrictionCones as FrictionCones
 from .cones import friction_cones as friction_cones
 from .contacts import CONTACT_MODELS as CONTACT_MODELS
 from .contacts import contact_frame as contact_frame
+from .ferrari_canny import FerrariCanny as FerrariCanny
+from .ferrari_canny import FerrariCannyResults as FerrariCannyResults
+from .ferrari_canny import ferrari_canny as ferrari_canny
+from .ferrari_canny import ferrari_canny_exact as ferrari_canny_exact
 from .forces import GraspForces as GraspForces
 from .forces import SmoothedMargin as SmoothedMargin
 from .forces import internal_forces as internal_forces
