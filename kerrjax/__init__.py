@@ -32,6 +32,7 @@ from ._grasp import FrictionCones as FrictionCones
 from ._grasp import GraspForces as GraspForces
 from ._grasp import GraspResults as GraspResults
 from ._grasp import LPSolution as LPSolution
+from ._grasp import MinContactForce as MinContactForce
 from ._grasp import PaperExample as PaperExample
 from ._grasp import SmoothedMargin as SmoothedMargin
 from ._grasp import SOCPSolution as SOCPSolution
@@ -45,6 +46,7 @@ from ._grasp import friction_constraints as friction_constraints
 from ._grasp import grasp_matrix as grasp_matrix
 from ._grasp import hand_jacobian as hand_jacobian
 from ._grasp import internal_forces as internal_forces
+from ._grasp import min_contact_force as min_contact_force
 from ._grasp import normal_force_limits as normal_force_limits
 from ._grasp import null_space as null_space
 from ._grasp import paper_example as paper_example

@@ -27,6 +27,8 @@ from .grasp_matrix import stack_constraints as stack_constraints
 from .grasp_matrix import torque_constraints as torque_constraints
 from .lp import LPSolution as LPSolution
 from .lp import solve_lp as solve_lp
+from .min_force import MinContactForce as MinContactForce
+from .min_force import min_contact_force as min_contact_force
 from .paper import PaperExample as PaperExample
 from .paper import paper_example as paper_example
 from .results import GraspResults as GraspResults
