@@ -61,6 +61,7 @@ nav:
       - Reconstructions from the paper: design/paper-reconstructions.md
       - "Eq. 30": design/eq30-reconstruction.md
       - LP kernels: design/lp-kernels.md
+      - Exact cones and grasp metrics: design/exact-cones.md
       - Rolling solver: design/rolling-solver.md
       - Spatial workspaces: design/spatial-workspace.md
       - Sharding: design/sharding.md
