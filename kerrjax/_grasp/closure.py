@@ -143,15 +143,10 @@ def force_closure(
     h = [jnp.zeros((AN.shape[0],), dt)]
     sizes: tuple[int, ...] = ()
     if cones is not None:
-        idx = jnp.asarray(cones.index, int).reshape(-1, 3)
-        mu_c = jnp.asarray(cones.mu, dt)
-        zero = jnp.zeros((idx.shape[0], 1), dt)
-        G_t = jnp.concatenate([mu_c[:, None] * N[idx[:, 2]], -jnp.ones_like(zero)], axis=1)
-        G_x = jnp.concatenate([N[idx[:, 0]], zero], axis=1)
-        G_y = jnp.concatenate([N[idx[:, 1]], zero], axis=1)
-        G.append(jnp.stack([G_t, G_x, G_y], axis=1).reshape(-1, m + 1))
-        h.append(jnp.zeros((3 * idx.shape[0],), dt))
-        sizes = (3,) * idx.shape[0]
+        G_cone, h_cone = cones.program_rows(N, jnp.zeros((n,), dt), -1.0)
+        G.append(G_cone)
+        h.append(h_cone)
+        sizes = (3,) * cones.num_cones
     K = Cones(AN.shape[0], sizes)
     c = jnp.zeros((m + 1,), dt).at[m].set(-1.0)
     A_eq = jnp.concatenate([normals @ N, jnp.zeros((1,), dt)])[None, :]

@@ -41,6 +41,27 @@ class FrictionCones(eqx.Module):
         """The number r of cones."""
         return len(self.index)
 
+    def program_rows(self, N, C_p, t_coef):
+        """The cones as rows `G x - h ∈ (Q³)^r` of a cone program in `x = (λ, e)`, with the
+        contact vector `C = C_p + N λ` and one extra variable e: per cone
+        `(μ c_n + t_coef e, c_x, c_y) ∈ Q³`. Shapes: N `(n, m)`, C_p `(n,)`, t_coef `()` or
+        `(r,)`. Returns `(G, h)`, shapes `(3r, m + 1)` and `(3r,)`."""
+        idx = jnp.asarray(self.index, int).reshape(-1, 3)
+        r, m = idx.shape[0], N.shape[1]
+        mu = self.mu.astype(N.dtype)
+        zero = jnp.zeros((r, 1), N.dtype)
+        t_col = jnp.broadcast_to(jnp.asarray(t_coef, N.dtype), (r,))[:, None]
+        G = jnp.stack(
+            [
+                jnp.concatenate([mu[:, None] * N[idx[:, 2]], t_col], axis=1),
+                jnp.concatenate([N[idx[:, 0]], zero], axis=1),
+                jnp.concatenate([N[idx[:, 1]], zero], axis=1),
+            ],
+            axis=1,
+        ).reshape(-1, m + 1)
+        h = -jnp.stack([mu * C_p[idx[:, 2]], C_p[idx[:, 0]], C_p[idx[:, 1]]], axis=1).reshape(-1)
+        return G, h
+
     def margins(self, C: Float[Array, " n"], *, euclidean: bool = False) -> Float[Array, " r"]:
         """Each cone's margin at the contact vector C: `μ c_n - ‖(c_x, c_y)‖` (the paper's
         distance), or with `euclidean=True` that divided by `√(1 + μ²)`, the Euclidean distance

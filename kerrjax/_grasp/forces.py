@@ -396,22 +396,15 @@ def _cone_program(AN, b, scale, N, C_p, mu, cone_index, distance, max_steps, tol
     `scale·(AN λ - b) - d >= 0`, then per cone `(μ c_n - d/κ, c_x, c_y) ∈ Q³` with
     `c = C_p + N λ` and κ = 1 (paper) or `1/√(1 + μ²)` (Euclidean)."""
     dt = AN.dtype
-    m = N.shape[1]
-    r = AN.shape[0]
-    idx = jnp.asarray(cone_index, int).reshape(-1, 3)
+    m, r = N.shape[1], AN.shape[0]
+    cones = FrictionCones(mu, cone_index, N.shape[0])
     inv_kappa = jnp.sqrt(1.0 + mu**2) if distance == "euclidean" else jnp.ones_like(mu)
-    Nx, Ny, Nn = N[idx[:, 0]], N[idx[:, 1]], N[idx[:, 2]]  # (k, m)
-    zero = jnp.zeros((idx.shape[0], 1), dt)
-    G_t = jnp.concatenate([mu[:, None] * Nn, -inv_kappa[:, None]], axis=1)
-    G_x = jnp.concatenate([Nx, zero], axis=1)
-    G_y = jnp.concatenate([Ny, zero], axis=1)
-    G_cone = jnp.stack([G_t, G_x, G_y], axis=1).reshape(-1, m + 1)
-    h_cone = -jnp.stack([mu * C_p[idx[:, 2]], C_p[idx[:, 0]], C_p[idx[:, 1]]], axis=1).reshape(-1)
+    G_cone, h_cone = cones.program_rows(N, C_p, -inv_kappa)
     G_lin = jnp.concatenate([scale[:, None] * AN, -jnp.ones((r, 1), dt)], axis=1)
     G = jnp.concatenate([G_lin, G_cone])
     h = jnp.concatenate([scale * b, h_cone])
     c = jnp.zeros((m + 1,), dt).at[m].set(-1.0)
-    K = Cones(r, (3,) * idx.shape[0])
+    K = Cones(r, (3,) * cones.num_cones)
     return solve_socp(c, G, h, K, max_steps=max_steps, tol=tol)
 
 

@@ -131,6 +131,79 @@ def _gram(M, d):
     return [[full[i, j] for j in range(M.shape[1])] for i in range(M.shape[1])]
 
 
+class HSDEPoint(eqx.Module):
+    """The residuals and termination measures of a point of the homogeneous self-dual embedding
+    (batch-last, `(…, B)`), shared by the LP's and the SOCP's interior-point methods."""
+
+    rx: Array
+    ry: Array
+    rz: Array
+    rt: Array
+    sz: Array
+    pres: Array
+    dres: Array
+    gap: Array
+    hzby: Array
+    cx: Array
+    pinf_res: Array
+    dinf_res: Array
+
+
+def hsde_evaluate(data, point, norms) -> HSDEPoint:
+    """Residuals of the embedding at `point = (x, y, z, s, tau, kappa)` for
+    `data = (c, Gc, hc, A, b)` in the CVXOPT convention `Gc x + s = hc`, with `norms =
+    (1 + ‖hc‖, 1 + ‖b‖, 1 + ‖c‖)`: the Newton step's right-hand sides and the relative primal
+    and dual residuals, the duality gap and the certificates' residuals."""
+    c, Gc, hc, A, b = data
+    x, y, z, s, tau, kappa = point
+    nh, nb, nc = norms
+    Aty, Gtz = _mtv(A, y), _mtv(Gc, z)
+    Ax, Gx = _mv(A, x), _mv(Gc, x)
+    cx, by, hz_ = _dot(c, x), _dot(b, y), _dot(hc, z)
+    rz = -Gx + hc * tau - s
+    ry = -Ax + b * tau
+    rx = Aty + Gtz + c * tau
+    sz = _dot(s, z)
+    pcost, dcost = cx / tau, -(hz_ + by) / tau
+    return HSDEPoint(
+        rx=rx,
+        ry=ry,
+        rz=rz,
+        rt=-cx - by - hz_ - kappa,
+        sz=sz,
+        pres=jnp.maximum(_norm(rz) / nh, _norm(ry) / nb) / tau,
+        dres=_norm(rx) / nc / tau,
+        gap=jnp.minimum(
+            jnp.abs(sz) / tau**2 / (1.0 + jnp.minimum(jnp.abs(pcost), jnp.abs(dcost))),
+            jnp.abs(pcost - dcost) / (1.0 + jnp.abs(pcost)),
+        ),
+        hzby=hz_ + by,
+        cx=cx,
+        pinf_res=_norm(Aty + Gtz) / nc,
+        dinf_res=jnp.maximum(_norm(Gx + s) / nh, _norm(Ax) / nb),
+    )
+
+
+def hsde_code(ev: HSDEPoint, tol):
+    """The termination code of an evaluated point at tolerance `tol`: optimal, a certificate of
+    infeasibility or unboundedness (at `100 tol`), nonfinite, or -1 (go on)."""
+    feas_tol = 10.0 * tol
+    tol_inf = 100.0 * tol
+    # Converged; or (degenerate problems, where the normal equations limit the attainable dual
+    # residual) the gap is far below tol, the primal residual within 10 tol and the dual
+    # residual within 1000 tol: more steps would not help.
+    optimal = ((ev.pres < tol) & (ev.dres < tol) & (ev.gap < tol)) | (
+        (ev.pres < feas_tol) & (ev.dres < 100 * feas_tol) & (ev.gap < 1e-2 * tol)
+    )
+    pinf = (ev.hzby < 0) & (ev.pinf_res < -ev.hzby * tol_inf)
+    dinf = (ev.cx < 0) & (ev.dinf_res < -ev.cx * tol_inf)
+    finite = (
+        jnp.isfinite(ev.pres) & jnp.isfinite(ev.dres) & jnp.isfinite(ev.gap) & jnp.isfinite(ev.sz)
+    )
+    code = jnp.where(optimal, _OK, jnp.where(pinf, _INFEAS, jnp.where(dinf, _UNBND, -1)))
+    return jnp.where(finite, code, _NONF)
+
+
 def _ipm(c, G, h, A, b, x0, max_steps: int, tol: float, warm: bool) -> _State:
     """The interior-point loop on row-equilibrated, batch-last data.
 
@@ -142,42 +215,16 @@ def _ipm(c, G, h, A, b, x0, max_steps: int, tol: float, warm: bool) -> _State:
     n, m, p, B = c.shape[0], G.shape[0], A.shape[0], c.shape[-1]
     dt = c.dtype
     eps = jnp.finfo(dt).eps
-    feas_tol = 10.0 * tol
-    tol_inf = 100.0 * tol
     Gc, hc = -G, -h
     nh, nb, nc = (1.0 + _norm(v) for v in (hc, b, c))
 
     def body(st: _State) -> _State:
         x, y, z, s, tau, kappa = st.x, st.y, st.z, st.s, st.tau, st.kappa
-        # Residuals of the embedding (they also give the termination measures).
-        Aty, Gtz = _mtv(A, y), _mtv(Gc, z)
-        Ax, Gx = _mv(A, x), _mv(Gc, x)
-        cx, by, hz_ = _dot(c, x), _dot(b, y), _dot(hc, z)
-        rx = Aty + Gtz + c * tau
-        ry = -Ax + b * tau
-        rz = -Gx + hc * tau - s
-        rt = -cx - by - hz_ - kappa
-        sz = _dot(s, z)
-        # Termination tests at the current point.
-        pres = jnp.maximum(_norm(rz) / nh, _norm(ry) / nb) / tau
-        dres = _norm(rx) / nc / tau
-        pcost, dcost = cx / tau, -(hz_ + by) / tau
-        gap = jnp.minimum(
-            jnp.abs(sz) / tau**2 / (1.0 + jnp.minimum(jnp.abs(pcost), jnp.abs(dcost))),
-            jnp.abs(pcost - dcost) / (1.0 + jnp.abs(pcost)),
-        )
-        # Converged; or (degenerate problems, where the normal equations limit the attainable
-        # dual residual) the gap is far below tol, the primal residual within 10 tol and the
-        # dual residual within 1000 tol: more steps would not help.
-        optimal = ((pres < tol) & (dres < tol) & (gap < tol)) | (
-            (pres < feas_tol) & (dres < 100 * feas_tol) & (gap < 1e-2 * tol)
-        )
-        hzby = hz_ + by
-        pinf = (hzby < 0) & (_norm(Aty + Gtz) / nc < -hzby * tol_inf)
-        dinf = (cx < 0) & (jnp.maximum(_norm(Gx + s) / nh, _norm(Ax) / nb) < -cx * tol_inf)
-        finite = jnp.isfinite(pres) & jnp.isfinite(dres) & jnp.isfinite(gap) & jnp.isfinite(sz)
-        code = jnp.where(optimal, _OK, jnp.where(pinf, _INFEAS, jnp.where(dinf, _UNBND, -1)))
-        code = jnp.where(finite, code, _NONF)
+        ev = hsde_evaluate((c, Gc, hc, A, b), (x, y, z, s, tau, kappa), (nh, nb, nc))
+        rx, ry, rz, rt, sz, pres, dres, gap = (
+            ev.rx, ev.ry, ev.rz, ev.rt, ev.sz, ev.pres, ev.dres, ev.gap
+        )  # fmt: skip
+        code = hsde_code(ev, tol)
         code = jnp.where((code == -1) & (st.step >= max_steps), _MAXS, code)
 
         # Newton system, reduced to normal equations H = Gcᵀ diag(z/s) Gc (+ tiny shift).

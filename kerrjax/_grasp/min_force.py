@@ -149,20 +149,7 @@ def _min_force(W, F, A, P, mu, models, null_dim, max_steps, tol, throw):
     h.append(C_p[ni])
     cones = friction_cones(models, mu)
     if cones.num_cones:
-        idx = jnp.asarray(cones.index, int).reshape(-1, 3)
-        mu_c = cones.mu[:, None]
-        r = idx.shape[0]
-        G_cone = jnp.stack(
-            [
-                jnp.concatenate([mu_c * N[idx[:, 2]], zero(r)], axis=1),
-                jnp.concatenate([N[idx[:, 0]], zero(r)], axis=1),
-                jnp.concatenate([N[idx[:, 1]], zero(r)], axis=1),
-            ],
-            axis=1,
-        ).reshape(-1, m + 1)
-        h_cone = -jnp.stack(
-            [mu_c[:, 0] * C_p[idx[:, 2]], C_p[idx[:, 0]], C_p[idx[:, 1]]], axis=1
-        ).reshape(-1)
+        G_cone, h_cone = cones.program_rows(N, C_p, 0.0)
         G.append(G_cone)
         h.append(h_cone)
     K = Cones(AN.shape[0] + len(models), (3,) * cones.num_cones)

@@ -32,7 +32,7 @@ from .._core.types import Array, ArrayLike, Float
 from .._core.validation import check_shape
 from . import cone_algebra as ca
 from .cone_algebra import Cones
-from .lp import _default_tol, _dot, _mtv, _mv, _norm, map_batch_last
+from .lp import _default_tol, _dot, _mtv, _mv, _norm, hsde_code, hsde_evaluate, map_batch_last
 from .results import GraspResults
 
 __all__ = ["Cones", "SOCPSolution", "solve_socp"]
@@ -105,47 +105,22 @@ def _ipm(K: Cones, c, G, h, A, b, max_steps: int, tol: float) -> _State:
     n, p, B = c.shape[0], A.shape[0], c.shape[-1]
     dt = c.dtype
     eps = jnp.finfo(dt).eps
-    feas_tol = 10.0 * tol
-    tol_inf = 100.0 * tol
     Gc, hc = -G, -h
     nh, nb, nc = (1.0 + _norm(v) for v in (hc, b, c))
     e = ca.identity(K, B, dt)
 
     def body(st: _State) -> _State:
         x, y, z, s, tau, kappa = st.x, st.y, st.z, st.s, st.tau, st.kappa
-        # Residuals of the embedding (they also give the termination measures).
-        Aty, Gtz = _mtv(A, y), _mtv(Gc, z)
-        Ax, Gx = _mv(A, x), _mv(Gc, x)
-        cx, by, hz_ = _dot(c, x), _dot(b, y), _dot(hc, z)
-        rx = Aty + Gtz + c * tau
-        ry = -Ax + b * tau
-        rz = -Gx + hc * tau - s
-        rt = -cx - by - hz_ - kappa
-        sz = _dot(s, z)
-        pres = jnp.maximum(_norm(rz) / nh, _norm(ry) / nb) / tau
-        dres = _norm(rx) / nc / tau
-        pcost, dcost = cx / tau, -(hz_ + by) / tau
-        gap = jnp.minimum(
-            jnp.abs(sz) / tau**2 / (1.0 + jnp.minimum(jnp.abs(pcost), jnp.abs(dcost))),
-            jnp.abs(pcost - dcost) / (1.0 + jnp.abs(pcost)),
-        )
-        optimal = ((pres < tol) & (dres < tol) & (gap < tol)) | (
-            (pres < feas_tol) & (dres < 100 * feas_tol) & (gap < 1e-2 * tol)
-        )
+        ev = hsde_evaluate((c, Gc, hc, A, b), (x, y, z, s, tau, kappa), (nh, nb, nc))
+        rx, ry, rz, rt, sz, pres, dres, gap = (
+            ev.rx, ev.ry, ev.rz, ev.rt, ev.sz, ev.pres, ev.dres, ev.gap
+        )  # fmt: skip
+        code = hsde_code(ev, tol)
+        code = jnp.where((code == -1) & (st.step >= max_steps), _MAXS, code)
         # (the same tests with tolerances 1000 times looser, for a point the method cannot
         # improve any more: see `stalled` below)
-        near_optimal = (pres < _LOOSE * tol) & (dres < _LOOSE * tol) & (gap < _LOOSE * tol)
-        hzby = hz_ + by
-        pinf_res = _norm(Aty + Gtz) / nc
-        dinf_res = jnp.maximum(_norm(Gx + s) / nh, _norm(Ax) / nb)
-        pinf = (hzby < 0) & (pinf_res < -hzby * tol_inf)
-        dinf = (cx < 0) & (dinf_res < -cx * tol_inf)
-        near_pinf = (hzby < 0) & (pinf_res < -hzby * _LOOSE * tol_inf)
-        near_dinf = (cx < 0) & (dinf_res < -cx * _LOOSE * tol_inf)
-        finite = jnp.isfinite(pres) & jnp.isfinite(dres) & jnp.isfinite(gap) & jnp.isfinite(sz)
-        code = jnp.where(optimal, _OK, jnp.where(pinf, _INFEAS, jnp.where(dinf, _UNBND, -1)))
-        code = jnp.where(finite, code, _NONF)
-        code = jnp.where((code == -1) & (st.step >= max_steps), _MAXS, code)
+        late = hsde_code(ev, _LOOSE * tol)
+        late = jnp.where(late == -1, _MAXS, late)
 
         # Nesterov–Todd scaling: W z = W⁻¹ s = λ. Normal equations H = (W⁻¹Gc)ᵀ(W⁻¹Gc).
         scaling = ca.nt_scaling(K, s, z)
@@ -259,9 +234,6 @@ def _ipm(K: Cones, c, G, h, A, b, max_steps: int, tol: float) -> _State:
         # the looser tolerances, as ECOS and Clarabel do ("reduced accuracy"), else reported
         # as not converged.
         stalled = broke | ~(alpha_max > _MIN_STEP)
-        late = jnp.where(
-            near_optimal, _OK, jnp.where(near_pinf, _INFEAS, jnp.where(near_dinf, _UNBND, _MAXS))
-        )
         code = jnp.where((code == -1) & stalled, late, code)
         stop = st.done | (code != -1)
         held = _State(x, y, z, s, tau, kappa, st.step, code, stop, gap, pres, dres)
