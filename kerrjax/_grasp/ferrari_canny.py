@@ -396,13 +396,15 @@ def ferrari_canny(
     **Limits.** Each walk ends at a *local* minimum of the facet distance over the sphere of
     directions; the support function can have several (e.g. an elongated wrench space), and
     the answer is exact when a start lies in the basin of the global one. The result is always
-    the distance of a true facet, so never below the exact ε (it is an upper bound that equals
-    it in practice: it agreed with `ferrari_canny_exact` to rounding on every grasp of the
-    tests and on 400 random grasps checked in development, to 1e-15). Raise
-    `directions`/`starts` for very elongated wrench spaces (large ρ against the grasp's size,
-    or tiny μ). The verdict `not_inside` is certified: a sampled h(u) <= 0 or an unbounded
-    edge of the polar. With float32 the tolerances (1000 eps · max|w|) make ε below
-    ~1e-4 · max|w| read as 0.
+    the distance of a true facet, so never below the exact ε: an upper bound, reported as
+    `successful` even when a nearer facet was missed. Measured against `ferrari_canny_exact`:
+    equal to rounding on every grasp of the tests (150 random ones) and on 498 of 500 random
+    three-soft-finger grasps (the benchmark's); the two misses were at most 1.4e-4 above the
+    exact ε (about 0.1 %), and `directions=1024, starts=64` (about 1.8 times the cost) found
+    all 500. Raise `directions`/`starts` where exactness matters more than speed, and for very
+    elongated wrench spaces (large ρ against the grasp's size, or tiny μ). The verdict
+    `not_inside` is certified: a sampled h(u) <= 0 or an unbounded edge of the polar. With
+    float32 the tolerances (1000 eps · max|w|) make ε below ~1e-4 · max|w| read as 0.
 
     **Arguments:**
 
