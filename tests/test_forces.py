@@ -62,15 +62,15 @@ def batches():
     return out
 
 
-def _check_d_against_highs(models, i, data, sol, distance="paper"):
-    """Grasp ``i``: d* and the result code against HiGHS on eq. 14 (1e-9 relative); returns
+def _check_d_against_highs(models, i, data, sol, distance="paper", rtol=1e-9):
+    """Grasp ``i``: d* and the result code against HiGHS on eq. 14 (`rtol` relative); returns
     "unbounded", "negative" or "positive"."""
     d_ref, _, _, _, status = margin_lp_highs(*(x[i] for x in data), distance=distance)
     d, code = float(sol.d[i]), int(sol.result._value[i])
     if status == "unbounded":
         assert code == R.unbounded._value and d == np.inf, (models, i)
         return "unbounded"
-    assert abs(d - d_ref) <= 1e-9 * max(1.0, abs(d_ref)), (models, i, d, d_ref)
+    assert abs(d - d_ref) <= rtol * max(1.0, abs(d_ref)), (models, i, d, d_ref)
     expect = R.successful if d_ref >= 0 else R.impossible
     assert code == expect._value or abs(d_ref) < 1e-9
     return "negative" if d_ref < 0 else "positive"
@@ -110,8 +110,8 @@ def test_ipm_and_euclidean_distance_match_highs(batches, cfg):
             )
         )
     )(W, F, A, P)
-    for i in range(len(W)):
-        _check_d_against_highs(models, i, (W, F, A, P), sol, distance="euclidean")
+    for i in range(len(W)):  # (the IPM's tolerance is 1e-10 relative to the equilibrated LP)
+        _check_d_against_highs(models, i, (W, F, A, P), sol, distance="euclidean", rtol=3e-9)
     assert not np.any(np.isnan(np.asarray(sol.d)))
 
 
@@ -217,15 +217,14 @@ def test_result_codes_and_no_nan():
             assert not np.any(np.isnan(np.asarray(leaf)))
     sol = jax.jit(kj.internal_forces)(ex.W.at[0, 0].set(jnp.nan), ex.F, ex.A, ex.P)
     assert sol.result == R.nonfinite
-    # Badly scaled data (one Jacobian entry 1e9): the IPM breaks down, and says so; the
-    # default active-set method still solves it (d* ~ -2.5e8; HiGHS agrees to 1e-8 relative).
+    # Badly scaled data (one Jacobian entry 1e9): both methods solve it, the interior-point
+    # method on the equilibrated LP (d* ~ -2.5e8; HiGHS agrees to 1e-8 relative).
     Js = ex.J.at[0, 0].set(1e9)
     As, Ps = kj.stack_constraints((Af, Pf), kj.torque_constraints(Js, -5.0, 5.0))
-    sol = kj.internal_forces(ex.W, ex.F, As, Ps, method="ipm")
-    assert sol.result == R.ill_conditioned and sol.d == -np.inf
-    sol = kj.internal_forces(ex.W, ex.F, As, Ps)
-    assert sol.result == R.impossible
-    np.testing.assert_allclose(sol.d, margin_lp_highs(ex.W, ex.F, As, Ps)[0], rtol=1e-7)
+    for method in ("ipm", "active_set"):
+        sol = kj.internal_forces(ex.W, ex.F, As, Ps, method=method)
+        assert sol.result == R.impossible, method
+        np.testing.assert_allclose(sol.d, margin_lp_highs(ex.W, ex.F, As, Ps)[0], rtol=1e-7)
     # Rank deficiency under jit: the default static width is too small for two point contacts.
     rng = np.random.default_rng(3)
     W, F, A, P = random_grasp(rng, ("point", "point"), 2)

@@ -201,7 +201,7 @@ def test_gradients_match_finite_differences():
 
     for f in (value, xnorm):
         grads = jax.grad(f, argnums=(0, 1, 2, 3, 4))(c, G, h, A, b)
-        eps = 1e-6
+        eps = 1e-5  # (FD noise ~ solver tol / eps: 1e-6 is too small for a tol-1e-10 value)
         plus = f(*(v + eps * d for v, d in zip((c, G, h, A, b), dirs)))
         minus = f(*(v - eps * d for v, d in zip((c, G, h, A, b), dirs)))
         fd = (plus - minus) / (2 * eps)
@@ -215,7 +215,8 @@ def test_gradients_match_finite_differences():
     # Under vmap too.
     cb, Gb, hb, _, _ = random_lps(8, 3, "bounded")
     gv = jax.vmap(jax.grad(lambda c, G, h: kj.solve_lp(c, G, h).value, argnums=2))(cb, Gb, hb)
-    np.testing.assert_allclose(gv, _solve_batch(cb, Gb, hb).z, rtol=1e-7, atol=1e-9)
+    # (the IPM leaves ~1e-9 on inactive rows, the active-set gradient exact zeros)
+    np.testing.assert_allclose(gv, _solve_batch(cb, Gb, hb).z, rtol=1e-7, atol=1e-8)
 
 
 def test_degenerate_gradient_is_finite():
@@ -231,11 +232,71 @@ def test_degenerate_gradient_is_finite():
     np.testing.assert_allclose(grads[2][:2].sum(), 1.0, atol=1e-6)  # total dual on x >= 0
 
 
+def _scaled(data, rng):
+    """The same LPs with the rows of G and A scaled over 1e-9…1e9, the columns over 1e-4…1e4
+    and the right-hand sides by 1e9: equivalent problems (x → x·1e9/s, the value × 1e9)."""
+    c, G, h, A, b = (np.array(v) for v in data)
+    B = len(c)
+    r = 10.0 ** rng.uniform(-9, 9, (B, N_ROWS))
+    q = 10.0 ** rng.uniform(-9, 9, (B, N_EQ))
+    s = 10.0 ** rng.uniform(-4, 4, (B, N_VARS))
+    f = 1e9
+    G, h = G * r[:, :, None] * s[:, None, :], h * r * f
+    A, b = A * q[:, :, None] * s[:, None, :], b * q * f
+    return tuple(jnp.asarray(v) for v in (c * s, G, h, A, b)), f
+
+
+def test_badly_scaled_lps_get_the_right_verdicts():
+    # Equilibration (columns by Ruiz, rows to unit norm, right-hand sides and cost to order
+    # one): HiGHS on the well-scaled originals is the reference (HiGHS itself, with absolute
+    # tolerances, misreads rows scaled by 1e-9).
+    rng = np.random.default_rng(21)
+    for kind, seed in (("bounded", 22), ("infeasible", 23), ("unbounded", 24)):
+        data = random_lps(seed, 30, kind)
+        (c, G, h, A, b), f = _scaled(data, rng)
+        sol = _solve_batch_eq(c, G, h, A, b)
+        for i in range(30):
+            ref = highs(*(v[i] for v in data))
+            code = int(sol.result._value[i])
+            if kind == "bounded":
+                assert ref.status == 0 and code == R.successful._value, (kind, i, code)
+                np.testing.assert_allclose(sol.value[i], f * ref.fun, rtol=1e-5)
+            else:
+                expect = R.infeasible if kind == "infeasible" else R.unbounded
+                assert code == expect._value, (kind, i, code)
+    # Redundant equality rows (A of rank 1) and an empty row and column.
+    c, G, h, A, b, x0 = (np.array(v) for v in random_lps(25, 10, "bounded", with_start=True))
+    A[:, 1] = 3.0 * A[:, 0]
+    G[:, 3] = 0.0  # 0 x >= -1
+    G[:, :, 4], A[:, :, 4] = 0.0, 0.0  # x_4 appears nowhere
+    rng = np.random.default_rng(26)
+    h = np.einsum("bij,bj->bi", G, x0) - rng.uniform(0.1, 1.0, h.shape)
+    h[:, 3] = -1.0
+    b = np.einsum("bij,bj->bi", A, x0)
+    c = np.einsum("bij,bi->bj", G, rng.uniform(0.0, 1.0, h.shape))  # bounded below
+    sol = _solve_batch_eq(*(jnp.asarray(v) for v in (c, G, h, A, b)))
+    for i in range(10):
+        ref = highs(c[i], G[i], h[i], A[i], b[i])
+        assert ref.status == 0 and int(sol.result._value[i]) == R.successful._value, i
+        np.testing.assert_allclose(sol.value[i], ref.fun, rtol=1e-8, atol=1e-8)
+
+
 def test_nonfinite_input_and_throw():
-    c, G, h, _, _ = (v[0] for v in random_lps(9, 1, "bounded"))
-    sol = kj.solve_lp(c, G, h.at[0].set(jnp.inf))
-    assert sol.result == R.nonfinite
-    assert not np.any(np.isnan(np.asarray(sol.x))) and np.isposinf(sol.value)
+    c, G, h, A, b = (v[0] for v in random_lps(9, 1, "bounded"))
+    # a bound no point meets (G x >= +inf, A x = ±inf): infeasible; NaN: nonfinite
+    for args in ((c, G, h.at[0].set(jnp.inf)), (c, G, h, A, b.at[0].set(-jnp.inf))):
+        sol = kj.solve_lp(*args)
+        assert sol.result == R.infeasible
+        assert not np.any(np.isnan(np.asarray(sol.x))) and np.isposinf(sol.value)
+    for args in ((c, G, h.at[0].set(jnp.nan)), (c.at[1].set(jnp.inf), G, h)):
+        sol = kj.solve_lp(*args)
+        assert sol.result == R.nonfinite and np.isposinf(sol.value)
+    # G_i x >= -inf constrains nothing: the same optimum as without row i
+    full = kj.solve_lp(c, G, h.at[0].set(-jnp.inf))
+    ref = highs(c, G[1:], h[1:])
+    np.testing.assert_allclose(full.value, ref.fun, rtol=1e-8)
+    assert float(full.z[0]) == 0.0
+    np.testing.assert_allclose(full.z[1:], -ref.ineqlin.marginals, atol=1e-8)
     cu, Gu, hu, _, _ = (v[0] for v in random_lps(10, 1, "unbounded"))
     with pytest.raises(Exception, match="unbounded"):
         jax.block_until_ready(kj.solve_lp(cu, Gu, hu, throw=True).x)

@@ -205,7 +205,7 @@ def hsde_code(ev: HSDEPoint, tol):
 
 
 def _ipm(c, G, h, A, b, x0, max_steps: int, tol: float, warm: bool) -> _State:
-    """The interior-point loop on row-equilibrated, batch-last data.
+    """The interior-point loop on equilibrated, batch-last data.
 
     Shapes: c (n, B), G (m, n, B), h (m, B), A (p, n, B), b (p, B). Internally uses the CVXOPT
     sign convention `Gc x + s = hc` with `Gc = -G`, `hc = -h`. Each iteration first
@@ -236,7 +236,10 @@ def _ipm(c, G, h, A, b, x0, max_steps: int, tol: float, warm: bool) -> _State:
             HiAt = H_solve(jnp.swapaxes(A, 0, 1))  # (n, p, B)
             S = jnp.einsum("pnb,nqb->pqb", A, HiAt)  # (p, p, B)
             S = [[S[i, j] for j in range(p)] for i in range(p)]
-            sshift = eps * 10.0 * (1.0 + functools.reduce(jnp.maximum, [S[i][i] for i in range(p)]))
+            # (a shift of 1e-12 relative, not eps: with redundant equality rows S is singular)
+            sshift = _S_SHIFT(eps) * (
+                1.0 + functools.reduce(jnp.maximum, [S[i][i] for i in range(p)])
+            )
             S_solve = spd_solver(S, sshift)
 
             def solve_xy(g, r2):  # the Schur complement of the equality rows
@@ -325,60 +328,142 @@ def _ipm(c, G, h, A, b, x0, max_steps: int, tol: float, warm: bool) -> _State:
     return jax.lax.while_loop(lambda st: ~jnp.all(st.done), body, st0)
 
 
-def _solve_batch(data, max_steps, tol, warm, method):
-    """Equilibrate rows, run the solver, map back to the caller's problem (batch-last);
-    `data = (c, G, h, A, b, x0)`."""
-    c, G, h, A, b, x0 = data
-    finite = jnp.ones(c.shape[-1:], bool)
-    for v in (c, G, h, A, b):
+def _S_SHIFT(eps):
+    """The relative diagonal shift of the equality rows' Schur complement: enough to factor it
+    when the rows are linearly dependent (redundant equalities), small against the tolerance."""
+    return max(10.0 * float(eps), 1e-12)
+
+
+# Ruiz passes (alternating row and column infinity-norm scaling) of the equilibration.
+_RUIZ_PASSES = 1
+
+
+def equilibrate(c, G, h, A, b, row_groups=None):
+    """Scale a batch-last problem `min cᵀx s.t. G x >= h, A x = b` (or `G x - h ∈ K`) so that
+    its rows, columns and right-hand sides are all of order one; returns the scaled data and
+    the scaling `(d, r_G, r_A, σ_b, σ_c)`, with `x = σ_b d ∘ x̃`, `z = σ_c r_G ∘ z̃`,
+    `y = σ_c r_A ∘ ỹ`.
+
+    Column factors d come from `_RUIZ_PASSES` passes of Ruiz's equilibration on `[G; A]`; then
+    every row of G and A is scaled to unit norm (`row_groups`: a function that replaces each
+    row factor of G by one shared by its group, e.g. a second-order cone's rows, so that the
+    cone is unchanged); then the right-hand sides by `σ_b = max(1, |h̃|∞, |b̃|∞)` and the cost by
+    `σ_c = max(1, |c̃|∞)`. All factors are 1 for a zero row or column."""
+
+    def inv_sqrt(v):
+        return jnp.where(v > 0, 1.0 / jnp.sqrt(jnp.where(v > 0, v, 1.0)), 1.0)
+
+    def inv(v):
+        return jnp.where(v > 0, 1.0 / jnp.where(v > 0, v, 1.0), 1.0)
+
+    group = (lambda r: r) if row_groups is None else row_groups
+    M = jnp.concatenate([G, A], axis=0)  # (m + p, n, B)
+    m = G.shape[0]
+    d = jnp.ones(c.shape, c.dtype)
+    for _ in range(_RUIZ_PASSES):
+        Md = M * d[None]
+        rows = jnp.max(jnp.abs(Md), axis=1, initial=0.0)  # (m + p, B)
+        r = inv_sqrt(rows)
+        r = jnp.concatenate([group(r[:m]), r[m:]], axis=0)
+        cols = jnp.max(jnp.abs(Md * r[:, None]), axis=0, initial=0.0)  # (n, B)
+        d = d * inv_sqrt(cols)
+    Md = M * d[None]
+    r = inv(jnp.sqrt(jnp.sum(Md * Md, axis=1)))
+    r_G, r_A = group(r[:m]), r[m:]
+    Gs, As = Md[:m] * r_G[:, None], Md[m:] * r_A[:, None]
+    hs, bs = h * r_G, b * r_A
+    sigma_b = jnp.maximum(
+        1.0,
+        jnp.maximum(
+            jnp.max(jnp.abs(hs), axis=0, initial=0.0), jnp.max(jnp.abs(bs), axis=0, initial=0.0)
+        ),
+    )
+    cs = c * d
+    sigma_c = jnp.maximum(1.0, jnp.max(jnp.abs(cs), axis=0, initial=0.0))
+    return (cs / sigma_c, Gs, hs / sigma_b, As, bs / sigma_b), (d, r_G, r_A, sigma_b, sigma_c)
+
+
+def classify_bounds(c, G, h, A, b):
+    """Non-finite data, batch-last: `(nonfinite, infinite_bound, free_row, c, G, h, A, b)`, the data
+    made harmless. NaN anywhere, or an infinite entry of c, G or A, is `nonfinite`; a bound no
+    point meets (`h_i = +inf` in `G x >= h`, `b_i = ±inf`) is `infinite_bound` (infeasible); a
+    row with `h_i = -inf` constrains nothing and is replaced by `0 x >= -1` (`free_row`, whose
+    multiplier is then set to 0)."""
+
+    def all_finite(v):
+        return jnp.isfinite(v).reshape(-1, v.shape[-1]).all(0) if v.size else True
+
+    nan = jnp.zeros(c.shape[-1:], bool)
+    for v in (h, b):
         if v.size:
-            finite &= jnp.isfinite(v).reshape(-1, v.shape[-1]).all(0)
-    c0, G0, h0, A0, b0 = (jnp.where(finite, v, 0.0) for v in (c, G, h, A, b))
-    gnorm = jnp.sqrt(jnp.sum(G0 * G0, axis=1))  # (m, B)
-    w = jnp.where(gnorm > 0, 1.0 / jnp.where(gnorm > 0, gnorm, 1.0), 1.0)
-    x0 = jnp.where(finite & jnp.isfinite(x0).all(0), x0, 0.0)
-    Gw, hw = G0 * w[:, None], h0 * w
+            nan |= jnp.isnan(v).any(0)
+    bad = ~(all_finite(c) & all_finite(G) & all_finite(A)) | nan
+    inf_bound = jnp.zeros(c.shape[-1:], bool)
+    if h.size:
+        inf_bound |= (h == jnp.inf).any(0)
+    if b.size:
+        inf_bound |= jnp.isinf(b).any(0)
+    inf_bound &= ~bad
+    free_row = h == -jnp.inf  # (m, B)
+    G = jnp.where(free_row[:, None], 0.0, G)
+    h = jnp.where(free_row, -1.0, h)
+    ok = ~bad & ~inf_bound
+    c, G, h, A, b = (jnp.where(ok, v, 0.0) for v in (c, G, h, A, b))
+    return bad, inf_bound, free_row, c, G, h, A, b
+
+
+def _unit(v):
+    nv = _norm(v)
+    return v / jnp.where(nv > 0, nv, 1.0)
+
+
+def _solve_batch(data, max_steps, tol, warm, method):
+    """Classify non-finite data, equilibrate, run the solver, map back to the caller's problem
+    (batch-last); `data = (c, G, h, A, b, x0)`."""
+    c, G, h, A, b, x0 = data
+    bad, inf_bound, free_row, c0, G0, h0, A0, b0 = classify_bounds(c, G, h, A, b)
+    (cs, Gs, hs, As, bs), (d, r_G, r_A, sb, sc) = equilibrate(c0, G0, h0, A0, b0)
+    x0 = jnp.where(jnp.isfinite(x0).all(0), x0, 0.0) / (sb * d)
     if method == "active_set" and A.shape[0] == 0:
-        return _active_set_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol)
-    return _ipm_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol, warm)
-
-
-def _ipm_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol, warm):
-    m = Gw.shape[0]
-    st = _ipm(c0, Gw, hw, A0, b0, x0, max_steps, tol, warm)
-    code = jnp.where(finite, st.code, _NONF)
+        x, z, y, code, stats = _active_set_batch(cs, Gs, hs, As, bs, x0, max_steps, tol)
+    else:
+        x, z, y, code, stats = _ipm_batch(cs, Gs, hs, As, bs, x0, max_steps, tol, warm)
+    code = jnp.where(bad, _NONF, jnp.where(inf_bound, _INFEAS, code))
     ok = (code == _OK) | (code == _MAXS)
-    unb = code == _UNBND
-    inf = code == _INFEAS
-
-    def unit(v):
-        nv = _norm(v)
-        return v / jnp.where(nv > 0, nv, 1.0)
-
-    safe_tau = jnp.where(st.tau > 0, st.tau, 1.0)
-    zy_cert = unit(jnp.concatenate([w * st.z, -st.y]))
-    x = jnp.where(ok, st.x / safe_tau, jnp.where(unb, unit(st.x), 0.0))
-    z = jnp.where(ok, w * st.z / safe_tau, jnp.where(inf, zy_cert[:m], 0.0))
-    y = jnp.where(ok, -st.y / safe_tau, jnp.where(inf, zy_cert[m:], 0.0))
+    unb, inf = code == _UNBND, code == _INFEAS
+    m = G.shape[0]
+    cert = _unit(jnp.concatenate([r_G * z, r_A * y]))
+    x = jnp.where(ok, sb * d * x, jnp.where(unb, _unit(d * x), 0.0))
+    z = jnp.where(ok, sc * r_G * z, jnp.where(inf & ~inf_bound, cert[:m], 0.0))
+    y = jnp.where(ok, sc * r_A * y, jnp.where(inf & ~inf_bound, cert[m:], 0.0))
+    z = jnp.where(free_row, 0.0, z)
     x, z, y = (jnp.where(jnp.isfinite(v), v, 0.0) for v in (x, z, y))
-    stats = dict(num_steps=st.step, gap=st.gap, primal_residual=st.pres, dual_residual=st.dres)
     return x, z, y, code, stats
 
 
-def _active_set_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol):
+def _ipm_batch(c, G, h, A, b, x0, max_steps, tol, warm):
+    """The interior-point method on equilibrated data; `(x, z, y, code, stats)` of the scaled
+    problem: the optimum, or the unnormalized ray (unbounded) or certificate (infeasible)."""
+    st = _ipm(c, G, h, A, b, x0, max_steps, tol, warm)
+    ok = (st.code == _OK) | (st.code == _MAXS)
+    safe_tau = jnp.where(ok & (st.tau > 0), st.tau, 1.0)
+    stats = dict(num_steps=st.step, gap=st.gap, primal_residual=st.pres, dual_residual=st.dres)
+    return st.x / safe_tau, st.z / safe_tau, -st.y / safe_tau, st.code, stats
+
+
+def _active_set_batch(c, G, h, A, b, x0, max_steps, tol):
     """The active-set kernel from a feasible `x0`; the IPM for any element it does not verify
     (infeasible start, max steps, failed checks), run only if the chunk has one."""
-    B = c0.shape[-1]
-    dt = c0.dtype
-    x, z, _, kcode, steps, (gap, pres, dres) = active_set_kernel(c0, Gw, hw, x0, 4 * max_steps, tol)
-    use_ipm = ~finite | (kcode == _AS_FAILED)
+    B = c.shape[-1]
+    dt = c.dtype
+    x, z, _, kcode, steps, (gap, pres, dres) = active_set_kernel(c, G, h, x0, 4 * max_steps, tol)
+    use_ipm = kcode == _AS_FAILED
     code = jnp.where(kcode == _AS_OPTIMAL, _OK, _UNBND)
-    z = w * z
     stats = dict(num_steps=steps, gap=gap, primal_residual=pres, dual_residual=dres)
     out = (x, z, jnp.zeros((0, B), dt), code, stats)
     ipm = jax.lax.cond(
         jnp.any(use_ipm),
-        lambda: _ipm_batch(c0, Gw, hw, A0, b0, x0, w, finite, max_steps, tol, True),
+        lambda: _ipm_batch(c, G, h, A, b, x0, max_steps, tol, True),
         lambda: out,
     )
     return jax.tree.map(lambda a, b: jnp.where(use_ipm, a, b), ipm, out)
@@ -557,8 +642,18 @@ def solve_lp(
 
     **Returns:**
 
-    An `LPSolution`. Its `result`: `successful`, `infeasible`, `unbounded`, `nonfinite` (NaN
-    or inf in the data) or `max_steps_reached`.
+    An `LPSolution`. Its `result`: `successful`, `infeasible` (also where a bound cannot be
+    met: some `h_i = +inf` or `b_i = ±inf`; then without a certificate, z = 0), `unbounded`,
+    `nonfinite` (NaN anywhere, or inf in c, G or A) or `max_steps_reached`. A row with
+    `h_i = -inf` constrains nothing and is ignored (its `z_i` is 0).
+
+    **Scaling:**
+
+    Both methods solve an equilibrated copy of the problem (one Ruiz pass over the columns of
+    `[G; A]`, every row scaled to unit norm, the right-hand sides and the cost to order one),
+    and map the answer back, so badly scaled problems (rows over 1e-9…1e9, right-hand sides of
+    1e9, columns over 1e-4…1e4, as tested against HiGHS on the unscaled problems) get the right
+    verdict; `tol` applies to the equilibrated problem.
 
     **Raises:**
 

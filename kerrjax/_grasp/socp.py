@@ -32,7 +32,17 @@ from .._core.types import Array, ArrayLike, Float
 from .._core.validation import check_shape
 from . import cone_algebra as ca
 from .cone_algebra import Cones
-from .lp import _default_tol, _dot, _mtv, _mv, _norm, hsde_code, hsde_evaluate, map_batch_last
+from .lp import (
+    _S_SHIFT,
+    _default_tol,
+    _dot,
+    _mtv,
+    _mv,
+    _norm,
+    hsde_code,
+    hsde_evaluate,
+    map_batch_last,
+)
 from .results import GraspResults
 
 __all__ = ["Cones", "SOCPSolution", "solve_socp"]
@@ -137,7 +147,9 @@ def _ipm(K: Cones, c, G, h, A, b, max_steps: int, tol: float) -> _State:
             HiAt = H_solve(jnp.swapaxes(A, 0, 1))  # (n, p, B)
             S = jnp.einsum("pnb,nqb->pqb", A, HiAt)
             S = [[S[i, j] for j in range(p)] for i in range(p)]
-            sshift = eps * 10.0 * (1.0 + functools.reduce(jnp.maximum, [S[i][i] for i in range(p)]))
+            sshift = _S_SHIFT(eps) * (
+                1.0 + functools.reduce(jnp.maximum, [S[i][i] for i in range(p)])
+            )
             S_solve = spd_solver(S, sshift)
 
             def solve_xy(g, r2):
