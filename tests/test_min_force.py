@@ -88,11 +88,20 @@ def test_by_hand_and_derivatives():
     # dt*/dμ = -1/(2μ²); dt*/dF against central differences
     g_mu = jax.grad(force, argnums=2)(W, F, jnp.asarray(0.5))
     np.testing.assert_allclose(g_mu, -2.0, rtol=1e-6)
-    g_F = jax.jit(jax.grad(force, argnums=1))(W, F, jnp.asarray(0.5))
-    eps = 1e-6
-    dF = jnp.array([0.3, 0.0, -0.2, 0.0, 0.1, 0.05])  # in the range of W (no moment about x)
-    fd = (f(W, F + eps * dF, 0.5) - f(W, F - eps * dF, 0.5)) / (2 * eps)
-    np.testing.assert_allclose(jnp.sum(g_F * dF), fd, rtol=1e-6, atol=1e-8)
+    # dt*/dF against central differences, on a random (non-degenerate) three-finger grasp:
+    # the symmetric grasp above has more active constraints than variables
+    g = random_geometry(np.random.default_rng(11), "point")
+    W3, F3, A3, P3, mu3 = rows(g, "point")
+
+    def force3(F):
+        return kj.min_contact_force(W3, F, "point", mu3, A=A3, P=P3).force
+
+    assert np.isfinite(force3(F3))
+    g_F = jax.grad(force3)(F3)
+    eps = 1e-5
+    dF = jnp.asarray(np.random.default_rng(6).normal(size=6))
+    fd = (force3(F3 + eps * dF) - force3(F3 - eps * dF)) / (2 * eps)
+    np.testing.assert_allclose(jnp.sum(g_F * dF), fd, rtol=1e-5, atol=1e-8)
     # a moment about the contacts' axis cannot be balanced (W has rank 5)
     bad = kj.min_contact_force(W, F.at[3].set(1.0), "point", 0.5)
     assert bad.result == R.unbalanced and float(bad.force) == np.inf

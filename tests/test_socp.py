@@ -248,3 +248,26 @@ def test_codes_errors_and_throw():
     with pytest.raises(ValueError, match="second_order"):
         kj.Cones(second_order=(1,))
     assert kj.Cones(2, (3, 3)).size == 8
+
+
+def test_badly_scaled_programs_get_the_right_verdicts():
+    # Linear rows scaled over 1e-9…1e9, each cone by one factor over 1e-6…1e6, columns over
+    # 1e-4…1e4, right-hand sides by 1e9: Clarabel on the originals is the reference.
+    rng = np.random.default_rng(31)
+    for kind, seed in (("bounded", 32), ("infeasible", 33), ("unbounded", 34)):
+        data = random_socps(seed, 30, kind)
+        c, G, h = (np.array(v) for v in data[:3])
+        r = np.ones((30, K.size))
+        r[:, : K.linear] = 10.0 ** rng.uniform(-9, 9, (30, K.linear))
+        for start, q in K.blocks():
+            r[:, start : start + q] = 10.0 ** rng.uniform(-6, 6, (30, 1))
+        sc = 10.0 ** rng.uniform(-4, 4, (30, N_VARS))
+        Gs, hs, cs = G * r[:, :, None] * sc[:, None, :], h * r * 1e9, c * sc
+        sol = _solve(jnp.asarray(cs), jnp.asarray(Gs), jnp.asarray(hs))
+        for i in range(30):
+            status, value, _ = clarabel_solve(c[i], G[i], h[i])
+            expect = {"optimal": R.successful, "infeasible": R.infeasible,
+                      "unbounded": R.unbounded}[status]  # fmt: skip
+            assert int(sol.result._value[i]) == expect._value, (kind, i, status)
+            if status == "optimal":
+                np.testing.assert_allclose(sol.value[i], 1e9 * value, rtol=1e-6)

@@ -39,6 +39,7 @@ from .lp import (
     _mtv,
     _mv,
     _norm,
+    equilibrate,
     hsde_code,
     hsde_evaluate,
     map_batch_last,
@@ -270,29 +271,33 @@ def _ipm(K: Cones, c, G, h, A, b, max_steps: int, tol: float) -> _State:
     return jax.lax.while_loop(lambda st: ~jnp.all(st.done), body, st0)
 
 
-def _row_weights(K: Cones, G):
-    """Equilibration weights, shape `(m, B)`: each linear row of G scaled to unit norm, each
-    second-order block by one factor (its largest row norm), so the cone is unchanged."""
-    gnorm = jnp.sqrt(jnp.sum(G * G, axis=1))  # (m, B)
-    parts = [gnorm[: K.linear]]
-    for start, q in K.blocks():
-        parts.append(jnp.broadcast_to(jnp.max(gnorm[start : start + q], axis=0), (q, G.shape[-1])))
-    scale_ = jnp.concatenate(parts, axis=0)
-    return jnp.where(scale_ > 0, 1.0 / jnp.where(scale_ > 0, scale_, 1.0), 1.0)
+def _block_rows(K: Cones):
+    """For `equilibrate`'s `row_groups`: each second-order cone's rows get one factor (the
+    smallest of theirs), so that scaling maps the cone onto itself; linear rows keep theirs."""
+
+    def group(r):  # (m, B) -> (m, B)
+        parts = [r[: K.linear]]
+        for start, q in K.blocks():
+            parts.append(jnp.broadcast_to(jnp.min(r[start : start + q], axis=0), (q, r.shape[-1])))
+        return jnp.concatenate(parts, axis=0)
+
+    return group
 
 
 def _solve_batch(K: Cones, data, max_steps, tol):
-    """Equilibrate, run the interior-point method, map back (batch-last);
-    `data = (c, G, h, A, b)`. Returns `(x, s, z, y, code, stats)`."""
+    """Equilibrate (as `solve_lp`, one factor per cone), run the interior-point method, map
+    back (batch-last); `data = (c, G, h, A, b)`. Returns `(x, s, z, y, code, stats)`."""
     c, G, h, A, b = data
     finite = jnp.ones(c.shape[-1:], bool)
     for v in (c, G, h, A, b):
         if v.size:
             finite &= jnp.isfinite(v).reshape(-1, v.shape[-1]).all(0)
     c0, G0, h0, A0, b0 = (jnp.where(finite, v, 0.0) for v in (c, G, h, A, b))
-    w = _row_weights(K, G0)
+    (cs, Gs, hs, As, bs), (d, r_G, r_A, sb, sc) = equilibrate(
+        c0, G0, h0, A0, b0, row_groups=_block_rows(K)
+    )
     m = G0.shape[0]
-    st = _ipm(K, c0, G0 * w[:, None], h0 * w, A0, b0, max_steps, tol)
+    st = _ipm(K, cs, Gs, hs, As, bs, max_steps, tol)
     code = jnp.where(finite, st.code, _NONF)
     ok = (code == _OK) | (code == _MAXS)
     unb = code == _UNBND
@@ -303,11 +308,11 @@ def _solve_batch(K: Cones, data, max_steps, tol):
         return v / jnp.where(nv > 0, nv, 1.0)
 
     safe_tau = jnp.where(st.tau > 0, st.tau, 1.0)
-    zy_cert = unit(jnp.concatenate([w * st.z, -st.y]))
-    x = jnp.where(ok, st.x / safe_tau, jnp.where(unb, unit(st.x), 0.0))
-    s = jnp.where(ok, st.s / w / safe_tau, 0.0)
-    z = jnp.where(ok, w * st.z / safe_tau, jnp.where(inf, zy_cert[:m], 0.0))
-    y = jnp.where(ok, -st.y / safe_tau, jnp.where(inf, zy_cert[m:], 0.0))
+    zy_cert = unit(jnp.concatenate([r_G * st.z, -r_A * st.y]))
+    x = jnp.where(ok, sb * d * st.x / safe_tau, jnp.where(unb, unit(d * st.x), 0.0))
+    s = jnp.where(ok, sb * st.s / r_G / safe_tau, 0.0)
+    z = jnp.where(ok, sc * r_G * st.z / safe_tau, jnp.where(inf, zy_cert[:m], 0.0))
+    y = jnp.where(ok, -sc * r_A * st.y / safe_tau, jnp.where(inf, zy_cert[m:], 0.0))
     x, s, z, y = (jnp.where(jnp.isfinite(v), v, 0.0) for v in (x, s, z, y))
     stats = dict(num_steps=st.step, gap=st.gap, primal_residual=st.pres, dual_residual=st.dres)
     return x, s, z, y, code, stats
