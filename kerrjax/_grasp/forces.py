@@ -196,8 +196,9 @@ def internal_forces(
     - `invalid_null_space`: a given `N` is not an orthonormal basis inside null(W).
     - `nonfinite`: NaN or inf in the inputs (`N` included).
     - `max_steps_reached`: d is then the minimum margin that λ attains.
-    - `ill_conditioned`: the LP solver broke down on badly scaled data (seen with
-      `method="ipm"` and a Jacobian entry of 1e9); d = -inf.
+    - `ill_conditioned`: the LP solver reported eq. 14 infeasible, which it cannot be: data
+      too badly scaled even for its equilibration (a Jacobian entry of 1e9 beside ones, which
+      the interior-point method once failed on, is now solved); d = -inf.
 
     For `unbalanced`, `invalid_null_space` and `nonfinite` no least-squares answer is returned:
     λ, C, C_p and the margins are zero or -inf and d = -inf. Nothing is NaN.

@@ -35,6 +35,6 @@ class GraspResults(RESULTS):  # pyright: ignore[reportGeneralTypeIssues]
     invalid_temperature = "smoothed_margin: the temperature must be positive and finite."
     ill_conditioned = (
         "The LP solver reported eq. 14 infeasible, which it cannot be (λ = 0 with d below every "
-        "margin is feasible): the data are too badly scaled for it (e.g. a Jacobian entry of "
-        "1e9 beside ones). Rescale the rows, or use method='active_set'."
+        "margin is feasible): the data are too badly scaled for it, even equilibrated. "
+        "Rescale the rows, or use method='active_set'."
     )
