@@ -159,7 +159,9 @@ def grasp():
     box = np.concatenate([np.eye(5), -np.eye(5)])
     G = np.concatenate([Gr, np.broadcast_to(box, (n, 10, 5))], 1)
     h = np.concatenate([hr, np.full((n, 10), -2.0)], 1)
-    check("solve_lp", jax.vmap(lambda c, G, h: kj.solve_lp(c, G, h)), (c, G, h))
+    # (an interior-point path: its rounding, and so its last digits, depend on the batch width
+    # since the equilibration; compared exactly with each device's quarter run alone)
+    check("solve_lp", jax.vmap(lambda c, G, h: kj.solve_lp(c, G, h)), (c, G, h), local=True)
     try:  # a batch that does not split evenly over the 4 devices
         kj.sharded(jax.vmap(kj.internal_forces), AUTO)(W[:6], F[:6], A[:6], Pm[:6])
         error = None

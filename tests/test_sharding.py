@@ -59,7 +59,8 @@ def test_sharded_batches_match_one_device_and_stay_sharded(records):
             continue
         if "diff_local" in rec:
             # the same program as each device runs, on one device: equal to rounding; the
-            # whole batch at once rounds differently inside the integration (~1e-11)
+            # whole batch at once rounds differently inside the integration or the interior-point
+            # iterations (~1e-11)
             assert rec["diff_local"] <= 1e-12, where
             assert rec["diff"] <= 1e-9, where
         else:
