@@ -429,16 +429,23 @@ def _solve_batch(data, max_steps, tol, warm, method):
     else:
         x, z, y, code, stats = _ipm_batch(cs, Gs, hs, As, bs, x0, max_steps, tol, warm)
     code = jnp.where(bad, _NONF, jnp.where(inf_bound, _INFEAS, code))
+    x, z, y = map_back((d, r_G, r_A, sb, sc), code, x, z, y, certified=~inf_bound)
+    return x, jnp.where(free_row, 0.0, z), y, code, stats
+
+
+def map_back(scaling, code, x, z, y, certified: Array | bool = True):
+    """An answer of the equilibrated problem (`equilibrate`) as one of the caller's: the
+    optimum scaled back; an unbounded ray and an infeasibility certificate (where `certified`)
+    scaled back and normalized to unit length; zeros for the other results, and never NaN."""
+    d, r_G, r_A, sb, sc = scaling
     ok = (code == _OK) | (code == _MAXS)
-    unb, inf = code == _UNBND, code == _INFEAS
-    m = G.shape[0]
+    unb, inf = code == _UNBND, (code == _INFEAS) & certified
+    m = z.shape[0]
     cert = _unit(jnp.concatenate([r_G * z, r_A * y]))
     x = jnp.where(ok, sb * d * x, jnp.where(unb, _unit(d * x), 0.0))
-    z = jnp.where(ok, sc * r_G * z, jnp.where(inf & ~inf_bound, cert[:m], 0.0))
-    y = jnp.where(ok, sc * r_A * y, jnp.where(inf & ~inf_bound, cert[m:], 0.0))
-    z = jnp.where(free_row, 0.0, z)
-    x, z, y = (jnp.where(jnp.isfinite(v), v, 0.0) for v in (x, z, y))
-    return x, z, y, code, stats
+    z = jnp.where(ok, sc * r_G * z, jnp.where(inf, cert[:m], 0.0))
+    y = jnp.where(ok, sc * r_A * y, jnp.where(inf, cert[m:], 0.0))
+    return tuple(jnp.where(jnp.isfinite(v), v, 0.0) for v in (x, z, y))
 
 
 def _ipm_batch(c, G, h, A, b, x0, max_steps, tol, warm):
@@ -540,6 +547,39 @@ def _solve(c, G, h, A, b, x0, max_steps, tol, warm, method):
     return _raw_solver(max_steps, tol, warm, method)(c, G, h, A, b, x0)
 
 
+def reduced_kkt_solve(G, Gs, A, r1, r2, r3):
+    """The implicit derivative's linear system, reduced as the interior-point steps are:
+    `dz = -(Gs dx + M r2)` for the complementarity block M (`Gs = M G`), leaving
+    `H dx = -r1 - Gsᵀ r2 - Aᵀ dy`, `A dx = r3` with `H = Gᵀ Gs` (a tiny diagonal shift) and a
+    Schur complement for the equality rows. Returns `(dx, dy)`."""
+    n, p = G.shape[1], A.shape[0]
+    dt = G.dtype
+    eps = jnp.finfo(dt).eps
+    H = G.T @ Gs
+    H = H + eps * 10.0 * (1.0 + jnp.max(jnp.abs(jnp.diag(H)))) * jnp.eye(n, dtype=dt)
+    factor = jax.scipy.linalg.cho_factor(H, lower=True)
+    g = -r1 - Gs.T @ r2
+    if not p:
+        return jax.scipy.linalg.cho_solve(factor, g), jnp.zeros((0,), dt)
+    HiAt = jax.scipy.linalg.cho_solve(factor, A.T)
+    S = A @ HiAt
+    S = S + eps * 10.0 * (1.0 + jnp.max(jnp.abs(jnp.diag(S)))) * jnp.eye(p, dtype=dt)
+    Hg = jax.scipy.linalg.cho_solve(factor, g)
+    dy = jnp.linalg.solve(S, r3 - A @ Hg)
+    return Hg + HiAt @ dy, dy
+
+
+def zero_tangents(code, stats):
+    """Tangents of the result code and the stats: float0 zeros for the integers, zeros else."""
+    zero_stats = {
+        k: np.zeros(np.shape(v), jax.dtypes.float0)
+        if jnp.issubdtype(v.dtype, jnp.integer)
+        else jnp.zeros_like(v)
+        for k, v in stats.items()
+    }
+    return np.zeros(np.shape(code), jax.dtypes.float0), zero_stats
+
+
 @_solve.defjvp
 def _solve_jvp(max_steps, tol, warm, method, primals, tangents):
     c, G, h, A, b, x0 = primals
@@ -547,7 +587,6 @@ def _solve_jvp(max_steps, tol, warm, method, primals, tangents):
     x, z, y, code, stats = _solve(c, G, h, A, b, x0, max_steps, tol, warm, method)
     # Non-finite data (result nonfinite, zero tangents) must not leak NaN into the masked solve.
     c, G, h, A, b = (jnp.where(jnp.isfinite(v), v, 0.0) for v in (c, G, h, A, b))
-    n, m, p = c.shape[0], G.shape[0], A.shape[0]
     # Linearized KKT conditions (c = Gᵀz + Aᵀy, G x - s = h, A x = b, z∘s = 0):
     #   Gᵀ dz + Aᵀ dy             = dc - dGᵀ z - dAᵀ y
     #   z∘(G dx) + s∘dz           = -z∘(dG x - dh)
@@ -558,45 +597,52 @@ def _solve_jvp(max_steps, tol, warm, method, primals, tangents):
     # shift regularizes directions no active row pins). dz is then accurate to about
     # eps·max(D), which is why only x (and what is computed from x) should be differentiated
     # to high accuracy.
-    dt = c.dtype
-    eps = jnp.finfo(dt).eps
+    eps = jnp.finfo(c.dtype).eps
     s = jnp.maximum(G @ x - h, eps * (1.0 + jnp.abs(h)))
     D = z / s
-    r1 = dc - dG.T @ z - dA.T @ y
     r2 = dG @ x - dh
-    r3 = db - dA @ x
-    H = G.T @ (D[:, None] * G)
-    H = H + eps * 10.0 * (1.0 + jnp.max(jnp.abs(jnp.diag(H)))) * jnp.eye(n, dtype=dt)
-    factor = jax.scipy.linalg.cho_factor(H, lower=True)
-    g = -r1 - G.T @ (D * r2)
-    if p:
-        HiAt = jax.scipy.linalg.cho_solve(factor, A.T)
-        S = A @ HiAt
-        S = S + eps * 10.0 * (1.0 + jnp.max(jnp.abs(jnp.diag(S)))) * jnp.eye(p, dtype=dt)
-        Hg = jax.scipy.linalg.cho_solve(factor, g)
-        dnu = jnp.linalg.solve(S, r3 - A @ Hg)
-        dxs = Hg + HiAt @ dnu
-    else:
-        dnu = jnp.zeros((0,), dt)
-        dxs = jax.scipy.linalg.cho_solve(factor, g)
-    sol = jnp.concatenate([dxs, -D * (G @ dxs + r2), dnu])
+    dxs, dnu = reduced_kkt_solve(G, D[:, None] * G, A, dc - dG.T @ z - dA.T @ y, r2, db - dA @ x)
     ok = code == _OK
-    dx = jnp.where(ok, sol[:n], 0.0)
-    dz = jnp.where(ok, sol[n : n + m], 0.0)
-    dy = jnp.where(ok, sol[n + m :], 0.0)
-    zero_stats = {
-        k: np.zeros(np.shape(v), jax.dtypes.float0)
-        if jnp.issubdtype(v.dtype, jnp.integer)
-        else jnp.zeros_like(v)
-        for k, v in stats.items()
-    }
-    dcode = np.zeros(np.shape(code), jax.dtypes.float0)
+    dx = jnp.where(ok, dxs, 0.0)
+    dz = jnp.where(ok, -D * (G @ dxs + r2), 0.0)
+    dy = jnp.where(ok, dnu, 0.0)
+    dcode, zero_stats = zero_tangents(code, stats)
     return (x, z, y, code, stats), (dx, dz, dy, dcode, zero_stats)
 
 
 # Jitted so that eager (notebook) calls reuse one compilation per shape instead of re-tracing
 # the while loop each time; under an outer jit/vmap/grad it simply inlines.
 _solve_jit = jax.jit(_solve, static_argnums=(6, 7, 8, 9))
+
+
+def check_program(c, G, h, A, b, rows=None):
+    """The data of `min cᵀx s.t. G x (>= or - ∈ K) h, A x = b` in one float dtype, shapes
+    checked (G with `rows` rows when given), `A, b` empty when both are None."""
+    c = jnp.asarray(c)
+    dt = jnp.result_type(c, G, h, float) if A is None else jnp.result_type(c, G, h, A, b, float)
+    c = c.astype(dt)
+    G = jnp.asarray(G, dt)
+    h = jnp.asarray(h, dt)
+    check_shape("c", c, (None,))
+    n = c.shape[0]
+    check_shape("G", G, (rows, n))
+    check_shape("h", h, (G.shape[0],))
+    if (A is None) != (b is None):
+        raise ValueError("`A` and `b` must be given together or not at all, got only one of them")
+    if A is None:
+        A = jnp.zeros((0, n), dt)
+        b = jnp.zeros((0,), dt)
+    A = jnp.asarray(A, dt)
+    b = jnp.asarray(b, dt)
+    check_shape("A", A, (None, n))
+    check_shape("b", b, (A.shape[0],))
+    return c, G, h, A, b
+
+
+def optimal_value(c, x, code):
+    """`cᵀx` where the solver returned a point, `-inf` if unbounded, `+inf` otherwise."""
+    has_point = (code == _OK) | (code == _MAXS)
+    return jnp.where(has_point, c @ x, jnp.where(code == _UNBND, -jnp.inf, jnp.inf))
 
 
 def solve_lp(
@@ -675,24 +721,8 @@ def solve_lp(
     least-squares solution of the linearized KKT system, finite. For results other than
     `successful` the tangents are zero.
     """
-    c = jnp.asarray(c)
-    dt = jnp.result_type(c, G, h, float) if A is None else jnp.result_type(c, G, h, A, b, float)
-    c = c.astype(dt)
-    G = jnp.asarray(G, dt)
-    h = jnp.asarray(h, dt)
-    check_shape("c", c, (None,))
-    n = c.shape[0]
-    check_shape("G", G, (None, n))
-    check_shape("h", h, (G.shape[0],))
-    if (A is None) != (b is None):
-        raise ValueError("`A` and `b` must be given together or not at all, got only one of them")
-    if A is None:
-        A = jnp.zeros((0, n), dt)
-        b = jnp.zeros((0,), dt)
-    A = jnp.asarray(A, dt)
-    b = jnp.asarray(b, dt)
-    check_shape("A", A, (None, n))
-    check_shape("b", b, (A.shape[0],))
+    c, G, h, A, b = check_program(c, G, h, A, b)
+    dt, n = c.dtype, c.shape[0]
     tol = _default_tol(dt) if tol is None else float(tol)
     warm = x0 is not None
     x0 = jnp.asarray(x0, dt) if warm else jnp.zeros((n,), dt)
@@ -701,8 +731,7 @@ def solve_lp(
     if x0 is None:  # the active-set method starts from x0: without one the IPM solves
         method = "ipm"
     x, z, y, code, stats = _solve_jit(c, G, h, A, b, x0, int(max_steps), tol, warm, method)
-    has_point = (code == _OK) | (code == _MAXS)
-    value = jnp.where(has_point, c @ x, jnp.where(code == _UNBND, -jnp.inf, jnp.inf))
+    value = optimal_value(c, x, code)
     result = result_from_code(code, GraspResults)
     sol = LPSolution(x=x, z=z, y=y, value=value, result=result, stats=stats)
     if throw:

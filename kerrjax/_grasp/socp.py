@@ -23,13 +23,11 @@ import functools
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from .._core.linalg import spd_solver
 from .._core.results import raise_if, result_from_code
 from .._core.sharding import per_shard
 from .._core.types import Array, ArrayLike, Float
-from .._core.validation import check_shape
 from . import cone_algebra as ca
 from .cone_algebra import Cones
 from .lp import (
@@ -39,10 +37,15 @@ from .lp import (
     _mtv,
     _mv,
     _norm,
+    check_program,
     equilibrate,
     hsde_code,
     hsde_evaluate,
+    map_back,
     map_batch_last,
+    optimal_value,
+    reduced_kkt_solve,
+    zero_tangents,
 )
 from .results import GraspResults
 
@@ -296,24 +299,16 @@ def _solve_batch(K: Cones, data, max_steps, tol):
     (cs, Gs, hs, As, bs), (d, r_G, r_A, sb, sc) = equilibrate(
         c0, G0, h0, A0, b0, row_groups=_block_rows(K)
     )
-    m = G0.shape[0]
     st = _ipm(K, cs, Gs, hs, As, bs, max_steps, tol)
     code = jnp.where(finite, st.code, _NONF)
     ok = (code == _OK) | (code == _MAXS)
-    unb = code == _UNBND
-    inf = code == _INFEAS
-
-    def unit(v):
-        nv = _norm(v)
-        return v / jnp.where(nv > 0, nv, 1.0)
-
-    safe_tau = jnp.where(st.tau > 0, st.tau, 1.0)
-    zy_cert = unit(jnp.concatenate([r_G * st.z, -r_A * st.y]))
-    x = jnp.where(ok, sb * d * st.x / safe_tau, jnp.where(unb, unit(d * st.x), 0.0))
+    # (τ only for a point: a certificate or a ray keeps its scale, τ may be ~0 there)
+    safe_tau = jnp.where(ok & (st.tau > 0), st.tau, 1.0)
+    x, z, y = map_back(
+        (d, r_G, r_A, sb, sc), code, st.x / safe_tau, st.z / safe_tau, -st.y / safe_tau
+    )
     s = jnp.where(ok, sb * st.s / r_G / safe_tau, 0.0)
-    z = jnp.where(ok, sc * r_G * st.z / safe_tau, jnp.where(inf, zy_cert[:m], 0.0))
-    y = jnp.where(ok, -sc * r_A * st.y / safe_tau, jnp.where(inf, zy_cert[m:], 0.0))
-    x, s, z, y = (jnp.where(jnp.isfinite(v), v, 0.0) for v in (x, s, z, y))
+    s = jnp.where(jnp.isfinite(s), s, 0.0)
     stats = dict(num_steps=st.step, gap=st.gap, primal_residual=st.pres, dual_residual=st.dres)
     return x, s, z, y, code, stats
 
@@ -355,9 +350,8 @@ def _solve_jvp(K, max_steps, tol, primals, tangents):
     dc, dG, dh, dA, db = tangents
     x, s, z, y, code, stats = _solve(c, G, h, A, b, K, max_steps, tol)
     c, G, h, A, b = (jnp.where(jnp.isfinite(v), v, 0.0) for v in (c, G, h, A, b))
-    n, m, p = c.shape[0], G.shape[0], A.shape[0]
+    m = G.shape[0]
     dt = c.dtype
-    eps = jnp.finfo(dt).eps
     ok = code == _OK
     # Linearized optimality conditions (c = Gᵀz + Aᵀy, s = G x - h ∈ K, A x = b, s ∘ z = 0),
     # with the complementarity linearized as on the central path's limit, W⁻¹ds + W dz = 0
@@ -374,37 +368,14 @@ def _solve_jvp(K, max_steps, tol, primals, tangents):
         out = ca.unscale(K, scaling, ca.unscale(K, scaling, v1))
         return out.reshape(v.shape)
 
-    r1 = dc - dG.T @ z - dA.T @ y
     r2 = dG @ x - dh
-    r3 = db - dA @ x
-    Gs = w2inv(G)
-    H = G.T @ Gs
-    H = H + eps * 10.0 * (1.0 + jnp.max(jnp.abs(jnp.diag(H)))) * jnp.eye(n, dtype=dt)
-    factor = jax.scipy.linalg.cho_factor(H, lower=True)
-    g = -r1 - Gs.T @ r2
-    if p:
-        HiAt = jax.scipy.linalg.cho_solve(factor, A.T)
-        S = A @ HiAt
-        S = S + eps * 10.0 * (1.0 + jnp.max(jnp.abs(jnp.diag(S)))) * jnp.eye(p, dtype=dt)
-        Hg = jax.scipy.linalg.cho_solve(factor, g)
-        dnu = jnp.linalg.solve(S, r3 - A @ Hg)
-        dxs = Hg + HiAt @ dnu
-    else:
-        dnu = jnp.zeros((0,), dt)
-        dxs = jax.scipy.linalg.cho_solve(factor, g)
+    dxs, dnu = reduced_kkt_solve(G, w2inv(G), A, dc - dG.T @ z - dA.T @ y, r2, db - dA @ x)
     dss = G @ dxs + r2
-    dzs = -w2inv(dss)
     dx = jnp.where(ok, dxs, 0.0)
     ds = jnp.where(ok, dss, 0.0)
-    dz = jnp.where(ok, dzs, 0.0)
+    dz = jnp.where(ok, -w2inv(dss), 0.0)
     dy = jnp.where(ok, dnu, 0.0)
-    zero_stats = {
-        k: np.zeros(np.shape(v), jax.dtypes.float0)
-        if jnp.issubdtype(v.dtype, jnp.integer)
-        else jnp.zeros_like(v)
-        for k, v in stats.items()
-    }
-    dcode = np.zeros(np.shape(code), jax.dtypes.float0)
+    dcode, zero_stats = zero_tangents(code, stats)
     return (x, s, z, y, code, stats), (dx, ds, dz, dy, dcode, zero_stats)
 
 
@@ -470,28 +441,10 @@ def solve_socp(
     """
     if not isinstance(cones, Cones):
         raise ValueError(f"`cones` must be a kerrjax.Cones, got {type(cones).__name__}")
-    c = jnp.asarray(c)
-    dt = jnp.result_type(c, G, h, float) if A is None else jnp.result_type(c, G, h, A, b, float)
-    c = c.astype(dt)
-    G = jnp.asarray(G, dt)
-    h = jnp.asarray(h, dt)
-    check_shape("c", c, (None,))
-    n = c.shape[0]
-    check_shape("G", G, (cones.size, n))
-    check_shape("h", h, (cones.size,))
-    if (A is None) != (b is None):
-        raise ValueError("`A` and `b` must be given together or not at all, got only one of them")
-    if A is None:
-        A = jnp.zeros((0, n), dt)
-        b = jnp.zeros((0,), dt)
-    A = jnp.asarray(A, dt)
-    b = jnp.asarray(b, dt)
-    check_shape("A", A, (None, n))
-    check_shape("b", b, (A.shape[0],))
-    tol = _default_tol(dt) if tol is None else float(tol)
+    c, G, h, A, b = check_program(c, G, h, A, b, rows=cones.size)
+    tol = _default_tol(c.dtype) if tol is None else float(tol)
     x, s, z, y, code, stats = _solve_jit(c, G, h, A, b, cones, int(max_steps), tol)
-    has_point = (code == _OK) | (code == _MAXS)
-    value = jnp.where(has_point, c @ x, jnp.where(code == _UNBND, -jnp.inf, jnp.inf))
+    value = optimal_value(c, x, code)
     result = result_from_code(code, GraspResults)
     sol = SOCPSolution(x=x, s=s, z=z, y=y, value=value, result=result, stats=stats)
     if throw:
