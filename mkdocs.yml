@@ -62,6 +62,7 @@ nav:
       - "Eq. 30": design/eq30-reconstruction.md
       - LP kernels: design/lp-kernels.md
       - Exact cones and grasp metrics: design/exact-cones.md
+      - Grasp design: design/grasp-design.md
       - Rolling solver: design/rolling-solver.md
       - Spatial workspaces: design/spatial-workspace.md
       - Sharding: design/sharding.md

@@ -29,7 +29,9 @@ from ._grasp import FerrariCanny as FerrariCanny
 from ._grasp import FerrariCannyResults as FerrariCannyResults
 from ._grasp import ForceClosure as ForceClosure
 from ._grasp import FrictionCones as FrictionCones
+from ._grasp import GraspDesign as GraspDesign
 from ._grasp import GraspForces as GraspForces
+from ._grasp import GraspQuality as GraspQuality
 from ._grasp import GraspResults as GraspResults
 from ._grasp import LPSolution as LPSolution
 from ._grasp import MinContactForce as MinContactForce
@@ -38,12 +40,14 @@ from ._grasp import SmoothedMargin as SmoothedMargin
 from ._grasp import SOCPSolution as SOCPSolution
 from ._grasp import constraint_polygon as constraint_polygon
 from ._grasp import contact_frame as contact_frame
+from ._grasp import design_grasp as design_grasp
 from ._grasp import ferrari_canny as ferrari_canny
 from ._grasp import ferrari_canny_exact as ferrari_canny_exact
 from ._grasp import force_closure as force_closure
 from ._grasp import friction_cones as friction_cones
 from ._grasp import friction_constraints as friction_constraints
 from ._grasp import grasp_matrix as grasp_matrix
+from ._grasp import grasp_quality as grasp_quality
 from ._grasp import hand_jacobian as hand_jacobian
 from ._grasp import internal_forces as internal_forces
 from ._grasp import min_contact_force as min_contact_force
@@ -55,6 +59,7 @@ from ._grasp import smoothed_margin as smoothed_margin
 from ._grasp import solve_lp as solve_lp
 from ._grasp import solve_socp as solve_socp
 from ._grasp import stack_constraints as stack_constraints
+from ._grasp import surface_contacts as surface_contacts
 from ._grasp import torque_constraints as torque_constraints
 
 # isort: split
@@ -64,6 +69,8 @@ from ._rolling import Cylinder as Cylinder
 from ._rolling import DHFinger as DHFinger
 from ._rolling import Ellipsoid as Ellipsoid
 from ._rolling import Eq30 as Eq30
+from ._rolling import Hand as Hand
+from ._rolling import HandReach as HandReach
 from ._rolling import Plane as Plane
 from ._rolling import PoEFinger as PoEFinger
 from ._rolling import RollConstraints as RollConstraints
@@ -85,6 +92,7 @@ from ._rolling import finger_jacobians as finger_jacobians
 from ._rolling import flipped as flipped
 from ._rolling import place_object as place_object
 from ._rolling import planar_finger as planar_finger
+from ._rolling import reach as reach
 from ._rolling import roll as roll
 from ._rolling import roll_batch as roll_batch
 from ._rolling import solve_contact as solve_contact

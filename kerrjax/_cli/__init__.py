@@ -1,3 +1,3 @@
-"""The `kerrjax` command line (`kerrjax paper`, `grasp`, `roll`, `workspace`)."""
+"""The `kerrjax` command line (`kerrjax paper`, `grasp`, `design`, `roll`, `workspace`)."""
 
 from .main import main as main

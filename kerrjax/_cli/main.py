@@ -1,7 +1,8 @@
 """The `kerrjax` command.
 
 `kerrjax paper` (the default) reruns the paper: the Fig. 2/3 internal-force example, the
-rolling-contact demo and the workspace figures. `kerrjax grasp FILE` solves a user's grasp.
+rolling-contact demo and the workspace figures. `kerrjax grasp FILE` solves a user's grasp;
+`kerrjax design FILE` designs one (contacts on an object surface for a set of task wrenches).
 `kerrjax roll` and `kerrjax workspace` run one section each. Figures go to `--out`.
 """
 
@@ -120,6 +121,12 @@ def _parse(argv=None) -> argparse.Namespace:
         "grasp", parents=[common], help="optimal internal forces of a grasp file (JSON or TOML)"
     )
     g.add_argument("file")
+    d = sub.add_parser(
+        "design",
+        parents=[common],
+        help="optimize contacts on an object surface for task wrenches (JSON or TOML file)",
+    )
+    d.add_argument("file")
     sub.add_parser("roll", parents=[common], help="rolling-contact demo (section 2)")
     sub.add_parser("workspace", parents=[common], help="workspace figures (section 3)")
     return parser.parse_args(argv)
@@ -132,6 +139,10 @@ def main(argv=None) -> int:
     cmd = args.cmd or "paper"
     if cmd == "grasp":
         return _user_grasp(args.file)
+    if cmd == "design":
+        from .design_cmd import run_design
+
+        return run_design(args.file, outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     if cmd == "roll":
         return _section("kerrjax._cli.rolling_demo", outdir)

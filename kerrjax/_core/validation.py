@@ -2,11 +2,19 @@
 argument, in one style: `` `name` must have shape (3, 3), got (3,) ``."""
 
 import jax.numpy as jnp
+import numpy as np
 from jax.core import Tracer
 
 from .types import Array
 
-__all__ = ["as_float", "check_count", "check_points", "check_shape", "is_traced"]
+__all__ = [
+    "as_float",
+    "check_count",
+    "check_points",
+    "check_rotation",
+    "check_shape",
+    "is_traced",
+]
 
 
 def is_traced(x) -> bool:
@@ -53,3 +61,19 @@ def check_count(owner: str, name: str, x, minimum: int) -> None:
     be a static array to equinox)."""
     if not (isinstance(x, int) and not isinstance(x, bool) and x >= minimum):
         raise ValueError(f"`{owner}.{name}` must be an integer >= {minimum}, got {x!r}")
+
+
+def check_rotation(name: str, R, tol: float = 1e-6) -> Array:
+    """`R` as a float JAX array of shape `(3, 3)`; `ValueError` naming `name` for another shape
+    or, when `R` is concrete, unless `|RᵀR - I| <= tol` entrywise and `det R > 0` (a proper
+    rotation; a traced `R` is taken as given)."""
+    R = check_shape(name, as_float(R), (3, 3))
+    if not is_traced(R):
+        r = np.asarray(R, dtype=float)
+        err = float(np.max(np.abs(r.T @ r - np.eye(3)))) if np.isfinite(r).all() else np.inf
+        if not (err <= tol and np.linalg.det(r) > 0):
+            raise ValueError(
+                f"`{name}` must be a rotation (orthonormal to {tol:g}, det +1), got |RᵀR - I| = "
+                f"{err:.3g}, det = {np.linalg.det(r) if np.isfinite(r).all() else np.nan:.3g}"
+            )
+    return R

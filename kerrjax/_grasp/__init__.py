@@ -8,6 +8,8 @@ from .cones import FrictionCones as FrictionCones
 from .cones import friction_cones as friction_cones
 from .contacts import CONTACT_MODELS as CONTACT_MODELS
 from .contacts import contact_frame as contact_frame
+from .design import GraspDesign as GraspDesign
+from .design import design_grasp as design_grasp
 from .ferrari_canny import FerrariCanny as FerrariCanny
 from .ferrari_canny import FerrariCannyResults as FerrariCannyResults
 from .ferrari_canny import ferrari_canny as ferrari_canny
@@ -31,6 +33,9 @@ from .min_force import MinContactForce as MinContactForce
 from .min_force import min_contact_force as min_contact_force
 from .paper import PaperExample as PaperExample
 from .paper import paper_example as paper_example
+from .quality import GraspQuality as GraspQuality
+from .quality import grasp_quality as grasp_quality
 from .results import GraspResults as GraspResults
 from .socp import SOCPSolution as SOCPSolution
 from .socp import solve_socp as solve_socp
+from .surface_contacts import surface_contacts as surface_contacts

@@ -12,6 +12,9 @@ from .fingers import PoEFinger as PoEFinger
 from .fingers import finger_3r as finger_3r
 from .fingers import finger_jacobians as finger_jacobians
 from .fingers import planar_finger as planar_finger
+from .hand import Hand as Hand
+from .hand import HandReach as HandReach
+from .hand import reach as reach
 from .motions import SmoothMotion as SmoothMotion
 from .options import Compaction as Compaction
 from .options import RollConstraints as RollConstraints
