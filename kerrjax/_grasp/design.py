@@ -126,6 +126,7 @@ def design_grasp(
     domain_margin: float = 0.05,
     facets: int | None = 4,
     cone: Literal["pyramid", "exact"] = "pyramid",
+    metric: Literal["margin", "ferrari_canny", "min_force"] = "margin",
     distance: Literal["paper", "euclidean"] = "euclidean",
     hand=None,
     object_pose: tuple[Float[ArrayLike, "3 3"], Float[ArrayLike, "3"]] | None = None,
@@ -150,8 +151,11 @@ def design_grasp(
     **Arguments:**
 
     - `surface`: the object surface `c(u) -> (3,)` (outward-oriented; `kerrjax.Sphere`, ...).
-    - `model`, `task_wrenches`, `mu`, `mu_t`, `f_max`, `facets`, `cone`, `distance`, `tau_max`,
-      `joints`: as in `kerrjax.grasp_quality` (`task_wrenches=None`: the force-closure form).
+    - `model`, `task_wrenches`, `mu`, `mu_t`, `f_max`, `facets`, `cone`, `metric`, `distance`,
+      `tau_max`, `joints`: as in `kerrjax.grasp_quality` (`task_wrenches=None`: the
+      force-closure form). With `metric="ferrari_canny"` the quality is 0, with a zero
+      gradient, for every grasp not in force closure: such starts do not move, so use enough
+      starts (or start from a margin design).
     - `n_contacts`: k, the number of contacts (static).
     - `key`: a PRNG key for the starts (uniform in the parameter box).
     - `n_starts`, `steps`, `learning_rate`: the optimizer (static). `learning_rate` is in
@@ -212,8 +216,8 @@ def design_grasp(
         "lo": jnp.asarray(clip_lo, uv0.dtype), "hi": jnp.asarray(clip_hi, uv0.dtype),
     }  # fmt: skip
     config = _Config(
-        models, int(steps), float(learning_rate), float(min_separation), facets, cone, distance,
-        bool(optimize_pose), float(penalty), float(length_scale),
+        models, int(steps), float(learning_rate), float(min_separation), facets, cone, metric,
+        distance, bool(optimize_pose), float(penalty), float(length_scale),
         float(np.max(np.asarray(f_max, dtype=float))), int(hand_iterations),
     )  # fmt: skip
     # check the arguments before anything runs: values here, shapes by tracing grasp_quality
@@ -228,7 +232,8 @@ def design_grasp(
         positions, frames = surface_contacts(surface, uv0[0])
         return grasp_quality(
             positions, frames, models, F, mu=mu, mu_t=mu_t, f_max=f_max, facets=facets,
-            cone=cone, distance=distance, hand=hand, object_pose=(R0, p0), tau_max=tau_max,
+            cone=cone, metric=metric, distance=distance, hand=hand, object_pose=(R0, p0),
+            tau_max=tau_max,
             joints=joints, length_scale=length_scale,
         )  # fmt: skip
 
@@ -252,6 +257,7 @@ class _Config(NamedTuple):
     min_separation: float
     facets: int | None
     cone: str
+    metric: str
     distance: str
     optimize_pose: bool
     penalty: float
@@ -271,6 +277,7 @@ def _evaluate(surface, hand, x, data, config):
     g = grasp_quality(
         positions, frames, config.models, data["F"], mu=data["mu"], mu_t=data["mu_t"],
         f_max=data["f_max"], facets=config.facets, cone=config.cone,  # pyright: ignore
+        metric=config.metric,  # pyright: ignore
         distance=config.distance, hand=hand, object_pose=_pose_of(x, data, config),  # pyright: ignore
         tau_max=data["tau_max"], joints=data["joints"], length_scale=config.length_scale,
     )  # fmt: skip
