@@ -18,7 +18,14 @@ from .._core.validation import is_traced
 from .cones import FrictionCones
 from .grasp_matrix import _decompose, _default_rtol, _null_dim, _particular
 from .implicit_diff import custom_root
-from .lp import LPSolution, _chunk_size, _default_tol, check_method, solve_lp
+from .lp import (
+    LPSolution,
+    _chunk_size,
+    check_method,
+    check_steps,
+    check_tol,
+    solve_lp,
+)
 from .results import GraspResults
 from .socp import Cones, SOCPSolution, solve_socp
 
@@ -206,7 +213,8 @@ def internal_forces(
     **Raises:**
 
     `ValueError` at trace time for a wrong shape, no constraint rows, an unknown `distance` or
-    `method`, or a `null_dim` outside `[0, n]`. With `throw=True`, an error (after the solve, via
+    `method`, a `null_dim` outside `[0, n]`, a `max_steps` that is not an integer >= 0 or a `tol`
+    outside (0, 1e-2]. With `throw=True`, an error (after the solve, via
     `equinox.error_if`) for any result other than `successful` and `impossible`; under `vmap` one
     failing element raises for the whole batch.
 
@@ -241,7 +249,8 @@ def internal_forces(
         null_dim = _null_dim(W, N.shape[1], _default_rtol(W), "null_dim")
     else:
         null_dim = _static_null_dim(W, null_dim)
-    tol = _default_tol(W.dtype) if tol is None else float(tol)
+    tol = check_tol(tol, W.dtype)
+    max_steps = check_steps(max_steps)
     check_method(method)
     return _internal_forces(
         W, F, A, P, N, cone_mu, distance, null_dim, int(max_steps), tol, method, bool(throw),
@@ -465,13 +474,18 @@ def smoothed_margin(
 
     **Returns:**
 
-    A `SmoothedMargin` `(d, lam, result)`; it unpacks as `(d_T, λ_T)`. If the LP is unbounded
-    (the soft minimum has no maximizer) `d` is `+inf`.
+    A `SmoothedMargin` `(d, lam, result)`; it unpacks as `(d_T, λ_T)`. Its `result`:
+    `successful`; `unbounded` (the LP is unbounded, the soft minimum has no maximizer: `d` is
+    `+inf`); `max_steps_reached` (the Newton iteration is not stationary after `max_steps`,
+    e.g. `max_steps=0`: `d` is the soft minimum at the LP's λ*); `rank_deficient` (W has a
+    larger null space than `null_dim`: `d` is over the narrower λ-space); `unbalanced`,
+    `invalid_temperature` and `nonfinite` (`d = -inf`, λ = 0).
 
     **Raises:**
 
-    `ValueError` at trace time for a wrong shape, or a concrete temperature that is not positive
-    and finite (a traced one gives `invalid_temperature`).
+    `ValueError` at trace time for a wrong shape, a `max_steps` that is not an integer >= 0, or a
+    concrete temperature that is not positive and finite (a traced one gives
+    `invalid_temperature`).
     """
     _check_distance(distance)
     W, F, A, P = _check_inputs(W, F, A, P)
@@ -480,7 +494,8 @@ def smoothed_margin(
     if not is_traced(T) and not (np.isfinite(T) and float(T) > 0):
         raise ValueError(f"`temperature` must be a positive finite number, got {float(T)}")
     null_dim = _static_null_dim(W, null_dim)
-    return _smoothed_margin(W, F, A, P, T, distance, null_dim, int(max_steps), bool(throw))
+    max_steps = check_steps(max_steps)
+    return _smoothed_margin(W, F, A, P, T, distance, null_dim, max_steps, bool(throw))
 
 
 # Jitted so that eager (notebook) calls reuse one compilation per shape; under an outer
@@ -490,7 +505,7 @@ def _smoothed_margin(W, F, A, P, T, distance, null_dim, max_steps, throw):
     finite, W, F, A, P = _sanitize(W, F, A, P, T)
     T_ok = T > 0
     T = jnp.where(finite & T_ok, T, 1.0)
-    N, C_p, balance, AN, b, scale, _ = _polygon(W, F, A, P, null_dim, distance)
+    N, C_p, balance, AN, b, scale, rank = _polygon(W, F, A, P, null_dim, distance)
     G, h = scale[:, None] * AN, scale * b
     m = N.shape[1]
     # Start at the LP's λ* (eq. 14 in this very basis N), solved from the same polygon: a
@@ -535,6 +550,8 @@ def _smoothed_margin(W, F, A, P, T, distance, null_dim, max_steps, throw):
         g_norm <= g_tol, GraspResults.successful._value, GraspResults.max_steps_reached._value
     )
     code = jnp.where(unbounded, GraspResults.unbounded._value, code)
+    if m < W.shape[1]:  # is the true null space larger than the static width?
+        code = jnp.where(rank < W.shape[1] - m, GraspResults.rank_deficient._value, code)
     bal_tol = float(_default_rtol(W)) * 100.0
     code = jnp.where(balance > bal_tol, GraspResults.unbalanced._value, code)
     code = jnp.where(T_ok, code, GraspResults.invalid_temperature._value)

@@ -76,6 +76,26 @@ def _default_tol(dtype) -> float:
     return 1e-10 if jnp.finfo(dtype).bits >= 64 else 2e-5
 
 
+def check_steps(max_steps, name: str = "max_steps") -> int:
+    """`max_steps` as a Python int; `ValueError` unless it is an integer >= 0."""
+    ok = isinstance(max_steps, (int, np.integer)) and not isinstance(max_steps, (bool, np.bool_))
+    if not ok or int(max_steps) < 0:
+        raise ValueError(f"`{name}` must be an integer >= 0, got {max_steps!r}")
+    return int(max_steps)
+
+
+def check_tol(tol, dtype, name: str = "tol") -> float:
+    """The solver tolerance: the dtype's default for `None`, else `tol` as a float, with a
+    `ValueError` unless `0 < tol <= 1e-2` (a relative tolerance; a larger one would let the
+    solvers report a wrong optimum as successful)."""
+    if tol is None:
+        return _default_tol(dtype)
+    t = float(tol)
+    if not (np.isfinite(t) and 0.0 < t <= 1e-2):
+        raise ValueError(f"`{name}` must be a number in (0, 1e-2], got {tol!r}")
+    return t
+
+
 class _State(eqx.Module):
     x: Array
     y: Array
@@ -703,8 +723,8 @@ def solve_lp(
 
     **Raises:**
 
-    `ValueError` at trace time for a wrong shape, `A` without `b` (or `b` without `A`), or an
-    unknown `method`.
+    `ValueError` at trace time for a wrong shape, `A` without `b` (or `b` without `A`), an
+    unknown `method`, a `max_steps` that is not an integer >= 0 or a `tol` outside (0, 1e-2].
 
     **Batching:**
 
@@ -723,7 +743,8 @@ def solve_lp(
     """
     c, G, h, A, b = check_program(c, G, h, A, b)
     dt, n = c.dtype, c.shape[0]
-    tol = _default_tol(dt) if tol is None else float(tol)
+    tol = check_tol(tol, dt)
+    max_steps = check_steps(max_steps)
     warm = x0 is not None
     x0 = jnp.asarray(x0, dt) if warm else jnp.zeros((n,), dt)
     check_shape("x0", x0, (n,))

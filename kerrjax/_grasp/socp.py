@@ -32,12 +32,13 @@ from . import cone_algebra as ca
 from .cone_algebra import Cones
 from .lp import (
     _S_SHIFT,
-    _default_tol,
     _dot,
     _mtv,
     _mv,
     _norm,
     check_program,
+    check_steps,
+    check_tol,
     equilibrate,
     hsde_code,
     hsde_evaluate,
@@ -423,7 +424,8 @@ def solve_socp(
     **Raises:**
 
     `ValueError` at trace time for a wrong shape (G must have `cones.size` rows), `A` without
-    `b` (or `b` without `A`), or `cones` that is not a `kerrjax.Cones`.
+    `b` (or `b` without `A`), `cones` that is not a `kerrjax.Cones`, a `max_steps` that is not
+    an integer >= 0 or a `tol` outside (0, 1e-2].
 
     **Batching:**
 
@@ -442,7 +444,8 @@ def solve_socp(
     if not isinstance(cones, Cones):
         raise ValueError(f"`cones` must be a kerrjax.Cones, got {type(cones).__name__}")
     c, G, h, A, b = check_program(c, G, h, A, b, rows=cones.size)
-    tol = _default_tol(c.dtype) if tol is None else float(tol)
+    tol = check_tol(tol, c.dtype)
+    max_steps = check_steps(max_steps)
     x, s, z, y, code, stats = _solve_jit(c, G, h, A, b, cones, int(max_steps), tol)
     value = optimal_value(c, x, code)
     result = result_from_code(code, GraspResults)
