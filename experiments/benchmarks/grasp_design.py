@@ -223,8 +223,46 @@ def check_objective(lo, hi, n, rng):
     return dq, dobj
 
 
+def gradient_cost(batch: int, rounds: int, rng) -> None:
+    """grasp_quality's gradient under vmap against its forward solve, per design (issue 15:
+    at most 3x), on `batch` random designs of the benchmark's problem."""
+    import time
+
+    import jax.numpy as jnp
+
+    lo, hi = parameter_box()
+    uv = jnp.asarray(lo + (hi - lo) * rng.uniform(size=(batch, K_CONTACTS, 2)))
+
+    def quality(u):
+        P, R = kj.surface_contacts(SURFACE, u)
+        return kj.grasp_quality(
+            P, R, "soft", TASKS, mu=MU, mu_t=MU_T, f_max=F_MAX, facets=FACETS
+        ).quality
+
+    fns = {
+        "forward": jax.jit(jax.vmap(quality)),
+        "gradient": jax.jit(jax.vmap(jax.grad(quality))),
+        "value and gradient": jax.jit(jax.vmap(jax.value_and_grad(quality))),
+    }
+    for fn in fns.values():
+        jax.block_until_ready(fn(uv))
+    times = {k: [] for k in fns}
+    for _ in range(rounds):  # interleaved
+        for k, fn in fns.items():
+            t = time.perf_counter()
+            jax.block_until_ready(fn(uv))
+            times[k].append(time.perf_counter() - t)
+    base = np.median(times["forward"])
+    print(f"grasp_quality under vmap, {batch} designs, {len(TASKS)} tasks (median of {rounds}):")
+    for k, v in times.items():
+        t = np.median(v)
+        print(f"  {k:20s} {t / batch * 1e6:8.1f} us/design  {t / base:5.2f}x the forward solve")
+
+
 def main():
     ap = argparse.ArgumentParser()
+    ap.add_argument("--gradient-only", action="store_true", help="only the gradient's cost")
+    ap.add_argument("--batch", type=int, default=1024, help="designs for the gradient's cost")
     ap.add_argument("--starts", type=int, default=64)
     ap.add_argument("--peer-starts", type=int, default=None, help="peer on the first N only")
     ap.add_argument("--steps", type=int, default=150)
@@ -236,6 +274,9 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     rates = [float(r) for r in args.learning_rate.split(",")]
+    gradient_cost(args.batch, 7, np.random.default_rng(args.seed + 2))
+    if args.gradient_only:
+        return
 
     lo, hi = parameter_box()
     rng = np.random.default_rng(args.seed)
