@@ -109,6 +109,43 @@ def test_surface_contacts_pose_and_transformations():
     np.testing.assert_allclose(g, fd, rtol=1e-7, atol=1e-8)
 
 
+@pytest.mark.parametrize(
+    "surface",
+    [
+        kj.Sphere(1.3),
+        kj.Ellipsoid((1.0, 0.8, 0.6)),
+        kj.Superellipsoid((1.0, 0.8, 0.6), 0.7, 0.8),
+        kj.Torus(2.0, 0.5),
+        kj.Cylinder(0.7),
+        kj.Plane(),
+        kj.flipped(kj.Sphere(1.3)),
+        lambda u: jnp.stack([u[0], u[1], u[0] ** 2 + 0.5 * u[1] ** 2]),  # a user's paraboloid
+    ],
+    ids=["sphere", "ellipsoid", "superellipsoid", "torus", "cylinder", "plane", "flipped", "user"],
+)
+def test_surface_contacts_on_every_surface(surface):
+    uv = np.array([[0.3, 0.2], [1.1, -0.4], [-0.6, 0.5]])  # inside every chart's regular part
+    P, R = kj.surface_contacts(surface, uv)
+    h = 1e-6
+    for i, u in enumerate(uv):
+        c = np.asarray(surface(jnp.asarray(u)))
+        np.testing.assert_allclose(P[i], c, atol=1e-14)
+        du = (
+            np.asarray(surface(jnp.asarray(u + [h, 0])))
+            - np.asarray(surface(jnp.asarray(u - [h, 0])))
+        ) / (2 * h)
+        dv = (
+            np.asarray(surface(jnp.asarray(u + [0, h])))
+            - np.asarray(surface(jnp.asarray(u - [0, h])))
+        ) / (2 * h)
+        n_out = np.cross(du, dv) / np.linalg.norm(np.cross(du, dv))
+        r = np.asarray(R[i])
+        np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-12)
+        assert np.linalg.det(r) == pytest.approx(1.0, abs=1e-12)
+        np.testing.assert_allclose(r[:, 2], -n_out, atol=1e-7)  # inward: against ∂₁c × ∂₂c
+        np.testing.assert_allclose(r[:, 0], du / np.linalg.norm(du), atol=1e-7)
+
+
 def test_surface_frames_are_smooth_where_contact_frame_switches():
     # along the equator the normal's |n_x| crosses 0.9, where contact_frame switches its
     # reference axis; the chart's frame moves by O(step)

@@ -52,7 +52,9 @@ def surface_contacts(
 
     **Arguments:**
 
-    - `surface`: the object surface `c(u) -> (3,)`, in the object frame, outward-oriented.
+    - `surface`: the object surface `c(u) -> (3,)`, in the object frame, oriented so that
+      `∂₁c × ∂₂c` points out of the solid (for `kerrjax.flipped(s)`, the inside of a shell, `n`
+      then points into the shell's wall, away from the cavity).
     - `uv`: the contacts' surface parameters, shape `(k, 2)`.
     - `pose`: optionally the object pose `(R (3, 3), p (3,))`: points become `R c + p` and frames
       `R (t_x, t_y, n)`, so that wrenches are taken about the frame the pose maps into (the
