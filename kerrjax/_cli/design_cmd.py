@@ -127,31 +127,41 @@ def _describe(spec: DesignSpec) -> str:
     )
 
 
-def run_design(path: str, outdir: pathlib.Path) -> int:
+def run_design(path: str, outdir: str | pathlib.Path) -> int:
     """Run `kerrjax design FILE`: print the design and write `outdir / "design.png"`.
 
     **Arguments:**
 
     - `path`: the design file (JSON or TOML, the format of `design_file`).
-    - `outdir`: the folder for the figure (created).
+    - `outdir`: the folder for the figure (created, and checked writable, once the file is
+        valid and before anything is computed).
 
     **Returns:**
 
     The exit status: 0 for a feasible design that holds every task (quality >= 0), 1 for one
-    that does not, 2 for a malformed file (one line on stderr naming the key).
+    that does not, 2 for a malformed file (one line on stderr naming the key) or an unusable
+    `outdir` (one line saying why).
     """
     import jax
 
+    from .main import CommandError, prepare_out, printable
+
+    shown = printable(str(path))
     try:
         spec = load_design(path)  # plain Python: no JAX backend started yet
     except GraspFileError as e:
-        print(f"kerrjax design: {path}: {e}", file=sys.stderr)
+        print(f"kerrjax design: {shown}: {e}", file=sys.stderr)
+        return 2
+    try:
+        outdir = prepare_out(str(outdir))
+    except CommandError as e:
+        print(f"kerrjax design: {e}", file=sys.stderr)
         return 2
     _fast_compile()
     try:
         surface, hand, bounds, pose = _build(spec)
     except (GraspFileError, ValueError) as e:
-        print(f"kerrjax design: {path}: {e}", file=sys.stderr)
+        print(f"kerrjax design: {shown}: {e}", file=sys.stderr)
         return 2
     import kerrjax as kj
 
@@ -184,7 +194,7 @@ def run_design(path: str, outdir: pathlib.Path) -> int:
         )
         design = jax.block_until_ready(design)
     except ValueError as e:  # what the library still rejects: before anything is optimized
-        print(f"kerrjax design: {path}: {e}", file=sys.stderr)
+        print(f"kerrjax design: {shown}: {e}", file=sys.stderr)
         return 2
     runtime = time.perf_counter() - t0
     # the forces of every task at the design (and the hand's reach), for the printout and figure
@@ -222,7 +232,7 @@ def run_design(path: str, outdir: pathlib.Path) -> int:
         msg = kj.GraspResults[jax.tree.map(lambda a, j=j: a[j], q.result)] or "successful"
         print(f"{j:4d} {float(q.d[j]):12.6f}  {msg}  {name}")
     print(f"runtime: {runtime:.1f} s (design_grasp, compilation included)")
-    _figure(pathlib.Path(outdir), spec, surface, bounds, design, q, hand, names[worst])
+    _figure(outdir, spec, surface, bounds, design, q, hand, names[worst])
     return 0 if feasible and quality >= 0 else 1
 
 

@@ -41,22 +41,29 @@ penalty = 10.0
 
 Every key is checked: unknown keys, strings or booleans where numbers belong, wrong lengths,
 unknown names and out-of-range values raise `GraspFileError` naming the key, before anything is
-computed.
+computed. The file is read as `kerrjax grasp` reads its own (`grasp_file.read_table`: at most
+1 MiB, nested at most 16 levels); at most `MAX_CONTACTS` contacts, `MAX_TASKS` tasks,
+`MAX_FACETS` facets, `MAX_STARTS` starts and `MAX_STEPS` steps.
 """
 
 import dataclasses
-import json
 import math
 import pathlib
-import tomllib
 from typing import Any
 
 import numpy as np
 
 from .._grasp.contacts import CONTACT_MODELS, contact_models
-from .._grasp.grasp_file import GraspFileError
+from .._grasp.grasp_file import MAX_CONTACTS, MAX_FACETS, GraspFileError, read_table
 
-__all__ = ["DesignSpec", "load_design"]
+__all__ = ["MAX_STARTS", "MAX_STEPS", "MAX_TASKS", "DesignSpec", "load_design"]
+
+#: The most task wrenches a design file may list.
+MAX_TASKS = 1000
+#: The most starts of the optimizer.
+MAX_STARTS = 10_000
+#: The most steps of the optimizer.
+MAX_STEPS = 1_000_000
 
 _TOP = {"object", "contacts", "tasks", "hand", "optimizer"}
 _CONTACTS = {
@@ -166,10 +173,18 @@ def _number(table, key, field, *, minimum, strict, default=None) -> float | None
     return float(value)
 
 
-def _integer(table, key, field, *, minimum, default) -> int:
+def _integer(table, key, field, *, minimum, default, maximum=None) -> int:
     value = table.get(key, default)
-    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-        raise GraspFileError(field, f"an integer >= {minimum}", value)
+    what = f"an integer >= {minimum}"
+    if maximum is not None:
+        what = f"an integer from {minimum} to {maximum:,}"
+    if (
+        not isinstance(value, int)
+        or isinstance(value, bool)
+        or value < minimum
+        or (maximum is not None and value > maximum)
+    ):
+        raise GraspFileError(field, what, value)
     return value
 
 
@@ -200,18 +215,7 @@ def _known_keys(table: dict, where: str, known) -> None:
 
 
 def _read(path: pathlib.Path) -> dict:
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise GraspFileError("FILE", "a readable UTF-8 JSON or TOML file", str(path)) from e
-    try:
-        data = tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as e:
-        raise GraspFileError(
-            "FILE", f"valid {path.suffix.lstrip('.').upper() or 'JSON'} ({e})"
-        ) from None
-    if not isinstance(data, dict):
-        raise GraspFileError("FILE", "a table/object at the top level")
+    data = read_table(path)  # size, encoding, syntax, nesting and integer range
     unknown = sorted(set(data) - _TOP)
     if unknown:
         raise GraspFileError(unknown[0], f"one of the known keys {sorted(_TOP)}")
@@ -233,7 +237,8 @@ def _object(data) -> tuple[str, dict, np.ndarray | None, np.ndarray | None]:
     if unknown:
         raise GraspFileError(
             f"object.{unknown[0]}",
-            f"one of the keys of a {kind}: {sorted(_OBJECT_COMMON | set(spec))}",
+            f"one of the keys of {'an' if kind[0] in 'aeiou' else 'a'} {kind}: "
+            f"{sorted(_OBJECT_COMMON | set(spec))}",
         )
     params: dict[str, Any] = {}
     for key, (shape, required) in spec.items():
@@ -265,8 +270,8 @@ def _contacts(data) -> dict[str, Any]:
     c = _table(data, "contacts", _CONTACTS, required=True)
     assert c is not None
     if "count" not in c:
-        raise GraspFileError("contacts.count", "an integer >= 1 (missing)")
-    k = _integer(c, "count", "contacts.count", minimum=1, default=None)
+        raise GraspFileError("contacts.count", f"an integer from 1 to {MAX_CONTACTS} (missing)")
+    k = _integer(c, "count", "contacts.count", minimum=1, maximum=MAX_CONTACTS, default=None)
     name = c.get("model", "soft")
     what = f"one of {sorted(CONTACT_MODELS)} or a list of {k} of them"
     if not (
@@ -291,9 +296,10 @@ def _contacts(data) -> dict[str, Any]:
     )
     facets = c.get("facets", 4)
     if facets is not None and (
-        not isinstance(facets, int) or isinstance(facets, bool) or facets < 3
+        not isinstance(facets, int) or isinstance(facets, bool) or not 3 <= facets <= MAX_FACETS
     ):
-        raise GraspFileError("contacts.facets", "an integer >= 3 (JSON null: eq. 7)", facets)
+        what = f"an integer from 3 to {MAX_FACETS:,} (JSON null: eq. 7)"
+        raise GraspFileError("contacts.facets", what, facets)
     out["facets"] = facets
     out["cone"] = _choice(c, "cone", "contacts.cone", ("pyramid", "exact"), "pyramid")
     out["distance"] = _choice(
@@ -306,8 +312,11 @@ def _tasks(data) -> tuple[np.ndarray | None, tuple[str, ...]]:
     if "tasks" not in data:
         return None, ()
     tasks = data["tasks"]
+    what = f"a non-empty list of at most {MAX_TASKS:,} tables with a `wrench`"
     if not isinstance(tasks, list) or not tasks:
-        raise GraspFileError("tasks", "a non-empty list of tables with a `wrench`", tasks)
+        raise GraspFileError("tasks", what, tasks)
+    if len(tasks) > MAX_TASKS:
+        raise GraspFileError("tasks", what, shown=f"a list of {len(tasks):,}")
     wrenches, names = [], []
     for i, t in enumerate(tasks):
         f = f"tasks[{i}]"
@@ -367,8 +376,8 @@ def _hand(data, k: int) -> dict[str, Any]:
 def _optimizer(data) -> dict[str, Any]:
     o = _table(data, "optimizer", _OPTIMIZER, required=False) or {}
     out: dict[str, Any] = dict(
-        starts=_integer(o, "starts", "optimizer.starts", minimum=1, default=32),
-        steps=_integer(o, "steps", "optimizer.steps", minimum=1, default=100),
+        starts=_integer(o, "starts", "optimizer.starts", minimum=1, maximum=MAX_STARTS, default=32),
+        steps=_integer(o, "steps", "optimizer.steps", minimum=1, maximum=MAX_STEPS, default=100),
         seed=_integer(o, "seed", "optimizer.seed", minimum=0, default=0),
     )
     for key, default in (("learning_rate", 0.05), ("penalty", 10.0)):

@@ -4,16 +4,70 @@
 rolling-contact demo and the workspace figures. `kerrjax grasp FILE` solves a user's grasp;
 `kerrjax design FILE` designs one (contacts on an object surface for a set of task wrenches).
 `kerrjax roll` and `kerrjax workspace` run one section each. Figures go to `--out`.
+
+Every failure is one line on stderr and a non-zero exit status, never a traceback: a usage
+error, an unusable `--out` or a malformed file (2) each name what is wrong, before anything is
+computed; an unexpected exception is reported as an internal error (1), with its traceback only
+where the environment variable `KERRJAX_DEBUG` is set (to anything but "" or "0").
 """
 
 import argparse
 import importlib
+import os
 import pathlib
 import sys
+import tempfile
 
 import numpy as np
 
 _DESCRIPTION = (__doc__ or "").split("\n\n")[1]  # the paragraph on the commands
+
+
+class CommandError(Exception):
+    """An expected failure of a command: its message is printed, as one line, with exit status
+    2 (a usage error, an unusable `--out`); `prog`, where given, names the command."""
+
+    def __init__(self, message: str, prog: str | None = None):
+        super().__init__(message)
+        self.prog = prog
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own: usage and message on two lines, then exit
+        raise CommandError(f"{message} (see `{self.prog} --help`)", self.prog)
+
+
+def printable(text: str) -> str:
+    """A path or message on one line: non-printable characters escaped."""
+    return text if text.isprintable() else text.encode("unicode_escape").decode("ascii")
+
+
+def prepare_out(out: str) -> pathlib.Path:
+    """The `--out` folder, created if missing and checked writable (a file is created there and
+    removed), or a `CommandError` saying why not: an existing file, a folder that cannot be
+    created (under a file, in /proc, ...) or one that cannot be written."""
+    path = pathlib.Path(out)
+    shown = repr(printable(out))
+    try:
+        if path.exists() and not path.is_dir():
+            raise CommandError(f"`--out` must be a folder, got {shown}, an existing file")
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            where = f"{printable(str(e.filename))}: " if e.filename not in (None, out) else ""
+            raise CommandError(
+                f"`--out` must be a folder that can be created, got {shown} ({where}{e.strerror})"
+            ) from None
+        try:
+            with tempfile.TemporaryFile(dir=path, prefix=".kerrjax-"):
+                pass
+        except OSError as e:
+            raise CommandError(
+                f"`--out` must be a folder that can be written, got {shown} ({e.strerror})"
+            ) from None
+    except ValueError as e:  # a NUL byte in the path
+        raise CommandError(f"`--out` must be a valid path, got {shown} ({e})") from None
+    return path
 
 
 def _enable_x64():
@@ -72,8 +126,9 @@ def _user_grasp(path: str) -> int:
     try:
         g = load_grasp(path)
     except GraspFileError as e:
-        print(f"kerrjax grasp: {path}: {e}", file=sys.stderr)
+        print(f"kerrjax grasp: {printable(path)}: {e}", file=sys.stderr)
         return 2
+    _enable_x64()
     import kerrjax as kj
 
     k = len(g["model"])
@@ -109,11 +164,11 @@ def _section(module: str, outdir: pathlib.Path) -> int:
 
 
 def _parse(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="kerrjax", description=_DESCRIPTION)
+    parser = _Parser(prog="kerrjax", description=_DESCRIPTION)
     parser.add_argument("--out", default="kerrjax-out", help="folder for figures (created)")
     # `--out` is accepted after the subcommand too; there its default is suppressed so that
     # it cannot override a `--out` given before the subcommand.
-    common = argparse.ArgumentParser(add_help=False)
+    common = _Parser(add_help=False)
     common.add_argument("--out", default=argparse.SUPPRESS, help="folder for figures (created)")
     sub = parser.add_subparsers(dest="cmd")
     sub.add_parser("paper", parents=[common], help="rerun the paper's three analyses (default)")
@@ -132,18 +187,71 @@ def _parse(argv=None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
+def _debug() -> bool:
+    return os.environ.get("KERRJAX_DEBUG", "") not in ("", "0")
+
+
+def _one_line(text: str, limit: int = 300) -> str:
+    text = " ".join(printable(line) for line in str(text).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def main(argv=None) -> int:
-    args = _parse(argv)
-    _enable_x64()
-    outdir = pathlib.Path(args.out)
+    """Run the `kerrjax` command with `argv` (default `sys.argv[1:]`); return its exit status.
+
+    Failures are one line on stderr: 2 for a usage error, an unusable `--out` or a malformed
+    file, 1 for an unexpected exception ("internal error"; `KERRJAX_DEBUG=1` re-raises it), 130
+    for an interrupt.
+    """
+    prog = "kerrjax"
+    try:
+        args = _parse(argv)
+        prog = f"kerrjax {args.cmd or 'paper'}"
+        status = _run(args)
+        sys.stdout.flush()  # here, so that a closed pipe is caught below, not at exit
+        return status
+    except CommandError as e:
+        print(f"{e.prog or prog}: {printable(str(e))}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        if _debug():
+            raise
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # `kerrjax paper | head`: stop quietly, as other commands do
+        try:  # nothing more reaches the closed pipe, not even the flush at exit
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError):  # pragma: no cover - stdout without a file descriptor
+            pass
+        return 1
+    except Exception as e:
+        if _debug():
+            raise
+        if isinstance(e, OSError) and e.strerror:  # the system's: a figure not written, ...
+            where = "" if e.filename is None else f"{printable(str(e.filename))}: "
+            print(f"{prog}: {_one_line(where + e.strerror)}", file=sys.stderr)
+        elif isinstance(e, MemoryError):
+            print(f"{prog}: out of memory ({_one_line(str(e)) or 'MemoryError'})", file=sys.stderr)
+        else:
+            print(
+                f"{prog}: internal error: {type(e).__name__}: {_one_line(str(e))} "
+                "(rerun with KERRJAX_DEBUG=1 for the traceback)",
+                file=sys.stderr,
+            )
+        return 1
+
+
+def _run(args: argparse.Namespace) -> int:
     cmd = args.cmd or "paper"
-    if cmd == "grasp":
+    if cmd == "grasp":  # no figures: `--out` is not used
         return _user_grasp(args.file)
-    if cmd == "design":
+    if cmd == "design":  # the file first, then `--out` (see run_design)
         from .design_cmd import run_design
 
-        return run_design(args.file, outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
+        _enable_x64()
+        return run_design(args.file, args.out)
+    outdir = prepare_out(args.out)  # before anything is computed
+    _enable_x64()
     if cmd == "roll":
         return _section("kerrjax._cli.rolling_demo", outdir)
     if cmd == "workspace":
