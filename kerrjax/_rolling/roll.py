@@ -62,6 +62,10 @@ def _solve(fk, tip, obj, motion, y0, ts, config: SolveConfig, adjoint) -> RollSo
     return p.finish(args, y0, ts, saved, t_final, final[-1], sol.result, sol.event_mask, sol.stats)
 
 
+# the same solve, compiled once per shapes and static options (eager calls of `roll`)
+_solve_jit = eqx.filter_jit(_solve)
+
+
 def roll(
     fk: Callable,
     tip: Callable,
@@ -144,12 +148,16 @@ def roll(
     explain = explain_vmap_sharding(
         "kj.roll", "kj.sharded(jax.vmap(kj.roll ...), mesh) or kj.roll_batch on the sharded starts"
     )
-    if compaction is None:
-        with explain:
-            sol = _solve(fk, tip, obj, motion, y0, ts, config, adjoint)
-        return throw_if_failed(sol) if throw else sol
-    if not isinstance(compaction, Compaction):
+    if compaction is not None and not isinstance(compaction, Compaction):
         raise TypeError(f"`compaction` must be a kerrjax.Compaction or None, got {compaction!r}")
+    ts = check_ts(ts)  # (its values while concrete: inside the compiled solve they are unknown)
+    eager = not any(is_traced(x) for x in jax.tree.leaves((fk, tip, obj, motion, y0, ts)))
+    if compaction is None or eager:
+        # An eager call (no transformation around it: no batching rule to install) runs one
+        # compiled solve, cached across calls; traced once per shape and options, not per call.
+        with explain:
+            sol = (_solve_jit if eager else _solve)(fk, tip, obj, motion, y0, ts, config, adjoint)
+        return throw_if_failed(sol) if throw else sol
     # (ts checked here while concrete: inside the trace below its values are unknown)
     y0_, ts_ = jnp.asarray(y0, dtype=float), check_ts(ts)
     dyn, static = eqx.partition((fk, tip, obj, motion, y0_, ts_), eqx.is_array)
