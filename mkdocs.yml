@@ -63,6 +63,7 @@ nav:
       - LP kernels: design/lp-kernels.md
       - Exact cones and grasp metrics: design/exact-cones.md
       - Grasp design: design/grasp-design.md
+      - Working range of scales: design/working-range.md
       - Rolling solver: design/rolling-solver.md
       - Spatial workspaces: design/spatial-workspace.md
       - Sharding: design/sharding.md

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 
 import jax.numpy as jnp
 
+from .._core.safe_math import pow2_scale
 from .._core.types import Array, ArrayLike, Float
 from .._core.validation import check_shape
 
@@ -116,11 +117,21 @@ def contact_frame(normal: Float[ArrayLike, "3"]) -> Float[Array, "3 3"]:
     unit projection of whichever of e_x, e_z is least aligned with n (a fixed, documented choice),
     and `t_y = n × t_x`. NaN-free, also in its gradient; a zero normal gives the identity frame.
 
+    **Working range:**
+
+    Any finite normal whose largest component is a normal float64, about `2.2e-308` to
+    `1.8e308` in magnitude: the normal is first divided by a power of two near its largest
+    component (`kerrjax._core.safe_math.pow2_scale`; exact, so ordinary normals give the same
+    bits as without it), and only then squared. Smaller normals (subnormal numbers, which XLA
+    flushes to zero) give the identity frame, as a zero normal does; a NaN or inf component gives
+    NaN. See docs/design/working-range.md.
+
     **Raises:**
 
     `ValueError` for a wrong shape.
     """
     n = check_shape("normal", normal, (3,))
+    n = n / pow2_scale(n)  # (its largest component in [1, 2): n² neither overflows nor underflows)
     sq = jnp.sum(n**2)
     ok = sq > 0
     n = jnp.where(ok, n, jnp.array([0.0, 0.0, 1.0], n.dtype))

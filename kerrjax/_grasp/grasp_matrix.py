@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._core.linalg import apply_q, back_substitute, householder
+from .._core.safe_math import pow2_scale, scaled_norm
 from .._core.sharding import per_shard
 from .._core.types import Array, ArrayLike, Float
 from .._core.validation import as_float as _as_float
@@ -181,8 +182,64 @@ def _qr_decomposer(dim: int, rtol: float):
     return decompose
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(1, 2))
+# W's force rows (0-2) hold unit directions and its moment rows (3-5) lengths (p × u) or units
+# (torsion): in a length unit where the contacts lie at 1e14 from the reference point,
+# σ_min/σ_max falls below the rank tolerance and the force block is taken for zero (a silent
+# wrong null space and C_p). Where the moment block is more than 2^_EQUILIBRATE_BEYOND times
+# larger, the moment rows are scaled down by a power of two to match the force rows first
+# (null(DW) = null(W), and (DW)⁺D = W⁺ for a W of full row rank); below, D = I, so ordinary
+# grasps are unchanged. A moment block much *smaller* than the force block is left alone: W
+# alone cannot tell contacts 1e-14 from the reference point from the rounding noise (~1e-16) of
+# moments that vanish (normals through the reference point), which must count as zero.
+_EQUILIBRATE_BEYOND = 10
+
+
+def _moment_unit(W):
+    """The power of two d by which to divide W's moment rows: 1 unless their largest entry
+    exceeds the force rows' by more than 2^_EQUILIBRATE_BEYOND (and 1 for a W that is not 6 × n,
+    or with a zero or non-finite block); no gradient. `_moment_unit_np` is its NumPy twin."""
+    if W.shape[0] != 6:
+        return jnp.ones((), W.dtype)
+    sg = jax.lax.stop_gradient
+    f = sg(jnp.max(jnp.abs(W[:3]), initial=0.0))
+    m = sg(jnp.max(jnp.abs(W[3:]), initial=0.0))
+    e = jnp.frexp(m)[1] - jnp.frexp(f)[1]
+    ok = (f > 0) & jnp.isfinite(f) & jnp.isfinite(m) & (e > _EQUILIBRATE_BEYOND)
+    return jnp.ldexp(jnp.ones((), W.dtype), jnp.minimum(jnp.where(ok, e, 0), 1000))
+
+
+def _moment_unit_np(W: np.ndarray) -> float:
+    """`_moment_unit` of a concrete W, in NumPy (no JAX operation: `_rank` runs at trace time)."""
+    if W.shape[0] != 6 or W.size == 0:
+        return 1.0
+    f, m = np.max(np.abs(W[:3])), np.max(np.abs(W[3:]))
+    e = int(np.frexp(m)[1]) - int(np.frexp(f)[1])
+    ok = f > 0 and np.isfinite(f) and np.isfinite(m) and e > _EQUILIBRATE_BEYOND
+    return float(np.ldexp(1.0, min(e, 1000))) if ok else 1.0
+
+
+def _row_scale(W, d):
+    """`D W` with `D = diag(1, 1, 1, 1/d, 1/d, 1/d)` (or W itself when W is not 6 × n)."""
+    if W.shape[0] != 6:
+        return W
+    return jnp.concatenate([W[:3], W[3:] / d])
+
+
 def _decompose(W, dim: int, rtol: float):
+    """`(N, W⁺, rank)` of `_decompose_rows` for the row-equilibrated `D W` (`_moment_unit`): the
+    same null space, and `W⁺ = (D W)⁺ D` (exact for a W of full row rank; for a rank-deficient
+    W a generalized inverse that gives the same minimum-norm C_p for every balanceable F). The
+    rank is that of D W at `rtol · σ_max(D W)`. With D = I (every ordinary grasp) this is
+    `_decompose_rows(W, dim, rtol)` to the bit."""
+    d = _moment_unit(W)
+    N, Wp, rank = _decompose_rows(_row_scale(W, d), dim, rtol)
+    if W.shape[0] == 6:
+        Wp = jnp.concatenate([Wp[:, :3], Wp[:, 3:] / d], axis=1)
+    return N, Wp, rank
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(1, 2))
+def _decompose_rows(W, dim: int, rtol: float):
     """`(N, W⁺, rank)`: a `dim`-column orthonormal null-space basis (columns past the true
     null dimension are zero), the pseudo-inverse and the numerical rank at tolerance
     `rtol · σ_max`.
@@ -197,14 +254,14 @@ def _decompose(W, dim: int, rtol: float):
     return _svd_decompose(W, dim, rtol)
 
 
-@_decompose.defjvp
+@_decompose_rows.defjvp
 def _decompose_jvp(dim, rtol, primals, tangents):
     # Not the factorization's own derivative (undefined for the repeated zero singular values):
     # any smooth orthonormal basis of null(W) gives the same d* and C*, and dN = -W⁺ dW N keeps
     # W N = 0 and NᵀN = I to first order. The pseudo-inverse has the classical derivative
     # (Golub & Pereyra); the rank is piecewise constant and gets no tangent.
     (W,), (dW,) = primals, tangents
-    N, Wp, rank = _decompose(W, dim, rtol)
+    N, Wp, rank = _decompose_rows(W, dim, rtol)
     dN = -Wp @ (dW @ N)
     eye_r, eye_n = jnp.eye(W.shape[0], dtype=W.dtype), jnp.eye(W.shape[1], dtype=W.dtype)
     dWp = -Wp @ dW @ Wp + Wp @ Wp.T @ dW.T @ (eye_r - W @ Wp) + (eye_n - Wp @ W) @ dW.T @ Wp.T @ Wp
@@ -222,11 +279,14 @@ def _null_dim(W, dim: int | None, rtol: float, name: str = "dim") -> int:
 
 
 def _rank(W: np.ndarray, rtol: float) -> int:
-    """The numerical rank of a concrete W, at the tolerance `rtol · σ_max`."""
+    """The numerical rank of a concrete W, at the tolerance `rtol · σ_max`, after the row
+    equilibration of `_decompose` (so the rank is that of the W the factorization sees)."""
     if not np.isfinite(W).all():
         raise ValueError(
             "`W` must have finite entries for its rank to be found (or pass `dim`), got NaN/inf"
         )
+    if W.shape[0] == 6:
+        W = np.concatenate([W[:3], W[3:] / _moment_unit_np(W)])
     sv = np.linalg.svd(W, compute_uv=False)
     return int(np.sum(sv > rtol * max(sv[0], np.finfo(sv.dtype).tiny))) if sv.size else 0
 
@@ -241,6 +301,24 @@ def null_space(
     times an upper bound of σ_max) and `dim = n - 6`, the basis comes from a Householder QR of Wᵀ,
     several times cheaper under `vmap` on the CPU; otherwise (rank deficient or nearly so, or a
     `dim` other than `n - 6`) from the SVD. `vmap` gives the same basis as a loop.
+
+    **Working range:**
+
+    W's force rows hold unit directions and its moment rows lengths. Where the largest moment
+    entry is more than about 2^10 (1e3) times the largest force entry (contacts 1e3 length
+    units or more from the reference point), the moment rows are first divided by a power of
+    two to match. That leaves null(W) unchanged and decides the rank on the equilibrated W, so
+    point and frictionless grasps give the same null space up to 1e300 length units (without
+    it, from about 1e14 on the force rows fell below the rank tolerance, silently). Below that
+    ratio nothing is scaled, so ordinary grasps give the same bits as before. Moment rows much
+    *smaller* than the force rows are left alone, because W cannot tell contacts 1e-14 from the
+    reference point from the rounding noise of moments that vanish. So contacts must be at
+    least about 1e-12 length units from it (below about 1e-13 the rank is silently wrong).
+    Soft fingers are not made scale-free by this: their torsion columns put units into the
+    moment rows. Where the torsion is needed for full rank (two soft fingers), the rank is right
+    for contacts between about 1e-12 and 1e12 length units and silently wrong beyond about
+    1e±13. Keep contacts within about 1e±6 of the unit of length (see
+    docs/design/working-range.md).
 
     **Arguments:**
 
@@ -291,7 +369,20 @@ def particular_solution(
     `(C_p, residual)`: C_p of shape `(n,)`, and `residual = |W C_p + F| / max(1, |F|)`, shape
     `()`. A residual above the solver's tolerance means F is not in the range of W: the grasp
     cannot balance it (`internal_forces` reports `GraspResults.unbalanced` rather than a
-    least-squares answer).
+    least-squares answer). Where W's moment rows are more than about 2^10 (1e3) times larger
+    than its force rows (contacts 1e3 length units or more from the reference point), W's moment
+    rows and F's moments are first divided by a power of two to match (see `null_space`), and
+    the residual is that of the equilibrated balance.
+
+    **Working range:**
+
+    F is divided by a power of two near its largest component before `W⁺` is applied and the
+    norms are taken (exact, so ordinary F give the same bits as without it), so C_p and the
+    residual are finite and correct for every finite F up to the float64 maximum (`|F_i|` up to
+    1.8e308) for which C_p itself is representable (`|W⁺F|` below 1.8e308). Beyond, where
+    C_p overflows, or for NaN or inf in W or F, `residual` is `+inf`: never NaN, and never a
+    small residual beside a non-finite C_p (`internal_forces` then reports `unbalanced`). See
+    docs/design/working-range.md for the scales of W itself.
 
     **Raises:**
 
@@ -307,8 +398,22 @@ def particular_solution(
 
 
 def _particular(Wp, W, F):
-    C_p = -Wp @ F
-    return C_p, jnp.linalg.norm(W @ C_p + F) / jnp.maximum(1.0, jnp.linalg.norm(F))
+    """`(C_p, residual)` of `particular_solution` from W⁺. Computed in units of the power of two
+    `s` of F's largest component (exact: the same bits as unscaled wherever that neither
+    overflows nor underflows): `c = -W⁺ (F/s)`, `C_p = s c` and the residual
+    `|D (W c + F/s)| / max(1/s, |D F/s|)`, finite even where |F|² or C_p would overflow, with
+    D the row equilibration of `_decompose` (I for every ordinary grasp); `+inf` where C_p or
+    the residual is not finite."""
+    s = pow2_scale(F)
+    f = F / s
+    c = -Wp @ f
+    C_p = c * s
+    d = _moment_unit(W)
+    res = scaled_norm(_row_scale(W @ c + f, d)) / jnp.maximum(
+        1.0 / s, scaled_norm(_row_scale(f, d))
+    )
+    ok = jnp.all(jnp.isfinite(C_p)) & jnp.isfinite(res)
+    return C_p, jnp.where(ok, res, jnp.inf)
 
 
 def _models(model, num_contacts) -> tuple[str, ...]:

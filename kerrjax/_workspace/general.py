@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._core.safe_math import safe_norm
+from .._core.safe_math import pow2_scale, safe_norm
 from .._core.types import Array, ArrayLike, Bool, Float, PRNGKeyArray
 from .._core.validation import check_points, check_shape
 from .extract import PlanarWorkspace, general_workspace_grid
@@ -44,16 +44,21 @@ def disk_margin(center: Float[ArrayLike, "2"], radius: Float[ArrayLike, ""]) -> 
 
     **Returns:**
 
-    The function `x -> radius - |x - center|` [length] of a point `x` of shape `(2,)`.
+    The function `x -> radius - |x - center|` [length] of a point `x` of shape `(2,)`. The norm
+    is taken in units of a power of two near the radius (exact), so the margin scales with the
+    disk for radii in `[1e-300, 1e300]`; points more than ~1e150 radii from the disk get
+    `-inf` (see docs/design/working-range.md).
 
     **Raises:**
 
     `ValueError` if `center` is not of shape `(2,)`.
     """
     center = check_shape("center", center, (2,))
+    # (a fixed unit rather than `scaled_norm`'s per-call one: this runs n_angles times a point)
+    unit = pow2_scale(radius)
 
     def m(x):
-        return radius - safe_norm(x - center)
+        return radius - unit * safe_norm((x - center) / unit)
 
     return m
 
@@ -88,6 +93,9 @@ def two_link_finger(
     and the joint-limit margins, each scaled to a length (lever arms), so near the boundary it
     behaves like a signed distance [length]. `fk(theta)` maps joint angles `(2,)` to the
     fingertip position `(2,)`; its sampled image is the reachable set (checked in the tests).
+    The margin is computed in the finger's own length unit (a power of two near its longer
+    link; exact), so it scales with the finger for lengths in `[1e-300, 1e300]`; points more
+    than ~1e150 link lengths away get `-inf` (see docs/design/working-range.md).
 
     **Raises:**
 
@@ -98,6 +106,10 @@ def two_link_finger(
     lim1 = check_shape("limits1", limits1, (2,))
     lim2 = check_shape("limits2", limits2, (2,))
     l1, l2 = lengths[0], lengths[1]
+    # The elbow cosine squares lengths: take them in units of a power of two near the longer
+    # link (exact, so ordinary fingers give the same bits), lest they overflow or underflow.
+    unit = pow2_scale(lengths)
+    n1, n2 = l1 / unit, l2 / unit
 
     def fk(theta):
         a1 = theta[0]
@@ -113,9 +125,10 @@ def two_link_finger(
 
     def margin(x):
         rel = x - base
-        rho = safe_norm(rel)
+        rn = safe_norm(rel / unit)
+        rho = unit * rn
         reach = jnp.minimum(rho - jnp.abs(l1 - l2), l1 + l2 - rho)
-        t2abs = safe_arccos((rho**2 - l1**2 - l2**2) / (2 * l1 * l2))
+        t2abs = safe_arccos((rn**2 - n1**2 - n2**2) / (2 * n1 * n2))
         best = -jnp.inf
         for s in (1.0, -1.0):
             t2 = s * t2abs
@@ -169,7 +182,9 @@ def general_planar_margin(
     **Returns:**
 
     The margins, shape `points.shape[:-1]`; `>= 0` means in the workspace, up to the angle
-    sampling, which can only miss feasible poses, never invent them.
+    sampling, which can only miss feasible poses, never invent them. Only the finger margins
+    square lengths (this function adds and rotates them), so the working range is theirs:
+    `disk_margin` and `two_link_finger` scale with the hand for lengths in `[1e-300, 1e300]`.
 
     **Raises:**
 

@@ -18,6 +18,12 @@ is computed in closed form (the maximum of the minimum of two sinusoids is at a 
 them or at one of their two crossings). Each normalized term ``e_i / (2 r_i)`` has the sign of the
 distance margin ``r_i - |c_i - O_i|`` and agrees with it to first order at the disk boundary, so
 m >= 0 iff p in W and the zero level set of m is the workspace boundary.
+
+Scales: m is homogeneous of degree 1 in length (scale every length of the hand and the points by
+s and m scales by s), and e_i squares lengths, so the public functions compute in the hand's own
+length unit: a power of two near its largest radius or offset (`_hand_unit`; dividing by a power
+of two is exact, so ordinary hands give the same bits as without it). The documented working
+range is in docs/design/working-range.md.
 """
 
 import functools
@@ -26,7 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._core.safe_math import normalize, safe_div, safe_norm, safe_sqrt
+from .._core.safe_math import normalize, pow2_scale, safe_div, safe_norm, safe_sqrt
 from .._core.types import Array, ArrayLike, Bool, Float, PRNGKeyArray
 from .._core.validation import check_shape
 from .hand import PlanarHand, on_points, outer_box
@@ -195,14 +201,35 @@ def _margin_soa(px, py, centers, radii, u):
     return jnp.maximum(jnp.maximum(cands[0], cands[1]), jnp.maximum(cands[2], cands[3]))
 
 
+def _hand_unit(radii, u):
+    """The hand's length unit `s`: the power of two of its largest radius or offset component
+    (`pow2_scale`, no gradient). Every length of the hand divided by `s` (exact) is below 2, so
+    squares of its lengths and of points within 1e150 hand sizes of it neither overflow nor
+    underflow. The centers are left out: a hand far from the origin is still a small hand."""
+    return pow2_scale(jnp.maximum(jnp.max(jnp.abs(radii)), jnp.max(jnp.abs(u))))
+
+
+def _in_unit(points, centers, radii, u):
+    """`(s, points/s, centers/s, radii/s, u/s)` with `s = _hand_unit(radii, u)`."""
+    s = _hand_unit(radii, u)
+    k = 1.0 / s  # (a power of two between 2^-1021 and 2^1021: multiplying by it is exact)
+    return s, points * k, centers * k, radii * k, u * k
+
+
 @jax.jit
 def _margin_flat(points, centers, radii, u):
-    return _margin_soa(points[..., 0], points[..., 1], centers, radii, u)
+    s, p, c, r, uu = _in_unit(points, centers, radii, u)
+    return s * _margin_soa(p[..., 0], p[..., 1], c, r, uu)
 
 
 @jax.jit
 def _member_flat(points, centers, radii, u):
-    return _member_soa(points[..., 0], points[..., 1], centers, radii, u)
+    _, p, c, r, uu = _in_unit(points, centers, radii, u)
+    return _member_soa(p[..., 0], p[..., 1], c, r, uu)
+
+
+def _overlap_flat(points, centers, radii, u):
+    return _batched(_overlap_one, *_in_unit(points, centers, radii, u)[1:])
 
 
 def _overlap_one(p, centers, radii, u):
@@ -246,7 +273,9 @@ def planar_workspace_member(
     **Returns:**
 
     A boolean array of shape `points.shape[:-1]`. Degenerate hands (zero radii, coincident
-    contacts, `q` at a contact) are handled exactly; nothing is NaN.
+    contacts, `q` at a contact) are handled exactly; nothing is NaN. Computed in the hand's own
+    length unit, so the answer does not depend on the scale (working range: as for
+    `planar_workspace_margin`).
 
     **Raises:**
 
@@ -278,6 +307,18 @@ def planar_workspace_margin(
     The margins, shape `points.shape[:-1]` [length]. Zero radii give a large negative margin,
     never NaN.
 
+    **Working range:**
+
+    `m` is homogeneous of degree 1 in length, and is computed in the hand's own unit `s` (a
+    power of two near its largest radius or `|u_i|` component; exact): scaling every length of
+    the hand and the points by a power of two scales the margins by it exactly, and by any
+    `s` to rounding. So the hand's largest length may be anywhere in `[1e-300, 1e300]`. As at
+    unit scale, a radius below about 1e-77 of that length counts as zero (a large negative
+    margin), and points farther than about 1e150 hand sizes from the fingertip workspaces get
+    `-inf` (their true margin is below -1e150 hand sizes); margins beyond the float64 range
+    are `-inf`. Subnormal inputs count as zero (XLA flushes them). See
+    docs/design/working-range.md.
+
     **Raises:**
 
     `ValueError` if `points` is not of shape `(..., 2)`.
@@ -302,12 +343,13 @@ def planar_orientation_range(
     **Returns:**
 
     The measures, shape `points.shape[:-1]`, in `[0, 2 pi]` [rad]; 0 outside the workspace.
+    Computed in the hand's own length unit (working range: as for `planar_workspace_margin`).
 
     **Raises:**
 
     `ValueError` if `points` is not of shape `(..., 2)`.
     """
-    return on_points(functools.partial(_batched, _overlap_one), points, hand)
+    return on_points(_overlap_flat, points, hand)
 
 
 def planar_workspace_sample(
@@ -331,9 +373,12 @@ def planar_workspace_sample(
 
     `(points, angles, valid)`: the palm positions of `q`, shape `(n, 2)` [length], the object
     angles, shape `(n,)` [rad], and a mask, shape `(n,)`, of the samples whose configuration
-    exists (invalid rows are 0).
+    exists (invalid rows are 0). Computed in the hand's own length unit (working range: as for
+    `planar_workspace_margin`).
     """
-    centers, radii, u = hand.centers, hand.radii, hand.offsets
+    scale, _, centers, radii, u = _in_unit(
+        jnp.zeros((0, 2), hand.radii.dtype), hand.centers, hand.radii, hand.offsets
+    )
     k1, k2, k3 = jax.random.split(key, 3)
     dtype = radii.dtype
     rad = radii[0] * jnp.sqrt(jax.random.uniform(k1, (n,), dtype))
@@ -358,7 +403,7 @@ def planar_workspace_sample(
     phi = t_ang - link_ang
     rot_u1 = _rotate(u[0], phi)
     pts = c1 - rot_u1
-    pts = jnp.where(valid[:, None], pts, 0.0)
+    pts = jnp.where(valid[:, None], pts * scale, 0.0)
     return pts, jnp.where(valid, jnp.mod(phi, 2 * jnp.pi), 0.0), valid
 
 
@@ -470,5 +515,6 @@ def planar_workspace_area_smooth(
     hx, hy = x[1] - x[0], y[1] - y[0]
     tau = jnp.maximum(hx, hy) if temperature is None else temperature
     gx, gy = jnp.meshgrid(x, y, indexing="xy")
-    m = _margin_soa(gx, gy, centers, radii, u)
+    s, g, c, r, uu = _in_unit(jnp.stack([gx, gy], -1), centers, radii, u)
+    m = s * _margin_soa(g[..., 0], g[..., 1], c, r, uu)
     return jnp.sum(jax.nn.sigmoid(m / tau)) * hx * hy

@@ -29,6 +29,11 @@ Derivatives use Danskin's theorem: dM = sum_i lambda_i df_i(R*) with the KKT mul
 of the active constraints at the maximizer (the minimum-norm convex combination of their
 rotation gradients) -- exact where the maximizer is unique, and no differentiation through the
 loop.
+
+Scales: M is homogeneous of degree 1 in length, so the optimizer (whose tolerances and
+safeguards are relative to the hand size, but whose squared lengths are not) runs in the hand's
+own length unit, a power of two near its largest radius or offset (`planar._hand_unit`; exact,
+so ordinary hands give the same bits as without it); see docs/design/working-range.md.
 """
 
 import functools
@@ -42,13 +47,14 @@ import numpy as np
 from .._core.linalg import lu_solve
 from .._core.rotations import rotation_grid
 from .._core.rotations import so3_exp as exp
-from .._core.safe_math import safe_norm
+from .._core.safe_math import safe_norm, scaled_norm
 from .._core.sharding import local_mesh, map_shards, shardable, sharded
 from .._core.types import Array, ArrayLike, Bool, Float
 from .._core.validation import check_count, check_points, check_shape
 from .extract import grid_axes
 from .fourbar import coupler_curve
 from .hand import PlanarHand, SpatialHand, on_points, outer_box, require_fingers
+from .planar import _in_unit
 from .polylines import point_segment_distance
 from .results import WorkspaceResults, workspace_result
 
@@ -400,14 +406,17 @@ def _margin_core(p, centers, radii, u, opts):
     """M(p) with Danskin derivatives: the optimizer runs on stop-gradient inputs (so no
     derivative is traced through its loops, and ``grad`` compiles it once, not twice), and
     the derivative comes from ``sum_i lam_i f_i(R*)`` at the fixed maximizer R* and KKT
-    multipliers lam, whose value is replaced by the optimizer's (equal at the optimum)."""
+    multipliers lam, whose value is replaced by the optimizer's (equal at the optimum).
+    Everything runs in the hand's length unit s (M(p) = s M(p/s) for the hand scaled by 1/s)."""
     sg = jax.lax.stop_gradient
+    scale, p, centers, radii, u = _in_unit(p, centers, radii, u)
     seeds = _seed_cache(opts.n_seeds, radii.dtype)
     args = (sg(p), sg(centers), sg(radii), sg(u))
     m, R = _optimize(*args, seeds, opts)
     lam, _ = _active_lambda(R, *args)
     lin = jnp.dot(lam, _fvals(R, p, centers, radii, u)[0])
-    return m + (lin - sg(lin))
+    # (a point ~1e154 hand sizes away: every f_i is -inf and lam·f NaN; its margin is -inf)
+    return jnp.where(m == -jnp.inf, -jnp.inf, scale * (m + (lin - sg(lin))))
 
 
 @functools.cache
@@ -447,6 +456,16 @@ def spatial_workspace_margin(
     **Returns:**
 
     The margins, shape `points.shape[:-1]` [length].
+
+    **Working range:**
+
+    As for `kerrjax.planar_workspace_margin`: `M` is homogeneous of degree 1 in length and the
+    optimizer runs in the hand's own unit (a power of two near its largest radius or `|u_i|`
+    component; exact), so scaling every length of the hand and the points by a power of two
+    scales the margins by it exactly, for hands whose largest length is in `[1e-300, 1e300]`
+    (points farther than ~1e150 hand sizes from the fingertip balls get `-inf`, their true
+    margin being below -1e150 hand sizes; its gradient is not defined there). See
+    docs/design/working-range.md.
 
     **Raises:**
 
@@ -490,7 +509,8 @@ def spatial_shell_bounds(
     Each term is finger `i`'s best margin ignoring the others (`q`, `C_i`, `O_i` collinear), so
     the workspace lies inside every spherical shell `d_i - r_i <= |p - O_i| <= d_i + r_i`.
     Cheap; used to skip grid points far outside the workspace. Jittable, vmappable,
-    differentiable.
+    differentiable. Its norms are scaled (`scaled_norm`), so it neither overflows nor
+    underflows for lengths in `[1e-300, 1e300]`.
 
     **Arguments:**
 
@@ -506,8 +526,8 @@ def spatial_shell_bounds(
     `ValueError` if `points` is not of shape `(..., 3)`.
     """
     p = check_points("points", points, 3)[..., None, :]
-    d = safe_norm(hand.offsets)
-    return jnp.min(hand.radii - jnp.abs(safe_norm(p - hand.centers) - d), -1)
+    d = scaled_norm(hand.offsets)
+    return jnp.min(hand.radii - jnp.abs(scaled_norm(p - hand.centers) - d), -1)
 
 
 def spatial_workspace_volume_smooth(
@@ -582,12 +602,13 @@ def _smooth_volume(opts, chunk):
 
 
 def _optimize_batch_impl(pts, centers, radii, u, opts):
+    scale, pts, centers, radii, u = _in_unit(pts, centers, radii, u)  # (see `_margin_core`)
     seeds = _seed_cache(opts.n_seeds, radii.dtype)
 
     def one(p):
         m, R = _optimize(p, centers, radii, u, seeds, opts)
         lam, f = _active_lambda(R, p, centers, radii, u)
-        return m, R, f
+        return m * scale, R, f * scale
 
     return jax.vmap(one)(pts)
 
