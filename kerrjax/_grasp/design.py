@@ -20,6 +20,7 @@ import numpy as np
 import optax
 
 from .._core.rotations import so3_exp
+from .._core.safe_math import safe_norm
 from .._core.types import Array, ArrayLike, Bool, Float, Int, PRNGKeyArray
 from .._core.validation import as_float, check_shape
 from .contacts import contact_models
@@ -102,8 +103,7 @@ def _separation_violation(positions: Array, min_separation: float) -> Array:
         return jnp.zeros((), positions.dtype)
     i, j = np.triu_indices(k, 1)
     gap = positions[i] - positions[j]
-    sq = jnp.sum(gap * gap, axis=1)
-    dist = jnp.sqrt(jnp.where(sq > 0, sq, 1.0)) * (sq > 0)
+    dist = safe_norm(gap, axis=1)
     return jnp.sum(jnp.maximum(1.0 - dist / min_separation, 0.0) ** 2)
 
 

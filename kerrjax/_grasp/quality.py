@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._core.safe_math import safe_norm
 from .._core.types import Array, ArrayLike, Bool, Float, Int
 from .._core.validation import as_float, check_shape, is_traced
 from .cones import friction_cones
@@ -110,8 +111,7 @@ def reach_terms(hand, positions, frames, models, object_pose, tau_max, length_sc
         centers = check_shape("hand.centers", hand.centers, (k, 3))
         x = positions @ jnp.asarray(R).T + p
         gap = x - centers
-        sq = jnp.sum(gap * gap, axis=1)
-        dist = jnp.sqrt(jnp.where(sq > 0, sq, 1.0)) * (sq > 0)
+        dist = safe_norm(gap, axis=1)
         if tau_max is not None:
             raise ValueError("`tau_max` needs a kerrjax.Hand of fingers, got a hand of balls")
         return jnp.maximum(dist - hand.radii, 0.0), None, None

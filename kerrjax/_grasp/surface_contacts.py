@@ -12,17 +12,11 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
+from .._core.safe_math import normalize
 from .._core.types import Array, ArrayLike, Float
 from .._core.validation import as_float, check_rotation, check_shape
 
 __all__ = ["surface_contacts"]
-
-
-def _unit(v: Array) -> Array:
-    # A unit vector with a finite gradient also where v = 0 (a chart pole): 0 there.
-    sq = jnp.sum(v * v)
-    ok = sq > 0
-    return jnp.where(ok, v, 0.0) / jnp.sqrt(jnp.where(ok, sq, 1.0))
 
 
 def _one_contact(surface: Callable, u: Array) -> tuple[Array, Array]:
@@ -30,8 +24,8 @@ def _one_contact(surface: Callable, u: Array) -> tuple[Array, Array]:
     if c.shape != (3,):
         raise ValueError(f"`surface(u)` must return a point of shape (3,), got shape {c.shape}")
     J = jax.jacfwd(lambda v: jnp.asarray(surface(v)))(u)  # (3, 2): ∂₁c, ∂₂c
-    n = -_unit(jnp.cross(J[:, 0], J[:, 1]))  # inward normal
-    tx = _unit(J[:, 0])
+    n = -normalize(jnp.cross(J[:, 0], J[:, 1]))  # inward normal
+    tx = normalize(J[:, 0])
     ty = jnp.cross(n, tx)
     return c, jnp.stack([tx, ty, n], axis=1)
 
