@@ -13,7 +13,7 @@ import jax.numpy as jnp
 
 from .._core.types import Array, Float
 from .contacts import contact_slices, normal_index
-from .grasp_matrix import PerContact, _models, _per_contact
+from .grasp_matrix import PerContact, _friction_mu, _models, _per_contact
 
 __all__ = ["FrictionCones", "friction_cones"]
 
@@ -91,7 +91,7 @@ def friction_cones(
 
     - `model`: the contact model(s), one name or a sequence of k names (static).
     - `mu`: the Coulomb friction coefficient, a scalar or shape `(k,)` (one per contact; the
-      entries of frictionless contacts are ignored).
+      entries of frictionless contacts are ignored, but still checked), in `[0, 1e6]`.
     - `num_contacts`: k, needed only when `model` is a single name.
 
     **Returns:**
@@ -100,10 +100,13 @@ def friction_cones(
 
     **Raises:**
 
-    `ValueError` for an unknown model, a missing `num_contacts`, or a `mu` of the wrong length.
+    `ValueError` for an unknown model, a missing `num_contacts`, a `mu` of the wrong length, or
+    a concrete `mu` outside `[0, 1e6]` (`kerrjax._grasp.grasp_matrix.MU_MAX`: from μ = 1e9 on
+    the cone solver stops at `max_steps_reached`; NaN included; a traced `mu` is taken as
+    given).
     """
     models = _models(model, num_contacts)
-    mu = _per_contact("mu", mu, len(models))
+    mu = _friction_mu(_per_contact("mu", mu, len(models)))
     index, keep = [], []
     for i, (name, (start, _)) in enumerate(zip(models, contact_slices(models))):
         if name in ("point", "soft"):

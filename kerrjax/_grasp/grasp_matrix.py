@@ -18,6 +18,10 @@ from .._core.safe_math import pow2_scale, scaled_norm
 from .._core.sharding import per_shard
 from .._core.types import Array, ArrayLike, Float
 from .._core.validation import as_float as _as_float
+from .._core.validation import check_box as _check_box
+from .._core.validation import check_nonnegative as _check_nonnegative
+from .._core.validation import check_range as _check_range
+from .._core.validation import check_rotations as _check_rotations
 from .._core.validation import check_shape as _check_shape
 from .._core.validation import is_traced
 from .contacts import FORCE_AXES, contact_models, contact_slices, normal_index, num_components
@@ -26,6 +30,15 @@ from .contacts import FORCE_AXES, contact_models, contact_slices, normal_index, 
 PerContact = Float[ArrayLike, ""] | Float[ArrayLike, " k"] | Sequence[float]
 #: A value per joint: a scalar (the same for every joint), or one per joint.
 PerJoint = Float[ArrayLike, ""] | Float[ArrayLike, " j"] | Sequence[float]
+
+#: The tolerance of the orthonormality check of concrete contact frames, `|RᵀR - I| <= 1e-6`.
+FRAME_TOL = 1e-6
+#: The largest friction coefficient μ accepted. The friction rows carry μ as a coefficient, so
+#: d* loses about μ·eps of relative accuracy: measured on the paper example, 3e-10 at μ = 1e12
+#: and 4e-8 at 1e15 (where `distance="euclidean"` gave d* 24 % low), and the exact-cone solver
+#: stops at `max_steps_reached` from μ = 1e9 on (`distance="euclidean"`). Below 1e6 every path
+#: agrees to 1e-9; a physical μ is below about 10, and μ -> ∞ is a cone of half-angle π/2.
+MU_MAX = 1e6
 
 __all__ = [
     "constraint_polygon",
@@ -52,7 +65,10 @@ def grasp_matrix(
     - `positions`: the contact points in the object frame, relative to the reference point about
       which moments are taken, shape `(k, 3)` (length units).
     - `frames`: the contact frames, shape `(k, 3, 3)`, whose columns are `(t_x, t_y, n)`, `n` the
-      inward surface normal (unit columns; right-handedness is not required but is conventional).
+      inward surface normal: orthonormal (to `1e-6`, checked when concrete). Right-handedness is
+      not required but is conventional: a left-handed frame only flips `t_y`, and every friction
+      model here (the pyramid of eq. 7, the K-facet pyramids, the exact cone) is symmetric under
+      `c_y -> -c_y`, so it gives the same d* and contact forces (with `c_y` negated).
     - `model`: a contact model name for every contact, or a sequence of k names
       (`"frictionless"`, `"point"`, `"soft"`); static.
 
@@ -64,7 +80,10 @@ def grasp_matrix(
 
     **Raises:**
 
-    `ValueError` for a wrong shape, no contacts, or an unknown contact model.
+    `ValueError` for a wrong shape, no contacts, an unknown contact model, or concrete `frames`
+    that are not orthonormal, `|RᵀR - I| > 1e-6` for some frame (NaN or inf included; a
+    non-orthonormal frame would give a different W and d*), naming the first bad frame. Traced
+    frames (under `jit`, `vmap`, `grad`) are taken as given.
     """
     p = _as_float(positions)
     R = _as_float(frames)
@@ -74,6 +93,7 @@ def grasp_matrix(
         raise ValueError("`positions` must hold at least one contact, got shape (0, 3)")
     _check_shape("frames", R, (k, 3, 3))
     models = contact_models(model, k)
+    _check_rotations("frames", R, FRAME_TOL)
     cols = []
     for i, name in enumerate(models):
         for a in FORCE_AXES[name]:
@@ -86,6 +106,14 @@ def grasp_matrix(
 
 def _default_rtol(W) -> float:
     return float(max(W.shape) * jnp.finfo(W.dtype).eps * 10.0)
+
+
+def _rtol(W, rtol) -> float:
+    """The rank tolerance: the default for `None`, else `rtol` checked to lie in `[0, 1)`."""
+    if rtol is None:
+        return _default_rtol(W)
+    _check_range("rtol", rtol, 0.0, 1.0, hi_open=True)
+    return float(rtol)
 
 
 def _svd_decompose(W, dim: int, rtol: float):
@@ -337,8 +365,9 @@ def null_space(
 
     **Raises:**
 
-    `ValueError` for a wrong shape, a `dim` outside `[0, n]`, or (with `dim=None`) a concrete W
-    with NaN or inf entries.
+    `ValueError` for a wrong shape, a `dim` outside `[0, n]`, (with `dim=None`) a concrete W
+    with NaN or inf entries, or an `rtol` outside `[0, 1)` (NaN included: a negative or NaN
+    tolerance would count every singular value as nonzero, one of 1 or more every one as zero).
 
     **Derivatives:**
 
@@ -349,7 +378,7 @@ def null_space(
     """
     W = _as_float(W)
     _check_shape("W", W, (6, None))
-    rtol = _default_rtol(W) if rtol is None else float(rtol)
+    rtol = _rtol(W, rtol)
     return _decompose(W, _null_dim(W, dim, rtol), rtol)[0]
 
 
@@ -386,13 +415,13 @@ def particular_solution(
 
     **Raises:**
 
-    `ValueError` for a wrong shape.
+    `ValueError` for a wrong shape, or an `rtol` outside `[0, 1)` (as in `null_space`).
     """
     W = _as_float(W)
     F = _as_float(F)
     _check_shape("W", W, (6, None))
     _check_shape("F", F, (6,))
-    rtol = _default_rtol(W) if rtol is None else float(rtol)
+    rtol = _rtol(W, rtol)
     # W⁺ does not depend on the null-space width; n - min(6, n) takes the QR path when it can.
     return _particular(_decompose(W, W.shape[1] - min(6, W.shape[1]), rtol)[1], W, F)
 
@@ -433,6 +462,11 @@ def _per_contact(name: str, value, k: int):
     return v
 
 
+def _friction_mu(mu):
+    """`mu` checked to lie in `[0, MU_MAX]` when concrete."""
+    return _check_range("mu", mu, 0.0, MU_MAX)
+
+
 def friction_constraints(
     model: str | Sequence[str],
     mu: PerContact,
@@ -447,9 +481,10 @@ def friction_constraints(
     **Arguments:**
 
     - `model`: the contact model(s), one name or a sequence of k names (static).
-    - `mu`: the Coulomb friction coefficient, a scalar or shape `(k,)`.
+    - `mu`: the Coulomb friction coefficient, a scalar or shape `(k,)`, in `[0, 1e6]`
+      (`MU_MAX`: beyond it d* loses accuracy, see the module's `MU_MAX`).
     - `mu_t`: the torsional friction coefficient of soft fingers (eq. 8), a scalar or shape
-      `(k,)` (length units: it bounds a moment by a force).
+      `(k,)`, finite and `>= 0` (length units: it bounds a moment by a force).
     - `num_contacts`: k, needed only when `model` is a single name.
     - `facets`: `None` (default) gives the paper's four planes of eq. 7, `±c_x + μ c_n >= 0`,
       `±c_y + μ c_n >= 0`, which are tangent to the cone (they admit slightly more than the
@@ -468,14 +503,17 @@ def friction_constraints(
     **Raises:**
 
     `ValueError` for an unknown model, a missing `num_contacts`, a `mu` or `mu_t` of the wrong
-    length, or `facets < 3`.
+    length, `facets` not an integer `>= 3`, or, when concrete, a `mu` outside `[0, 1e6]` or a
+    `mu_t` not finite and `>= 0` (NaN included; traced values are taken as given).
     """
     models = _models(model, num_contacts)
     k = len(models)
-    mu = _per_contact("mu", mu, k)
-    mu_t = _per_contact("mu_t", mu_t, k)
-    if facets is not None and int(facets) < 3:
-        raise ValueError(f"`facets` must be an integer >= 3 or None, got {facets}")
+    mu = _friction_mu(_per_contact("mu", mu, k))
+    mu_t = _check_nonnegative("mu_t", _per_contact("mu_t", mu_t, k))
+    if facets is not None and (
+        not isinstance(facets, int | np.integer) or isinstance(facets, bool) or facets < 3
+    ):
+        raise ValueError(f"`facets` must be an integer >= 3 or None, got {facets!r}")
     n = num_components(models)
     rows = []
     for i, (name, (start, _)) in enumerate(zip(models, contact_slices(models))):
@@ -530,13 +568,15 @@ def torque_constraints(
 
     **Raises:**
 
-    `ValueError` for a wrong shape.
+    `ValueError` for a wrong shape, or, when concrete, a `tau_min` above `tau_max` for some joint
+    (NaN included; infinite limits are allowed; traced limits are taken as given).
     """
     J = _as_float(J)
     _check_shape("J", J, (None, None))
     nj = J.shape[1]
     lo = _per_contact("tau_min", tau_min, nj)
     hi = _per_contact("tau_max", tau_max, nj)
+    _check_box("tau_min", lo, "tau_max", hi, strict=False)
     return jnp.concatenate([J.T, -J.T]), jnp.concatenate([lo, -hi])
 
 
@@ -557,11 +597,12 @@ def normal_force_limits(
 
     **Raises:**
 
-    `ValueError` for an unknown model, a missing `num_contacts` or a `c_max` of the wrong length.
+    `ValueError` for an unknown model, a missing `num_contacts`, a `c_max` of the wrong length,
+    or a concrete `c_max` that is not finite and `>= 0`.
     """
     models = _models(model, num_contacts)
     k = len(models)
-    c_max = _per_contact("c_max", c_max, k)
+    c_max = _check_nonnegative("c_max", _per_contact("c_max", c_max, k))
     n = num_components(models)
     A = np.zeros((k, n))
     for i, (name, (start, _)) in enumerate(zip(models, contact_slices(models))):
@@ -667,7 +708,9 @@ def hand_jacobian(
 
     **Raises:**
 
-    `ValueError` for a wrong shape or an unknown contact model.
+    `ValueError` for a wrong shape, an unknown contact model, or concrete `frames` that are not
+    orthonormal (as in `grasp_matrix`; traced frames are taken as given). `joint_axes` are not
+    checked: 𝒥 is linear in them, so a non-unit axis scales its joint's torques.
     """
     p = _as_float(positions)
     R = _as_float(frames)
@@ -680,6 +723,7 @@ def hand_jacobian(
     a = _as_float(joint_axes)
     _check_shape("joint_axes", a, (k, nj, 3))
     models = contact_models(model, k)
+    _check_rotations("frames", R, FRAME_TOL)
     n = num_components(models)
     J = jnp.zeros((n, k * nj), jnp.result_type(p, R, o, a))
     for i, (name, (start, _)) in enumerate(zip(models, contact_slices(models))):

@@ -24,7 +24,13 @@ import jax.numpy as jnp
 
 from .._core.rotations import cos_sin, so3_exp, vee_rate
 from .._core.types import Array, ArrayLike, Float
-from .._core.validation import is_traced
+from .._core.validation import (
+    check_box,
+    check_finite,
+    check_nonnegative,
+    check_rotations,
+    is_traced,
+)
 
 __all__ = [
     "DHFinger",
@@ -41,6 +47,19 @@ def _check_theta(theta, n):
     if theta.shape != (n,):
         raise ValueError(f"`theta` must have shape ({n},) (one angle per joint), got {theta.shape}")
     return theta
+
+
+def _check_values(owner: str, finger) -> None:
+    """The value checks of a finger's fields (concrete fields only): every field finite but
+    the limits, which may be infinite; the rotations orthonormal with det +1 (to 1e-6); and
+    `lower <= upper` per joint."""
+    for name in ("a", "alpha", "d", "offset", "axes", "points", "base_p", "tool_p", "home_p"):
+        if hasattr(finger, name):
+            check_finite(f"{owner}.{name}", getattr(finger, name))
+    for name in ("base_R", "tool_R", "home_R"):
+        if hasattr(finger, name):
+            check_rotations(f"{owner}.{name}", getattr(finger, name), proper=True)
+    check_box(f"{owner}.lower", finger.lower, f"{owner}.upper", finger.upper, strict=False)
 
 
 def _param(owner, x, default, name, shape):
@@ -66,7 +85,10 @@ class DHFinger(eqx.Module):
 
     **Raises:**
 
-    `ValueError` naming the parameter if one has the wrong shape.
+    `ValueError` naming the parameter if one has the wrong shape, or, when concrete, if a DH
+    parameter or translation is not finite, `base_R` or `tool_R` is not a rotation
+    (orthonormal to 1e-6, det +1), or `lower > upper` for some joint (NaN included). Traced
+    parameters (a finger built under `jit`/`vmap`) are taken as given.
     """
 
     a: Float[Array, " n"]
@@ -110,6 +132,7 @@ class DHFinger(eqx.Module):
         self.tool_R = jnp.eye(3) if tool_R is None else vec(tool_R, 0.0, "tool_R", (3, 3))
         self.lower = vec(lower, -jnp.inf, "lower", (n,))
         self.upper = vec(upper, jnp.inf, "upper", (n,))
+        _check_values("DHFinger", self)
 
     @property
     def n_joints(self) -> int:
@@ -144,6 +167,12 @@ class PoEFinger(eqx.Module):
     `g(θ) = exp(ξ̂₁θ₁) ⋯ exp(ξ̂ₙθₙ) g₀` with revolute twists given by unit `axes` (n, 3) through
     `points` (n, 3) in the palm frame at `θ = 0`; `g₀ = (home_p, home_R)` is the fingertip
     frame at `θ = 0`. Limits as in `DHFinger`.
+
+    **Raises:**
+
+    `ValueError` naming the field for a wrong shape, a zero axis, or, when concrete, a
+    non-finite axis, point or `home_p`, a `home_R` that is not a rotation (orthonormal to
+    1e-6, det +1), or `lower > upper` for some joint.
     """
 
     axes: Float[Array, "n 3"]
@@ -172,6 +201,7 @@ class PoEFinger(eqx.Module):
         self.home_R = jnp.eye(3) if home_R is None else vec(home_R, 0.0, "home_R", (3, 3))
         self.lower = vec(lower, -jnp.inf, "lower", (n,))
         self.upper = vec(upper, jnp.inf, "upper", (n,))
+        _check_values("PoEFinger", self)
 
     @property
     def n_joints(self) -> int:
@@ -243,8 +273,18 @@ def finger_3r(lengths=(0.0, 1.0, 1.0), *, tool_p=None, tool_R=None, lower=None, 
     sits at the end of link 3 (plus optional `tool_p`/`tool_R`). With `lengths[2] = 0` the
     tip origin lies on joint 3's axis. Elbow singularity at `θ₃ ∈ {0, π}`, shoulder
     singularity when the tip is on the z axis.
+
+    **Raises:**
+
+    `ValueError` if `lengths` is not three values, or a concrete length is not finite and
+    `>= 0` (a negative link would fold the finger back on itself; traced lengths are taken
+    as given); otherwise as `DHFinger`.
     """
+    if len(lengths) != 3:
+        raise ValueError(f"`lengths` must hold 3 link lengths, got {len(lengths)}")
     l1, l2, l3 = (jnp.asarray(x, float) for x in lengths)
+    for i, x in enumerate((l1, l2, l3)):
+        check_nonnegative(f"lengths[{i}]", x)
     z = jnp.zeros(())
     return DHFinger(
         a=jnp.stack([z, l2, l3]),
@@ -258,10 +298,17 @@ def finger_3r(lengths=(0.0, 1.0, 1.0), *, tool_p=None, tool_R=None, lower=None, 
 
 
 def planar_finger(lengths, *, tool_p=None, tool_R=None, lower=None, upper=None):
-    """A planar finger: `len(lengths)` revolute joints about the palm z axis, links along x."""
+    """A planar finger: `len(lengths)` revolute joints about the palm z axis, links along x.
+
+    **Raises:**
+
+    `ValueError` if `lengths` is not of shape `(n,)`, or a concrete length is not finite and
+    `>= 0` (traced lengths are taken as given); otherwise as `DHFinger`.
+    """
     lengths = jnp.asarray(lengths, float)
     if lengths.ndim != 1:
         raise ValueError(f"`lengths` must have shape (n,), got {lengths.shape}")
+    check_nonnegative("lengths", lengths)
     n = lengths.shape[0]
     return DHFinger(
         a=lengths,

@@ -29,6 +29,7 @@ import jax.numpy as jnp
 from .._core.rotations import cos_sin
 from .._core.safe_math import normalize, safe_norm
 from .._core.types import Array, ArrayLike, Float
+from .._core.validation import check_box, check_positive
 
 __all__ = [
     "SurfaceFrame",
@@ -174,6 +175,20 @@ def _bounds(lo, hi):
     return (jnp.asarray(lo, dtype=float), jnp.asarray(hi, dtype=float))
 
 
+def _check_dims(owner: str, **dims) -> None:
+    """`ValueError` naming `owner.name` unless each concrete dimension is finite and `> 0`
+    (a negative radius would turn the surface inside out, with its normal pointing into the
+    solid; a zero one has no normal). Traced dimensions are taken as given."""
+    for name, value in dims.items():
+        check_positive(f"{owner}.{name}", value)
+
+
+def _check_patch(owner: str, lower, upper) -> None:
+    """When concrete, `lower <= upper` entrywise (NaN failing). (No shape checks here: a
+    stacked surface, with a batch axis on its fields, is a valid pytree for `vmap`.)"""
+    check_box(f"{owner}.lower", lower, f"{owner}.upper", upper, strict=False)
+
+
 class Plane(eqx.Module):
     """The plane `z = 0`: `c(u) = (u₁, u₂, 0)`, normal `+e_z` (the solid is `z < 0`)."""
 
@@ -192,11 +207,20 @@ class Sphere(eqx.Module):
     `c(u) = r (cos u₁ cos u₂, sin u₁ cos u₂, sin u₂)`; outward normal. Chart poles at latitude
     `±π/2` (domain of the latitude: the open interval `(-π/2, π/2)`). `lower`/`upper`
     restrict the domain to a patch, e.g. a hemispherical fingertip cap.
+
+    **Raises:**
+
+    `ValueError` if a concrete `radius` is not finite and `> 0`, or concrete `lower`/`upper`
+    have `lower > upper` somewhere (traced values are taken as given).
     """
 
     radius: Float[ArrayLike, ""] = _field(1.0)
     lower: Float[ArrayLike, "2"] = _field((-_INF, -jnp.pi / 2))
     upper: Float[ArrayLike, "2"] = _field((_INF, jnp.pi / 2))
+
+    def __check_init__(self):
+        _check_dims("Sphere", radius=self.radius)
+        _check_patch("Sphere", self.lower, self.upper)
 
     def __call__(self, u):
         u = jnp.asarray(u)
@@ -213,11 +237,20 @@ class Ellipsoid(eqx.Module):
 
     `c(u) = (a cos u₁ cos u₂, b sin u₁ cos u₂, c sin u₂)`; outward normal; poles at `±π/2`.
     `lower`/`upper` bound the parameter domain as for `Sphere`.
+
+    **Raises:**
+
+    `ValueError` if a concrete semi-axis is not finite and `> 0`, or concrete `lower`/`upper`
+    have `lower > upper` somewhere.
     """
 
     semi_axes: Float[ArrayLike, "3"] = _field((1.0, 1.0, 1.0))
     lower: Float[ArrayLike, "2"] = _field((-_INF, -jnp.pi / 2))
     upper: Float[ArrayLike, "2"] = _field((_INF, jnp.pi / 2))
+
+    def __check_init__(self):
+        _check_dims("Ellipsoid", semi_axes=self.semi_axes)
+        _check_patch("Ellipsoid", self.lower, self.upper)
 
     def __call__(self, u):
         u = jnp.asarray(u)
@@ -234,9 +267,16 @@ class Cylinder(eqx.Module):
     """Circular cylinder of `radius` about the z axis; `u = (angle, height)`; outward normal.
 
     `c(u) = (r cos u₁, r sin u₁, u₂)`.
+
+    **Raises:**
+
+    `ValueError` if a concrete `radius` is not finite and `> 0`.
     """
 
     radius: Float[ArrayLike, ""] = _field(1.0)
+
+    def __check_init__(self):
+        _check_dims("Cylinder", radius=self.radius)
 
     def __call__(self, u):
         u = jnp.asarray(u)
@@ -254,10 +294,17 @@ class Torus(eqx.Module):
 
     `u = (angle about z, angle around the tube)`:
     `c(u) = ((R + r cos u₂) cos u₁, (R + r cos u₂) sin u₁, r sin u₂)`.
+
+    **Raises:**
+
+    `ValueError` if a concrete `major` or `minor` is not finite and `> 0`.
     """
 
     major: Float[ArrayLike, ""] = _field(2.0)
     minor: Float[ArrayLike, ""] = _field(1.0)
+
+    def __check_init__(self):
+        _check_dims("Torus", major=self.major, minor=self.minor)
 
     def __call__(self, u):
         u = jnp.asarray(u)
@@ -284,11 +331,18 @@ class Superellipsoid(eqx.Module):
     is boxier, `ε > 1` pinched. Outward normal. The chart is smooth (and the autodiff normal
     finite) away from the poles and, for `ε < 1`, away from the lines where a cosine or sine
     vanishes, where the power has an infinite derivative: keep contacts inside an octant.
+
+    **Raises:**
+
+    `ValueError` if a concrete semi-axis, `eps1` or `eps2` is not finite and `> 0`.
     """
 
     semi_axes: Float[ArrayLike, "3"] = _field((1.0, 1.0, 1.0))
     eps1: Float[ArrayLike, ""] = _field(1.0)
     eps2: Float[ArrayLike, ""] = _field(1.0)
+
+    def __check_init__(self):
+        _check_dims("Superellipsoid", semi_axes=self.semi_axes, eps1=self.eps1, eps2=self.eps2)
 
     def __call__(self, u):
         u = jnp.asarray(u)

@@ -6,6 +6,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
+from .._core.validation import check_integer
 from .fourbar import BoundaryPiece, GrashofClass, analytic_boundary, hand_grashof
 from .hand import PlanarHand, outer_box
 from .planar import _margin_flat
@@ -139,10 +140,13 @@ def planar_workspace(
 
     **Raises:**
 
-    `ValueError` if `padding < 1`.
+    `ValueError` if `resolution` is not an integer `>= 1`, `padding` not an integer `>= 1`
+    (so that contours close) or `analytic_samples` not an integer `>= 2`.
     """
-    if padding < 1:
-        raise ValueError(f"`padding` must be >= 1 so that contours close, got {padding}")
+    resolution = check_integer("resolution", resolution, 1)
+    padding = check_integer("padding", padding, 1)
+    if analytic:
+        analytic_samples = check_integer("analytic_samples", analytic_samples, 2)
     g = hand_grashof(hand)
     d = np.linalg.norm(np.asarray(hand.offsets), axis=1)
     inner = d - np.asarray(hand.radii) > 0

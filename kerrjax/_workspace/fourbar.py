@@ -19,7 +19,7 @@ import numpy as np
 
 from .._core.safe_math import safe_norm, safe_sqrt
 from .._core.types import Array, ArrayLike, Bool, Float, Int
-from .._core.validation import check_points
+from .._core.validation import check_integer, check_nonnegative, check_points, check_range
 from .hand import PlanarHand
 from .planar import _cmul, _conj, _margin_one, _unit
 
@@ -79,7 +79,16 @@ def grashof(
 
     A `GrashofClass`. Ties for the shortest link go to the first in the order ground, input,
     coupler, output.
+
+    **Raises:**
+
+    `ValueError` if a concrete link length is not finite and `>= 0`, or `rtol` is not in
+    `[0, 1)` (traced lengths are taken as given).
     """
+    check_range("rtol", rtol, 0.0, 1.0, hi_open=True)
+    for name, x in (("ground", ground), ("input_", input_), ("coupler", coupler)):
+        check_nonnegative(name, x)
+    check_nonnegative("output", output)
     lengths = jnp.stack([jnp.asarray(x, float) for x in (ground, input_, coupler, output)])
     srt = jnp.sort(lengths)
     excess = srt[0] + srt[3] - srt[1] - srt[2]
@@ -144,7 +153,14 @@ def coupler_curve(
     `(points, valid, theta)`: the positions of `q` for branch +1 and -1, shape `(2, n, 2)`
     [length]; masks of the crank angles at which the linkage can be assembled, shape `(2, n)`;
     and the crank angles, shape `(2, n)` [rad].
+
+    **Raises:**
+
+    `ValueError` if `n` is not an integer `>= 1` or `crank` is not 0 or 1.
     """
+    n = check_integer("n", n, 1)
+    if crank not in (0, 1) or isinstance(crank, bool):
+        raise ValueError(f"`crank` must be 0 or 1, got {crank!r}")
     return _coupler_impl(hand.centers, hand.radii, hand.offsets, n, crank)
 
 
@@ -253,7 +269,14 @@ def analytic_boundary(
     **Returns:**
 
     A list of `BoundaryPiece`s: `label` and `points`, an `(m, 2)` NumPy polyline [length].
+
+    **Raises:**
+
+    `ValueError` if `n` is not an integer `>= 2` or `tol` is not finite and `>= 0`.
     """
+    n = check_integer("n", n, 2)
+    if tol is not None:
+        check_nonnegative("tol", tol)
     centers, radii, u = hand.centers, hand.radii, hand.offsets
     d = np.linalg.norm(np.asarray(u), axis=1)
     scale = float(np.max(np.asarray(radii)) + np.max(d) + 1e-300)

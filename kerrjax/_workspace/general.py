@@ -20,7 +20,16 @@ import numpy as np
 
 from .._core.safe_math import pow2_scale, safe_norm
 from .._core.types import Array, ArrayLike, Bool, Float, PRNGKeyArray
-from .._core.validation import check_points, check_shape
+from .._core.validation import (
+    check_box,
+    check_finite,
+    check_integer,
+    check_nonnegative,
+    check_points,
+    check_positive,
+    check_range,
+    check_shape,
+)
 from .extract import PlanarWorkspace, general_workspace_grid
 from .planar import safe_arccos
 from .results import workspace_result
@@ -51,9 +60,11 @@ def disk_margin(center: Float[ArrayLike, "2"], radius: Float[ArrayLike, ""]) -> 
 
     **Raises:**
 
-    `ValueError` if `center` is not of shape `(2,)`.
+    `ValueError` if `center` is not of shape `(2,)`, or a concrete `radius` is not finite and
+    `>= 0` (a traced one is taken as given).
     """
     center = check_shape("center", center, (2,))
+    check_nonnegative("radius", check_shape("radius", radius, ()))
     # (a fixed unit rather than `scaled_norm`'s per-call one: this runs n_angles times a point)
     unit = pow2_scale(radius)
 
@@ -99,12 +110,16 @@ def two_link_finger(
 
     **Raises:**
 
-    `ValueError` if an argument is not of shape `(2,)`.
+    `ValueError` if an argument is not of shape `(2,)`, or, for concrete values, if a link
+    length is not finite and `> 0`, or a joint range `limits[1] - limits[0]` is not in
+    `[0, 2 pi)` (lower above upper, or a full turn; traced values are taken as given).
     """
     base = check_shape("base", base, (2,))
-    lengths = check_shape("lengths", lengths, (2,))
+    lengths = check_positive("lengths", check_shape("lengths", lengths, (2,)))
     lim1 = check_shape("limits1", limits1, (2,))
     lim2 = check_shape("limits2", limits2, (2,))
+    for name, lim in (("limits1", lim1), ("limits2", lim2)):
+        check_range(f"{name}[1] - {name}[0]", lim[1] - lim[0], 0.0, 2 * np.pi, hi_open=True)
     l1, l2 = lengths[0], lengths[1]
     # The elbow cosine squares lengths: take them in units of a power of two near the longer
     # link (exact, so ordinary fingers give the same bits), lest they overflow or underflow.
@@ -188,10 +203,14 @@ def general_planar_margin(
 
     **Raises:**
 
-    `ValueError` if a shape is wrong.
+    `ValueError` if a shape is wrong, there are no finger margins, or `n_angles` is not an
+    integer `>= 1`.
     """
     points = check_points("points", points, 2)
+    n_angles = check_integer("n_angles", n_angles, 1)
     n = len(finger_margins)
+    if n == 0:
+        raise ValueError("`finger_margins` must hold at least one margin function, got none")
     u = _offsets(contacts, q, n)
     phis = jnp.linspace(0, 2 * jnp.pi, n_angles, endpoint=False)
     rots = jax.vmap(_rot)(phis)  # (K, 2, 2)
@@ -232,7 +251,23 @@ def general_planar_workspace(
 
     A `PlanarWorkspace` whose `grashof`, `analytic` and `inner_circles` are `None`; `result`
     is `successful`, `empty` or `open_boundary`.
+
+    **Raises:**
+
+    `ValueError` if `box` is not a pair of shape-`(2,)` points with `lo < hi` entrywise (a box
+    given high-to-low would give a negative area), if `resolution` or `padding` is not an
+    integer `>= 1`, or as `general_planar_margin`.
     """
+    if not (isinstance(box, tuple | list) and len(box) == 2):
+        raise ValueError(f"`box` must be a pair (lo, hi) of points of shape (2,), got {box!r}")
+    lo = check_shape("box[0] (lo)", box[0], (2,))
+    hi = check_shape("box[1] (hi)", box[1], (2,))
+    check_box("box[0] (lo)", lo, "box[1] (hi)", hi)
+    resolution = check_integer("resolution", resolution, 1)
+    padding = check_integer("padding", padding, 1)
+    n_angles = check_integer("n_angles", n_angles, 1)
+    if len(finger_margins) == 0:
+        raise ValueError("`finger_margins` must hold at least one margin function, got none")
     fn = jax.jit(lambda g: general_planar_margin(g, finger_margins, contacts, q, n_angles=n_angles))
 
     def field_fn(grid):
@@ -246,7 +281,7 @@ def general_planar_workspace(
         return out.reshape(np.shape(grid)[:-1])
 
     x, y, field, polys, area, perim, closed = general_workspace_grid(
-        field_fn, box[0], box[1], resolution, padding
+        field_fn, lo, hi, resolution, padding
     )
     result = workspace_result(bool(polys), closed)
     return PlanarWorkspace(area, perim, polys, x, y, field, None, None, None, result)
@@ -281,8 +316,12 @@ def general_planar_sample(
 
     **Raises:**
 
-    `ValueError` if a shape is wrong.
+    `ValueError` if a shape is wrong, there are no finger margins, or `n` is not an integer
+    `>= 1`.
     """
+    n = check_integer("n", n, 1)
+    if len(finger_margins) == 0:
+        raise ValueError("`finger_margins` must hold at least one margin function, got none")
     u = _offsets(contacts, q, len(finger_margins))
     k1, k2 = jax.random.split(key)
     c1 = sample_first(k1, n)
@@ -298,7 +337,10 @@ def general_planar_sample(
 
 def disk_sampler(center: Float[ArrayLike, "2"], radius: float) -> Callable:
     """A sampler `(key, n) -> (n, 2)` of points uniform in a disk of `radius` [length] about
-    `center` `(2,)` [length], for `general_planar_sample`."""
+    `center` `(2,)` [length], for `general_planar_sample`. `ValueError` if `center` is not of
+    shape `(2,)` or a concrete `radius` is not finite and `>= 0`."""
+    center = check_shape("center", center, (2,))
+    check_nonnegative("radius", check_shape("radius", radius, ()))
 
     def sample(key, n):
         k1, k2 = jax.random.split(key)
@@ -314,9 +356,13 @@ def fk_sampler(
 ) -> Callable:
     """A sampler `(key, n) -> (n, 2)` of fingertip points `fk(theta)` from joint angles drawn
     uniformly within the limits `(2,)` [rad] (the reachable set by sampling the forward
-    kinematics), for `general_planar_sample`."""
+    kinematics), for `general_planar_sample`. `ValueError` if a limit is not of shape `(2,)`,
+    or concrete limits are not finite with lower `<=` upper."""
     lim1 = check_shape("limits1", limits1, (2,))
     lim2 = check_shape("limits2", limits2, (2,))
+    for name, lim in (("limits1", lim1), ("limits2", lim2)):
+        check_finite(name, lim)
+        check_box(f"{name}[0]", lim[0], f"{name}[1]", lim[1], strict=False)
     lo = jnp.stack([lim1[0], lim2[0]])
     hi = jnp.stack([lim1[1], lim2[1]])
 

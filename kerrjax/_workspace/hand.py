@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._core.types import Array, ArrayLike, Float
-from .._core.validation import check_points, check_shape
+from .._core.validation import check_nonnegative, check_points, check_shape
 
 __all__ = ["PlanarHand", "SpatialHand"]
 
@@ -30,7 +30,9 @@ __all__ = ["PlanarHand", "SpatialHand"]
 class _Hand(eqx.Module):
     """The fields and constructor that `PlanarHand` and `SpatialHand` share: `n` fingers in
     `dim` dimensions, with `n` fixed by the class (`_n_fingers`, `None` for any `n >= 2`) and
-    `dim` by `_dim`. The four fields are shape-checked and promoted to one floating dtype."""
+    `dim` by `_dim`. The four fields are shape-checked and promoted to one floating dtype; concrete
+    radii must be finite and `>= 0` (traced ones, a hand built under `jit`/`vmap`, are taken as
+    given)."""
 
     centers: Float[Array, "n dim"]
     radii: Float[Array, " n"]
@@ -52,7 +54,7 @@ class _Hand(eqx.Module):
         m = centers.shape[0]
         if m < 2:
             raise ValueError(f"`centers` must have at least 2 rows, got {centers.shape}")
-        radii = check_shape("radii", radii, (m,))
+        radii = check_nonnegative("radii", check_shape("radii", radii, (m,)))
         contacts = check_shape("contacts", contacts, (m, dim))
         q = jnp.mean(contacts, axis=0) if q is None else check_shape("q", q, (dim,))
         dtype = jnp.result_type(centers, radii, contacts, q, float)
@@ -85,7 +87,9 @@ class PlanarHand(_Hand):
     **Raises:**
 
     `ValueError` naming the field if a shape is wrong, e.g. "`radii` must have shape (2,),
-    got (2, 3)".
+    got (2, 3)", or if a concrete radius is negative, NaN or infinite ("`radii` must be finite
+    and >= 0, got [-1.0, 1.0]"; a hand built from traced radii, under `jit` or `vmap`, is taken
+    as given: a negative traced radius gives meaningless answers).
     """
 
     _n_fingers = 2
@@ -112,7 +116,9 @@ class SpatialHand(_Hand):
     **Raises:**
 
     `ValueError` naming the field if a shape is wrong or `n < 2`, e.g. "`radii` must have
-    shape (3,), got (2, 3)".
+    shape (3,), got (2, 3)", or if a concrete radius is negative, NaN or infinite ("`radii`
+    must be finite and >= 0"; traced radii, a hand built under `jit` or `vmap`, are taken as
+    given).
     """
 
     _n_fingers = None

@@ -22,6 +22,7 @@ from .._core.rotations import so3_exp as exp
 from .._core.safe_math import safe_norm
 from .._core.sharding import local_mesh, sharded
 from .._core.types import Array, ArrayLike, Float
+from .._core.validation import check_integer, check_nonnegative
 from .extract import contour_region, grid_axes, planar_margin_grid
 from .hand import PlanarHand, SpatialHand, on_points, outer_box
 from .planar import _batched, _overlap_one
@@ -89,7 +90,15 @@ def planar_dexterous_workspace(
     **Returns:**
 
     A `DexterousWorkspace`; `result` is `WorkspaceResults.empty` if no point has the range.
+
+    **Raises:**
+
+    `ValueError` if `min_range` is not finite and `>= 0`, or `resolution` or `padding` is not
+    an integer `>= 1`.
     """
+    check_nonnegative("min_range", min_range)
+    resolution = check_integer("resolution", resolution, 1)
+    padding = check_integer("padding", padding, 1)
     box = outer_box(hand)
     if box is None:
         z = np.zeros(0)
@@ -194,8 +203,12 @@ def spatial_orientation_range(
 
     **Raises:**
 
-    `ValueError` if `points` is not of shape `(..., 3)`.
+    `ValueError` if `points` is not of shape `(..., 3)`, or `n_rotations`, `n_axes` or
+    `n_angles` is not an integer `>= 1`.
     """
+    n_rotations = check_integer("n_rotations", n_rotations, 1)
+    n_axes = check_integer("n_axes", n_axes, 1)
+    n_angles = check_integer("n_angles", n_angles, 1)
     fn = _orient_fn(n_rotations, n_axes, n_angles, optimizer)
     return on_points(fn, points, hand, flatten=True)
 
@@ -264,7 +277,21 @@ def spatial_dexterous_workspace(
 
     A `SpatialDexterousWorkspace`; `result` is `WorkspaceResults.empty` for an empty
     workspace.
+
+    **Raises:**
+
+    `ValueError` if `required` is not finite and `>= 0`, or `resolution`, `n_rotations`,
+    `n_axes`, `n_angles` or `chunk` is not an integer `>= 1`.
     """
+    check_nonnegative("required", required)
+    for name, value in (
+        ("resolution", resolution),
+        ("n_rotations", n_rotations),
+        ("n_axes", n_axes),
+        ("n_angles", n_angles),
+        ("chunk", chunk),
+    ):
+        check_integer(name, value, 1)
     mesh = local_mesh(mesh)
     W = spatial_workspace(hand, resolution=resolution, optimizer=optimizer, mesh=mesh)
     shape = W.member.shape

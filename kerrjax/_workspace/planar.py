@@ -34,7 +34,7 @@ import numpy as np
 
 from .._core.safe_math import normalize, pow2_scale, safe_div, safe_norm, safe_sqrt
 from .._core.types import Array, ArrayLike, Bool, Float, PRNGKeyArray
-from .._core.validation import check_shape
+from .._core.validation import check_increasing, check_integer, check_positive, check_shape
 from .hand import PlanarHand, on_points, outer_box
 
 __all__ = [
@@ -375,7 +375,12 @@ def planar_workspace_sample(
     angles, shape `(n,)` [rad], and a mask, shape `(n,)`, of the samples whose configuration
     exists (invalid rows are 0). Computed in the hand's own length unit (working range: as for
     `planar_workspace_margin`).
+
+    **Raises:**
+
+    `ValueError` if `n` is not an integer `>= 1`.
     """
+    n = check_integer("n", n, 1)
     scale, _, centers, radii, u = _in_unit(
         jnp.zeros((0, 2), hand.radii.dtype), hand.centers, hand.radii, hand.offsets
     )
@@ -497,24 +502,34 @@ def planar_workspace_area_smooth(
     **Arguments:**
 
     - `hand`: a `PlanarHand`.
-    - `x`, `y`: uniform grid axes covering the workspace, shapes `(nx,)` and `(ny,)`
-        [length].
-    - `temperature`: `tau` [length]; default the larger grid spacing.
+    - `x`, `y`: uniform grid axes covering the workspace, shapes `(nx,)` and `(ny,)`, at
+        least 2 points each, strictly increasing [length].
+    - `temperature`: `tau > 0` [length]; default the larger grid spacing.
 
     **Returns:**
 
-    The smoothed area, a scalar [length^2].
+    The smoothed area, a scalar [length^2]. NaN if a traced `temperature` (under `jit`,
+    `vmap`, `grad`) is not positive and finite (a concrete one raises instead).
 
     **Raises:**
 
-    `ValueError` if `x` or `y` is not one-dimensional.
+    `ValueError` if `x` or `y` is not one-dimensional or has fewer than 2 points, if a concrete
+    `x` or `y` is not finite and strictly increasing (a grid given high-to-low would give a
+    wrong sign or temperature), or if a concrete `temperature` is not finite and `> 0` (0
+    gives NaN, a negative one an area larger than the grid).
     """
     centers, radii, u = hand.centers, hand.radii, hand.offsets
     x = check_shape("x", x, (None,)).astype(radii.dtype)
     y = check_shape("y", y, (None,)).astype(radii.dtype)
+    check_increasing("x", x)
+    check_increasing("y", y)
     hx, hy = x[1] - x[0], y[1] - y[0]
-    tau = jnp.maximum(hx, hy) if temperature is None else temperature
+    tau = jnp.maximum(hx, hy) if temperature is None else check_positive("temperature", temperature)
     gx, gy = jnp.meshgrid(x, y, indexing="xy")
     s, g, c, r, uu = _in_unit(jnp.stack([gx, gy], -1), centers, radii, u)
     m = s * _margin_soa(g[..., 0], g[..., 1], c, r, uu)
-    return jnp.sum(jax.nn.sigmoid(m / tau)) * hx * hy
+    area = jnp.sum(jax.nn.sigmoid(m / tau)) * hx * hy
+    if temperature is None:
+        return area
+    tau = jnp.asarray(tau)
+    return jnp.where(jnp.isfinite(tau) & (tau > 0), area, jnp.nan)

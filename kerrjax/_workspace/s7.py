@@ -37,6 +37,7 @@ from .._core.rotations import rotation_grid
 from .._core.rotations import so3_exp as exp
 from .._core.safe_math import safe_div, safe_norm
 from .._core.types import Array, ArrayLike, Bool, Float
+from .._core.validation import check_integer, check_rotation
 from .hand import SpatialHand, require_fingers
 
 __all__ = ["s7_mechanism", "s7_surface"]
@@ -66,10 +67,13 @@ def s7_mechanism(
 
     **Raises:**
 
-    `ValueError` unless the hand has three fingers.
+    `ValueError` unless the hand has three fingers, if `R` is not of shape `(3, 3)`, or if a
+    concrete `R` is not a rotation (orthonormal to 1e-6, det +1; a traced one is taken as
+    given).
     """
     require_fingers(hand, 3, "the Fig. 13 mechanism")
-    return _mechanism(jnp.asarray(R), hand.centers, hand.radii, hand.offsets)
+    R = check_rotation("R", R)
+    return _mechanism(R, hand.centers, hand.radii, hand.offsets)
 
 
 def _mechanism(R, centers, radii, u):
@@ -188,9 +192,13 @@ def s7_surface(
 
     **Raises:**
 
-    `ValueError` unless the hand has three fingers.
+    `ValueError` unless the hand has three fingers, or if `n_rotations`, `n_t` or `bisections`
+    is not an integer `>= 1`.
     """
     require_fingers(hand, 3, "the surface S7 of Fig. 13")
+    n_rotations = check_integer("n_rotations", n_rotations, 1)
+    n_t = check_integer("n_t", n_t, 1)
+    bisections = check_integer("bisections", bisections, 1)
     centers, radii, u = hand.centers, hand.radii, hand.offsets
     p, ok, D, mu, R = (
         np.asarray(a) for a in _s7_roots(n_rotations, n_t, bisections)(centers, radii, u)

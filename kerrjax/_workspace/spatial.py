@@ -50,7 +50,15 @@ from .._core.rotations import so3_exp as exp
 from .._core.safe_math import safe_norm, scaled_norm
 from .._core.sharding import local_mesh, map_shards, shardable, sharded
 from .._core.types import Array, ArrayLike, Bool, Float
-from .._core.validation import check_count, check_points, check_shape
+from .._core.validation import (
+    check_count,
+    check_increasing,
+    check_integer,
+    check_nonnegative,
+    check_points,
+    check_positive,
+    check_shape,
+)
 from .extract import grid_axes
 from .fourbar import coupler_curve
 from .hand import PlanarHand, SpatialHand, on_points, outer_box, require_fingers
@@ -556,7 +564,7 @@ def spatial_workspace_volume_smooth(
     - `hand`: a `SpatialHand` of any number of fingers `n >= 2`.
     - `x`, `y`, `z`: uniform grid axes covering the workspace with a few cells to spare (e.g.
         the axes of `spatial_workspace`), shapes `(nx,)`, `(ny,)`, `(nz,)`, at least 2 points
-        each [length]; their lengths fix the shapes (static).
+        each, strictly increasing [length]; their lengths fix the shapes (static).
     - `temperature`: `tau` [length]; default a quarter of the largest grid spacing `h` (then
         the sigmoid's slope at the boundary, `1 / (4 tau) = 1 / h`, is that of the fraction of
         a cell inside the workspace).
@@ -566,22 +574,30 @@ def spatial_workspace_volume_smooth(
     **Returns:**
 
     The smoothed volume, a scalar [length^3]. Degenerate hands give finite values and
-    gradients (an empty workspace gives ~0, a zero radius only far-negative margins).
+    gradients (an empty workspace gives ~0, a zero radius only far-negative margins). NaN if a
+    traced `temperature` (under `jit`, `vmap`, `grad`) is not positive and finite (a concrete
+    one raises instead).
 
     **Raises:**
 
-    `ValueError` if an axis is not one-dimensional or has fewer than 2 points.
+    `ValueError` if an axis is not one-dimensional or has fewer than 2 points, if a concrete
+    axis is not finite and strictly increasing, if a concrete `temperature` is not finite and
+    `> 0` (0 gives NaN, a negative one a volume larger than the grid), or if `chunk` is not an
+    integer `>= 1`.
     """
     centers, radii, u = hand.centers, hand.radii, hand.offsets
     dt = radii.dtype
     axes = [check_shape(n, a, (None,)).astype(dt) for n, a in (("x", x), ("y", y), ("z", z))]
     for name, a in zip("xyz", axes, strict=True):
-        if a.shape[0] < 2:
-            raise ValueError(f"`{name}` must have at least 2 points, got {a.shape[0]}")
+        check_increasing(name, a)
+    chunk = check_integer("chunk", chunk, 1)
     hs = [a[1] - a[0] for a in axes]
     hmax = jnp.maximum(jnp.maximum(hs[0], hs[1]), hs[2])
-    tau = hmax / 4 if temperature is None else jnp.asarray(temperature, dt)
-    return _smooth_volume(optimizer, int(chunk))(centers, radii, u, *axes, tau)
+    if temperature is None:
+        return _smooth_volume(optimizer, chunk)(centers, radii, u, *axes, hmax / 4)
+    tau = jnp.asarray(check_positive("temperature", temperature), dt)
+    vol = _smooth_volume(optimizer, chunk)(centers, radii, u, *axes, tau)
+    return jnp.where(jnp.isfinite(tau) & (tau > 0), vol, jnp.nan)
 
 
 @functools.cache
@@ -735,9 +751,17 @@ def spatial_workspace(
 
     A `SpatialWorkspace`. An empty workspace gives volume 0, an empty mesh and
     `result == WorkspaceResults.empty`.
+
+    **Raises:**
+
+    `ValueError` if `resolution` or `chunk` is not an integer `>= 1`, or `padding` not an
+    integer `>= 1` (so that the mesh closes).
     """
     from skimage import measure
 
+    resolution = check_integer("resolution", resolution, 1)
+    padding = check_integer("padding", padding, 1)
+    chunk = check_integer("chunk", chunk, 1)
     mesh = local_mesh(mesh)
     box = outer_box(hand)
     empty = SpatialWorkspace(
@@ -832,9 +856,10 @@ def spatial_boundary_labels(
 
     **Raises:**
 
-    `ValueError` unless the hand has three fingers.
+    `ValueError` unless the hand has three fingers, or if `tol` is not finite and `>= 0`.
     """
     require_fingers(hand, 3, "the S1-S7 labels of Figs. 11-13")
+    check_nonnegative("tol", tol)
     centers, radii, u = hand.centers, hand.radii, hand.offsets
     verts = np.asarray(points, float).reshape(-1, 3)
     if len(verts) == 0:
@@ -876,9 +901,13 @@ def pair_surface_meridian(
 
     **Raises:**
 
-    `ValueError` unless the hand has three fingers.
+    `ValueError` unless the hand has three fingers, `pair` is two distinct finger indices in
+    `{0, 1, 2}`, and `n` is an integer `>= 2`.
     """
     require_fingers(hand, 3, "the surfaces S4-S6 of Fig. 12")
+    if tuple(sorted(pair)) not in _PAIR_LABEL:
+        raise ValueError(f"`pair` must be two distinct fingers of (0, 1, 2), got {pair!r}")
+    n = check_integer("n", n, 2)
     centers, radii, u = hand.centers, hand.radii, hand.offsets
     i, j = pair
     oi, oj = np.asarray(centers[i]), np.asarray(centers[j])
