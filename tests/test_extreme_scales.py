@@ -85,6 +85,10 @@ def test_particular_solution_at_the_ends_and_beyond():
     assert not np.isfinite(C).all() and res == np.inf
     C, res = ps(ex.W, ex.F * 1e308)  # entries -0.5e308: still representable
     assert np.isfinite(C).all() and res < 1e-14
+    # internal_forces on the overflowing one: nonfinite (it used to say unbalanced), no NaN
+    sol = kj.internal_forces(ex.W / 4, ex.F * 1e308, ex.A, ex.P)
+    assert sol.result == kj.GraspResults.nonfinite
+    assert not np.isnan(np.asarray(sol.C)).any() and float(sol.d) == -np.inf
 
 
 def _three_point_grasp(s):
@@ -139,6 +143,36 @@ def test_grasp_positions_at_the_ends():
         N = kj.null_space(W)
         np.testing.assert_allclose(N @ N.T, N1 @ N1.T, atol=1e-12)
         assert kj.particular_solution(W, ex.F * np.array([1, 1, 1, s, s, s]))[1] < 1e-13
+
+
+def test_internal_forces_at_tiny_and_huge_force_scales():
+    """F and every bound times t, from 1e-20 to 1e20: d* and C* are t times those at t = 1, for
+    both methods and both distances. Until the equilibration scaled right-hand sides up as well
+    as down, t = 1e-10 gave d* = 3.14 t (active set) against 3.06 t, and at 1e-14 a C* whose
+    worst margin was -0.94 t, reported successful. (HiGHS itself, with absolute tolerances, is
+    off by 10 % at 1e-14, so the reference is the t = 1 solution scaled.)"""
+    W, F1 = _three_point_grasp(1.0)
+
+    def rows(t):
+        return kj.stack_constraints(
+            kj.friction_constraints("point", 0.5, num_contacts=3),
+            kj.normal_force_limits("point", 10.0 * t, num_contacts=3),
+        )
+
+    solve = jax.jit(kj.internal_forces, static_argnames=("method", "distance"))
+    for method in ("active_set", "ipm"):
+        for distance in ("paper", "euclidean"):
+            A1, P1 = rows(1.0)
+            ref = solve(W, F1, A1, P1, method=method, distance=distance)
+            worst_ref = np.min(np.asarray(A1) @ np.asarray(ref.C) - np.asarray(P1))
+            for t in (1e-20, 1e-10, 1e20):
+                A, P = rows(t)
+                sol = solve(W, F1 * t, A, P, method=method, distance=distance)
+                assert sol.result == kj.GraspResults.successful, (method, distance, t)
+                np.testing.assert_allclose(sol.d / t, ref.d, rtol=1e-9)
+                np.testing.assert_allclose(sol.C / t, ref.C, atol=1e-9 * np.abs(ref.C).max())
+                worst = np.min(np.asarray(A) @ np.asarray(sol.C) - np.asarray(P)) / t
+                np.testing.assert_allclose(worst, worst_ref, rtol=1e-8)
 
 
 def test_planar_margins_at_the_ends():

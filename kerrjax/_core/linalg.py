@@ -10,7 +10,6 @@ from collections.abc import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
-import jax.scipy.linalg as jsl
 
 from .safe_math import normalize, safe_norm
 from .types import Array, ArrayLike
@@ -21,6 +20,7 @@ __all__ = [
     "apply_q",
     "householder",
     "lstsq",
+    "max_diagonal",
     "lu_solve",
     "sigma_min",
     "sigma_min_estimate",
@@ -28,7 +28,8 @@ __all__ = [
     "spd_solver",
 ]
 
-_UNROLL_MAX = 16
+# (the crossover measured by experiments/benchmarks/lp_sizes.py and docs/design/lp-kernels.md)
+_UNROLL_MAX = 8
 
 
 def spd_solver(
@@ -36,8 +37,11 @@ def spd_solver(
 ) -> Callable[[Array], Array]:
     """Factor symmetric positive definite matrices `H + shift I` (Cholesky); return `solve(rhs)`.
 
-    Up to 16 × 16 the factorization is unrolled over the (static) matrix size, so that every
-    scalar operation is one elementwise operation over the batch; larger matrices use LAPACK.
+    Up to 8 × 8 the factorization is unrolled over the (static) matrix size, so that every
+    scalar operation is one elementwise operation over the batch. Larger matrices are factored
+    by a `lax.fori_loop` over the columns (one rank-one update of the whole batch per column),
+    so the program, and its compile time, does not grow with n; no LAPACK call is made, which
+    keeps clear of jaxlib's batched-LAPACK thread-pool deadlock (see below).
 
     **Arguments:**
 
@@ -45,7 +49,7 @@ def spd_solver(
       `i >= j` is read). Without a batch axis (inside `vmap`) `H` is `(n, n)`.
     - `shift`: a scalar or shape `batch`, added to the diagonal.
     - `floor`: pivots are clamped from below at `floor` (default: the dtype's smallest normal
-      number), so a singular `H` gives large finite solutions, not NaN (unrolled path only).
+      number), so a singular `H` gives large finite solutions, not NaN.
 
     **Returns:**
 
@@ -54,14 +58,9 @@ def spd_solver(
     n = len(H)
     if n > _UNROLL_MAX:
         Hm = H if isinstance(H, Array) else jnp.stack([jnp.stack(list(row)) for row in H])
-        Hm = Hm + shift * jnp.eye(n, dtype=Hm.dtype)[:, :, None]
-        factor = jsl.cho_factor(jnp.moveaxis(Hm, -1, 0), lower=True)
-
-        def solve_lapack(rhs):
-            r = jnp.moveaxis(rhs, -1, 0)
-            return jnp.moveaxis(jsl.cho_solve(factor, r), 0, -1)
-
-        return solve_lapack
+        return _looped_spd_solver(Hm, shift, floor)
+    if isinstance(H, Array):
+        H = [[H[i, j] for j in range(n)] for i in range(n)]
     # Unrolled Cholesky, H = L Lᵀ; L[i, j] are scalars (vectors under the batch axis). XLA fuses
     # cheap producers into each consumer, so H should come from a materialized op (a dot).
     L: dict[tuple[int, int], Array] = {}
@@ -95,6 +94,59 @@ def spd_solver(
         return jnp.stack([x[i] for i in range(n)])
 
     return solve
+
+
+def _looped_spd_solver(H, shift, floor):
+    """`spd_solver` for large n: right-looking Cholesky and the two triangular solves as
+    `lax.fori_loop`s over the columns, each step one vectorized update of the whole batch."""
+    n, batch = H.shape[0], H.shape[2:]
+    dt = H.dtype
+    nb = len(batch)
+    eye = jnp.eye(n, dtype=dt).reshape((n, n) + (1,) * nb)
+    floor = jnp.finfo(dt).tiny if floor is None else floor
+    idx = jnp.arange(n).reshape((n,) + (1,) * nb)
+
+    def factor_step(j, carry):
+        A, L = carry
+        col = A[:, j]  # (n, *batch): column j of the remaining (Schur complement) matrix
+        d = jnp.sqrt(jnp.maximum(col[j], floor))
+        lj = jnp.where(idx > j, col / d, jnp.where(idx == j, d, 0.0))
+        L = L.at[:, j].set(lj)
+        return A - lj[:, None] * lj[None, :], L
+
+    A0 = H + jnp.asarray(shift, dt) * eye
+    _, L = jax.lax.fori_loop(0, n, factor_step, (A0, jnp.zeros_like(A0)))
+    inv_diag = 1.0 / jnp.diagonal(L, axis1=0, axis2=1)  # (*batch, n)
+    inv_diag = jnp.moveaxis(inv_diag, -1, 0)  # (n, *batch)
+
+    def solve(rhs):
+        extra = (1,) * (rhs.ndim - 1 - nb)  # the right-hand sides' own axis, if any
+
+        def lift(v):  # (n, *batch) -> (n, [1], *batch)
+            return v.reshape((n,) + extra + batch)
+
+        ridx = idx.reshape((n,) + extra + (1,) * nb)
+
+        def forward(j, r):  # L y = rhs, column by column
+            yj = r[j] * inv_diag[j].reshape(extra + batch)
+            r = r - jnp.where(ridx > j, lift(L[:, j]) * yj[None], 0.0)
+            return r.at[j].set(yj)
+
+        def backward(k, r):  # Lᵀ x = y, from the last row up
+            j = n - 1 - k
+            xj = r[j] * inv_diag[j].reshape(extra + batch)
+            r = r - jnp.where(ridx < j, lift(L[j]) * xj[None], 0.0)
+            return r.at[j].set(xj)
+
+        y = jax.lax.fori_loop(0, n, forward, rhs)
+        return jax.lax.fori_loop(0, n, backward, y)
+
+    return solve
+
+
+def max_diagonal(H: Array) -> Array:
+    """The largest diagonal entry of `H`, shape `(n, n, *batch)` -> `batch`."""
+    return jnp.max(jnp.diagonal(H, axis1=0, axis2=1), axis=-1)
 
 
 # Small dense linear algebra in plain jnp (no LAPACK custom calls).

@@ -40,7 +40,12 @@ OPTIMAL, UNBOUNDED, FAILED = 0, 1, 2
 # the loop); as an unrolled sum of c multiply-adds it is a plain vectorized loop over B (XLA
 # keeps it as one fusion of its own here; an optimization_barrier around it, tried, changed
 # nothing: on the CPU barriers are expanded before fusion).
+#
+# Above 64 columns the unrolled sum's program (and compile time) grows with the size for no gain:
+# an einsum.
 def _mv(M, v):  # (r, c, B), (c, B) -> (r, B)
+    if M.shape[1] > 64:
+        return jnp.einsum("rcb,cb->rb", M, v)
     return sum(M[:, j] * v[j] for j in range(M.shape[1]))
 
 
@@ -52,6 +57,8 @@ def _mtv(M, v):  # (r, c, B), (r, B) -> (c, B)
 
 # Gᵀz for the m × n data (the dual residual): unrolled, for the same reason as _mv.
 def _mtv_unrolled(M, v):  # (r, c, B), (r, B) -> (c, B)
+    if M.shape[0] > 64:
+        return jnp.einsum("rcb,rb->cb", M, v)
     return sum(M[i] * v[i] for i in range(M.shape[0]))
 
 

@@ -185,9 +185,9 @@ def internal_forces(
       then have no rows.
     - `max_steps`, `tol`, `throw`: as in `kerrjax.solve_lp`.
     - `method`: as in `kerrjax.solve_lp`. The default `"active_set"` starts the primal simplex at
-      the strictly feasible point λ = 0, d = min_i d_i(0) - 1 (eq. 14 always has one), with the
-      interior-point method as its fallback; `"ipm"` uses the interior-point method alone. Both
-      give the same d* and C*.
+      the strictly feasible point λ = 0, d = min_i d_i(0) - max_i |d_i(0)| (eq. 14 always has
+      one), with the interior-point method as its fallback; `"ipm"` uses the interior-point
+      method alone. Both give the same d* and C*.
 
     **Returns:**
 
@@ -201,7 +201,8 @@ def internal_forces(
     - `unbalanced`: F is not in the range of W.
     - `rank_deficient`: W has a larger null space than `null_dim`.
     - `invalid_null_space`: a given `N` is not an orthonormal basis inside null(W).
-    - `nonfinite`: NaN or inf in the inputs (`N` included).
+    - `nonfinite`: NaN or inf in the inputs (`N` included), or a particular solution
+      `C_p = -W⁺F` that overflows (`|W⁺F|` beyond the float range).
     - `max_steps_reached`: d is then the minimum margin that λ attains.
     - `ill_conditioned`: the LP solver reported eq. 14 infeasible, which it cannot be: data
       too badly scaled even for its equilibration (a Jacobian entry of 1e9 beside ones, which
@@ -334,13 +335,19 @@ def _forces_impl(W, F, A, P, N, cone_mu, distance, null_dim, max_steps, tol, met
             jnp.max(jnp.abs(W @ N), initial=0.0) <= tol_N * (1.0 + jnp.max(jnp.abs(W)))
         ) & (jnp.max(jnp.abs(N.T @ N - eye), initial=0.0) <= tol_N)
     N, C_p, balance, AN, b, scale, rank = _polygon(W, F, A, P, null_dim, distance, N)
+    # finite data whose C_p = -W⁺F overflows (|W⁺F| beyond the float range) is not `unbalanced`
+    finite &= jnp.all(jnp.isfinite(C_p))
     m = N.shape[1]
     if cone_index is None:
         # Eq. 14: variables λ_d = (λ, d); min -d  s.t.  [scale·AN | -1] λ_d >= scale·b.
         G = jnp.concatenate([scale[:, None] * AN, -jnp.ones((AN.shape[0], 1), dt)], axis=1)
         c = jnp.zeros((m + 1,), dt).at[m].set(-1.0)
-        # A strictly feasible start: λ = 0 and d one unit below every row's margin there.
-        x0 = jnp.zeros((m + 1,), dt).at[m].set(jnp.min(-scale * b, initial=0.0) - 1.0)
+        # A strictly feasible start: λ = 0 and d below every row's margin there, by the
+        # margins' own scale (one unit if they are all zero).
+        sb = scale * b
+        gap = jnp.max(jnp.abs(sb), initial=0.0)
+        gap = jnp.where((gap > 0) & jnp.isfinite(gap), gap, 1.0)
+        x0 = jnp.zeros((m + 1,), dt).at[m].set(jnp.min(-sb, initial=0.0) - gap)
         lp = solve_lp(
             c, G, scale * b, x0=jax.lax.stop_gradient(x0), max_steps=max_steps, tol=tol,
             method=method,

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._core.linalg import spd_solver
+from .._core.linalg import max_diagonal, spd_solver
 from .._core.results import raise_if, result_from_code
 from .._core.sharding import per_shard
 from .._core.types import Array, ArrayLike, Float
@@ -142,13 +142,12 @@ def _norm(v):
 
 
 def _gram(M, d):
-    """`Mᵀ diag(d) M` for M (r, c, B), d (r, B), as a nested list `H[i][j]` of (B,) arrays.
+    """`Mᵀ diag(d) M` for M (r, c, B), d (r, B), shape (c, c, B).
 
     An einsum (a dot, whose result XLA materializes): the unrolled factorization reads each entry
     many times, and an elementwise-fused gram would be recomputed inside every reader.
     """
-    full = jnp.einsum("rib,rjb->ijb", M, d[:, None] * M)
-    return [[full[i, j] for j in range(M.shape[1])] for i in range(M.shape[1])]
+    return jnp.einsum("rib,rjb->ijb", M, d[:, None] * M)
 
 
 class HSDEPoint(eqx.Module):
@@ -232,7 +231,7 @@ def _ipm(c, G, h, A, b, x0, max_steps: int, tol: float, warm: bool) -> _State:
     evaluates the current point from its residuals (which the Newton step needs anyway), then
     steps; elements that have finished are frozen while the others iterate.
     """
-    n, m, p, B = c.shape[0], G.shape[0], A.shape[0], c.shape[-1]
+    m, p, B = G.shape[0], A.shape[0], c.shape[-1]
     dt = c.dtype
     eps = jnp.finfo(dt).eps
     Gc, hc = -G, -h
@@ -250,16 +249,13 @@ def _ipm(c, G, h, A, b, x0, max_steps: int, tol: float, warm: bool) -> _State:
         # Newton system, reduced to normal equations H = Gcᵀ diag(z/s) Gc (+ tiny shift).
         Dinv = z / s
         H = _gram(Gc, Dinv)
-        shift = eps * 10.0 * (1.0 + functools.reduce(jnp.maximum, [H[i][i] for i in range(n)]))
+        shift = eps * 10.0 * (1.0 + max_diagonal(H))
         H_solve = spd_solver(H, shift)
         if p:
             HiAt = H_solve(jnp.swapaxes(A, 0, 1))  # (n, p, B)
             S = jnp.einsum("pnb,nqb->pqb", A, HiAt)  # (p, p, B)
-            S = [[S[i, j] for j in range(p)] for i in range(p)]
             # (a shift of 1e-12 relative, not eps: with redundant equality rows S is singular)
-            sshift = _S_SHIFT(eps) * (
-                1.0 + functools.reduce(jnp.maximum, [S[i][i] for i in range(p)])
-            )
+            sshift = _S_SHIFT(eps) * (1.0 + max_diagonal(S))
             S_solve = spd_solver(S, sshift)
 
             def solve_xy(g, r2):  # the Schur complement of the equality rows
@@ -367,8 +363,8 @@ def equilibrate(c, G, h, A, b, row_groups=None):
     Column factors d come from `_RUIZ_PASSES` passes of Ruiz's equilibration on `[G; A]`; then
     every row of G and A is scaled to unit norm (`row_groups`: a function that replaces each
     row factor of G by one shared by its group, e.g. a second-order cone's rows, so that the
-    cone is unchanged); then the right-hand sides by `σ_b = max(1, |h̃|∞, |b̃|∞)` and the cost by
-    `σ_c = max(1, |c̃|∞)`. All factors are 1 for a zero row or column."""
+    cone is unchanged); then the right-hand sides by `σ_b = max(|h̃|∞, |b̃|∞)` and the cost by
+    `σ_c = |c̃|∞`. All factors are 1 for a zero row, column, right-hand side or cost."""
 
     def inv_sqrt(v):
         return jnp.where(v > 0, 1.0 / jnp.sqrt(jnp.where(v > 0, v, 1.0)), 1.0)
@@ -392,15 +388,21 @@ def equilibrate(c, G, h, A, b, row_groups=None):
     r_G, r_A = group(r[:m]), r[m:]
     Gs, As = Md[:m] * r_G[:, None], Md[m:] * r_A[:, None]
     hs, bs = h * r_G, b * r_A
-    sigma_b = jnp.maximum(
-        1.0,
+    # (scaling h, b or c by a positive number scales the answer and keeps the verdict, so both
+    # are brought to order one from above and from below: the solver's tolerances, relative to
+    # 1 + ‖·‖, would otherwise be absolute ones for tiny data; 1 where they are zero)
+    sigma_b = _positive_or_one(
         jnp.maximum(
             jnp.max(jnp.abs(hs), axis=0, initial=0.0), jnp.max(jnp.abs(bs), axis=0, initial=0.0)
-        ),
+        )
     )
     cs = c * d
-    sigma_c = jnp.maximum(1.0, jnp.max(jnp.abs(cs), axis=0, initial=0.0))
+    sigma_c = _positive_or_one(jnp.max(jnp.abs(cs), axis=0, initial=0.0))
     return (cs / sigma_c, Gs, hs / sigma_b, As, bs / sigma_b), (d, r_G, r_A, sigma_b, sigma_c)
+
+
+def _positive_or_one(v):
+    return jnp.where((v > 0) & jnp.isfinite(v), v, 1.0)
 
 
 def classify_bounds(c, G, h, A, b):
@@ -721,6 +723,15 @@ def solve_lp(
     1e9, columns over 1e-4…1e4, as tested against HiGHS on the unscaled problems) get the right
     verdict; `tol` applies to the equilibrated problem.
 
+    **Sizes:**
+
+    Any size. Up to 8 variables the normal equations are factored by an unrolled Cholesky
+    (the few-variable LPs of eq. 14, batched); above, by a Cholesky looped over the columns, so
+    compile time does not grow with the size: about 2–4 s at every size measured (a dense LP of
+    500 variables and 1,000 rows solves in about 6 s, compilation included; see
+    `experiments/benchmarks/lp_sizes.py`). The active-set method needs at least one pivot per
+    variable, so for more than `4 max_steps` variables the interior-point method solves alone.
+
     **Raises:**
 
     `ValueError` at trace time for a wrong shape, `A` without `b` (or `b` without `A`), an
@@ -749,7 +760,9 @@ def solve_lp(
     x0 = jnp.asarray(x0, dt) if warm else jnp.zeros((n,), dt)
     check_shape("x0", x0, (n,))
     check_method(method)
-    if x0 is None:  # the active-set method starts from x0: without one the IPM solves
+    if not warm or n > 4 * max_steps:
+        # the active-set method starts from x0 and fills one basis slot per pivot (4 max_steps
+        # of them): without a start, or with more variables than pivots, the IPM solves
         method = "ipm"
     x, z, y, code, stats = _solve_jit(c, G, h, A, b, x0, int(max_steps), tol, warm, method)
     value = optimal_value(c, x, code)

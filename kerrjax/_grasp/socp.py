@@ -24,7 +24,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .._core.linalg import spd_solver
+from .._core.linalg import max_diagonal, spd_solver
 from .._core.results import raise_if, result_from_code
 from .._core.sharding import per_shard
 from .._core.types import Array, ArrayLike, Float
@@ -144,17 +144,13 @@ def _ipm(K: Cones, c, G, h, A, b, max_steps: int, tol: float) -> _State:
         # where s and z both approach the boundary; H is factored with a small diagonal shift.)
         Gt = ca.unscale(K, scaling, Gc)  # (m, n, B)
         H = jnp.einsum("rib,rjb->ijb", Gt, Gt)
-        H = [[H[i, j] for j in range(n)] for i in range(n)]
-        shift = eps * 10.0 * (1.0 + functools.reduce(jnp.maximum, [H[i][i] for i in range(n)]))
+        shift = eps * 10.0 * (1.0 + max_diagonal(H))
         H_solve = spd_solver(H, shift)
 
         if p:
             HiAt = H_solve(jnp.swapaxes(A, 0, 1))  # (n, p, B)
             S = jnp.einsum("pnb,nqb->pqb", A, HiAt)
-            S = [[S[i, j] for j in range(p)] for i in range(p)]
-            sshift = _S_SHIFT(eps) * (
-                1.0 + functools.reduce(jnp.maximum, [S[i][i] for i in range(p)])
-            )
+            sshift = _S_SHIFT(eps) * (1.0 + max_diagonal(S))
             S_solve = spd_solver(S, sshift)
 
             def solve_xy(g, r2):

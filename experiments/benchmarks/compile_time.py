@@ -1,0 +1,159 @@
+"""Benchmark: wall time of first calls (compilation included), each in a fresh Python process.
+
+What a user waits for the first time a function runs in a new process: tracing, compiling and
+solving, import excluded (reported once on its own). Part 1 is the degenerate `smoothed_margin`
+and `internal_forces` calls of issue 19, item 2 (target: each returns with its code in ≤ 10 s);
+part 2 the first eager call of the main entry points on small built-in problems.
+
+Usage: python experiments/benchmarks/compile_time.py [--repeats 1]
+"""
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import textwrap
+
+PRELUDE = """
+import json, time
+T_IMPORT = time.perf_counter()
+import jax
+jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp
+import numpy as np
+import kerrjax as kj
+T_IMPORT = time.perf_counter() - T_IMPORT
+
+ex = kj.paper_example()
+W, F, A, P = ex.W, ex.F, ex.A, ex.P
+A_f, P_f = kj.friction_constraints("soft", 0.25, 0.5, num_contacts=2)
+
+def done(out, code=""):
+    jax.block_until_ready(out)
+    print(json.dumps({"seconds": time.perf_counter() - T0, "import": T_IMPORT, "code": code}))
+
+def code_of(sol):
+    return kj.GraspResults[sol.result] or "successful"
+
+T0 = time.perf_counter()
+"""
+
+DEGENERATE = {
+    "smoothed_margin, ordinary": "s = kj.smoothed_margin(W, F, A, P, 0.05); done(s.d, code_of(s))",
+    "smoothed_margin, unbounded polygon": (
+        "s = kj.smoothed_margin(W, jnp.zeros(6), A_f, P_f, 0.05); done(s.d, code_of(s))"
+    ),
+    "smoothed_margin, max_steps=0": (
+        "s = kj.smoothed_margin(W, F, A, P, 0.05, max_steps=0); done(s.d, code_of(s))"
+    ),
+    "smoothed_margin, null_dim=0": (
+        "s = kj.smoothed_margin(W, F, A, P, 0.05, null_dim=0); done(s.d, code_of(s))"
+    ),
+    "smoothed_margin, rank-deficient W under jit": (
+        "Wd = W.at[:, 2:4].set(0.0).at[:, 6:8].set(0.0)\n"
+        "s = jax.jit(lambda W: kj.smoothed_margin(W, jnp.zeros(6), A, P, 0.05))(Wd)\n"
+        "done(s.d, code_of(s))"
+    ),
+    "smoothed_margin, float32": (
+        "f = lambda x: jnp.asarray(x, jnp.float32)\n"
+        "s = kj.smoothed_margin(f(W), f(F), f(A), f(P), 0.05); done(s.d, code_of(s))"
+    ),
+    "smoothed_margin, traced T < 0": (
+        "s = jax.jit(lambda T: kj.smoothed_margin(W, F, A, P, T))(-1.0); done(s.d, code_of(s))"
+    ),
+    "smoothed_margin, throw=True with NaN": (
+        "try:\n"
+        "    s = kj.smoothed_margin(W, F.at[0].set(jnp.nan), A, P, 0.05, throw=True)\n"
+        "    jax.block_until_ready(s.d); done(s.d, 'no error')\n"
+        "except Exception as e:\n"
+        "    done(jnp.zeros(()), 'raised ' + type(e).__name__)"
+    ),
+    "internal_forces, NaN in F": (
+        "s = kj.internal_forces(W, F.at[0].set(jnp.nan), A, P); done(s.d, code_of(s))"
+    ),
+}
+
+ENTRY_POINTS = {
+    "internal_forces (paper example)": "s = kj.internal_forces(W, F, A, P); done(s.d, code_of(s))",
+    "solve_lp (5 variables, 14 rows)": (
+        "rng = np.random.default_rng(0); G = rng.normal(size=(14, 5))\n"
+        "s = kj.solve_lp(G.T @ rng.random(14), G, G @ rng.normal(size=5) - 1.0)\n"
+        "done(s.value, kj.GraspResults[s.result] or 'successful')"
+    ),
+    "force_closure (paper example)": (
+        "s = kj.force_closure(ex.positions, ex.frames, 'soft', 0.25, mu_t=0.5); done(s.margin)"
+    ),
+    "roll (README example)": (
+        "fk = kj.finger_3r((0.2, 1.0, 0.8))\n"
+        "tip, obj = kj.Sphere(0.3), kj.Ellipsoid(jnp.array([0.5, 0.4, 0.3]))\n"
+        "th0, ut0, ub0 = jnp.array([0.3, 0.6, 1.2]), jnp.array([0.2, 0.1]), "
+        "jnp.array([2.5, -0.3])\n"
+        "pose0 = kj.place_object(fk, tip, obj, th0, ut0, ub0)\n"
+        "motion = kj.SmoothMotion.through(pose0, ang_amp=jnp.array([[0.3, -0.2, 0.25]]),\n"
+        "    ang_freq=jnp.array([1.7]), ang_phase=jnp.array([0.4]))\n"
+        "y0, ts = jnp.concatenate([th0, ut0, ub0]), jnp.linspace(0, 2, 101)\n"
+        "sol = kj.roll(fk, tip, obj, motion, y0, ts, steps=kj.RollSteps(rtol=1e-10, "
+        "atol=1e-12), events=kj.RollEvents(singular_tol=1e-3))\n"
+        "done(sol.theta, kj.RollResults[sol.result] or 'successful')"
+    ),
+    "planar_workspace_margin (1,000 points)": (
+        "hand = kj.PlanarHand(np.array([[0.0, 0], [3, 0]]), np.array([2.0, 2.2]),\n"
+        "                     np.array([[0.0, 0], [1, 0]]))\n"
+        "pts = jnp.asarray(np.random.default_rng(0).uniform(-1, 4, (1000, 2)))\n"
+        "done(kj.planar_workspace_margin(pts, hand))"
+    ),
+    "spatial_workspace_margin (1,000 points)": (
+        "c = jnp.array([[1.0, 0, 0], [-0.5, 0.87, 0], [-0.5, -0.87, 0]])\n"
+        "hand = kj.SpatialHand(c, jnp.full(3, 1.2), 0.3 * c)\n"
+        "pts = jnp.asarray(np.random.default_rng(0).uniform(-1, 1, (1000, 3)))\n"
+        "done(kj.spatial_workspace_margin(pts, hand))"
+    ),
+}
+
+
+def first_call(body: str, timeout: float = 600.0) -> dict:
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    code = PRELUDE + "\n" + textwrap.dedent(body) + "\n"
+    try:
+        out = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout, env=env
+        )
+    except subprocess.TimeoutExpired:
+        return {"seconds": float("inf"), "import": float("nan"), "code": "timed out"}
+    if out.returncode != 0:
+        return {"seconds": float("nan"), "import": float("nan"), "code": out.stderr[-300:]}
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def table(title: str, cases: dict, repeats: int, target: float | None) -> list[float]:
+    print(f"\n## {title}")
+    head = "| call | first call | result |" + (f" ≤ {target:g} s |" if target else "")
+    print(head)
+    print("|---|---:|---|" + ("---|" if target else ""))
+    imports = []
+    for name, body in cases.items():
+        runs = [first_call(body) for _ in range(repeats)]
+        best = min(runs, key=lambda r: r["seconds"])
+        imports += [r["import"] for r in runs]
+        ok = "" if not target else (" yes |" if best["seconds"] <= target else " **no** |")
+        print(f"| {name} | {best['seconds']:.1f} s | {best['code']} |{ok}")
+    return imports
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=1, help="fresh processes per call (best)")
+    args = ap.parse_args()
+    cpu = platform.processor() or platform.machine()
+    print(f"# First calls: {cpu}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    imports = table("Degenerate calls (issue 19, item 2)", DEGENERATE, args.repeats, 10.0)
+    imports += table("Main entry points, first eager call", ENTRY_POINTS, args.repeats, None)
+    imports = sorted(i for i in imports if i == i)
+    if imports:
+        print(f"\n`import kerrjax` (with jax): median {imports[len(imports) // 2]:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
