@@ -3,6 +3,7 @@ argument, in one style: `` `name` must have shape (3, 3), got (3,) ``."""
 
 from typing import TypeVar
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.core import Tracer
@@ -12,6 +13,7 @@ from .types import Array
 _T = TypeVar("_T")
 
 __all__ = [
+    "as_dtype",
     "as_float",
     "check_box",
     "check_count",
@@ -26,7 +28,9 @@ __all__ = [
     "check_rotations",
     "check_shape",
     "concrete",
+    "float_dtype",
     "is_traced",
+    "require_shape",
 ]
 
 
@@ -141,9 +145,32 @@ def check_shape(name: str, x, shape: tuple) -> Array:
     """`x` as a JAX array; raise `ValueError` naming `name` unless its shape is `shape`
     (`None` in `shape` matches any length)."""
     x = jnp.asarray(x)
-    if x.ndim != len(shape) or any(s is not None and s != t for s, t in zip(shape, x.shape)):
-        raise ValueError(f"`{name}` must have shape {_fmt(shape)}, got {tuple(x.shape)}")
+    require_shape(name, x, shape)
     return x
+
+
+def require_shape(name: str, x, shape: tuple) -> None:
+    """`check_shape` without converting `x` (no device operation: for eager fast paths)."""
+    got = np.shape(x)
+    if len(got) != len(shape) or any(s is not None and s != t for s, t in zip(shape, got)):
+        raise ValueError(f"`{name}` must have shape {_fmt(shape)}, got {tuple(got)}")
+
+
+def float_dtype(*xs):
+    """The common float dtype of `xs` (non-float ones counted as the default float), as
+    `as_float` and `jnp.result_type` would give, without converting anything to a JAX array."""
+    default = jnp.result_type(float)
+    dtypes = [x.dtype if hasattr(x, "dtype") else np.asarray(x).dtype for x in xs]
+    return jnp.result_type(*(d if jnp.issubdtype(d, jnp.floating) else default for d in dtypes))
+
+
+def as_dtype(x, dtype):
+    """`x` in `dtype`: a JAX array (or tracer) as it is if its dtype is already `dtype` (no
+    device operation), anything else on the host as a NumPy array (a jit argument transfers
+    it)."""
+    if isinstance(x, jax.Array):
+        return x if x.dtype == dtype else x.astype(dtype)
+    return np.asarray(x, dtype=dtype)
 
 
 def check_points(name: str, x, dim: int) -> Array:

@@ -12,9 +12,8 @@ from .._core.batching import chunked_vmap
 from .._core.results import raise_if, result_from_code
 from .._core.sharding import per_shard
 from .._core.types import Array, ArrayLike, Float
-from .._core.validation import as_float as _as_float
+from .._core.validation import as_dtype, float_dtype, is_traced, require_shape
 from .._core.validation import check_shape as _check_shape
-from .._core.validation import is_traced
 from .cones import FrictionCones
 from .grasp_matrix import _decompose, _default_rtol, _null_dim, _particular
 from .implicit_diff import custom_root
@@ -75,16 +74,27 @@ def _check_distance(distance):
 
 
 def _check_inputs(W, F, A, P, allow_empty=False):
-    W, F, A, P = map(_as_float, (W, F, A, P))
-    dt = jnp.result_type(W, F, A, P)
-    W, F, A, P = (x.astype(dt) for x in (W, F, A, P))
-    _check_shape("W", W, (6, None))
-    _check_shape("F", F, (6,))
-    _check_shape("A", A, (None, W.shape[1]))
-    _check_shape("P", P, (A.shape[0],))
+    """W, F, A, P in their common float dtype, shapes checked. JAX arrays already in that
+    dtype are passed through and anything else is converted on the host, so that an eager call
+    makes no device operation before its one compiled solve (issue 19, item 7)."""
+    dt = float_dtype(W, F, A, P)
+    W, F, A, P = (as_dtype(x, dt) for x in (W, F, A, P))
+    require_shape("W", W, (6, None))
+    require_shape("F", F, (6,))
+    require_shape("A", A, (None, W.shape[1]))
+    require_shape("P", P, (A.shape[0],))
     if A.shape[0] == 0 and not allow_empty:
         raise ValueError("`A` must have at least one constraint row (A C >= P), got 0 rows")
     return W, F, A, P
+
+
+def _eq14_start(h, m: int):
+    """A strictly feasible start `(λ, d)` of eq. 14 `[G | -1] (λ, d) >= h`: λ = 0 and d below
+    every row's margin there by the margins' own scale (one unit if they are all zero), so the
+    start is as far inside at every force scale."""
+    gap = jnp.max(jnp.abs(h), initial=0.0)
+    gap = jnp.where((gap > 0) & jnp.isfinite(gap), gap, 1.0)
+    return jnp.zeros((m + 1,), h.dtype).at[m].set(jnp.min(-h, initial=0.0) - gap)
 
 
 def _check_cones(cones, n: int) -> None:
@@ -342,12 +352,7 @@ def _forces_impl(W, F, A, P, N, cone_mu, distance, null_dim, max_steps, tol, met
         # Eq. 14: variables λ_d = (λ, d); min -d  s.t.  [scale·AN | -1] λ_d >= scale·b.
         G = jnp.concatenate([scale[:, None] * AN, -jnp.ones((AN.shape[0], 1), dt)], axis=1)
         c = jnp.zeros((m + 1,), dt).at[m].set(-1.0)
-        # A strictly feasible start: λ = 0 and d below every row's margin there, by the
-        # margins' own scale (one unit if they are all zero).
-        sb = scale * b
-        gap = jnp.max(jnp.abs(sb), initial=0.0)
-        gap = jnp.where((gap > 0) & jnp.isfinite(gap), gap, 1.0)
-        x0 = jnp.zeros((m + 1,), dt).at[m].set(jnp.min(-sb, initial=0.0) - gap)
+        x0 = _eq14_start(scale * b, m)
         lp = solve_lp(
             c, G, scale * b, x0=jax.lax.stop_gradient(x0), max_steps=max_steps, tol=tol,
             method=method,
@@ -496,8 +501,8 @@ def smoothed_margin(
     """
     _check_distance(distance)
     W, F, A, P = _check_inputs(W, F, A, P)
-    T = jnp.asarray(temperature, W.dtype)
-    _check_shape("temperature", T, ())
+    T = as_dtype(temperature, W.dtype)
+    require_shape("temperature", T, ())
     if not is_traced(T) and not (np.isfinite(T) and float(T) > 0):
         raise ValueError(f"`temperature` must be a positive finite number, got {float(T)}")
     null_dim = _static_null_dim(W, null_dim)
@@ -521,7 +526,7 @@ def _smoothed_margin(W, F, A, P, T, distance, null_dim, max_steps, throw):
     G_lp = jax.lax.stop_gradient(jnp.concatenate([G, -jnp.ones((G.shape[0], 1), G.dtype)], 1))
     h_lp = jax.lax.stop_gradient(h)
     c_lp = jnp.zeros((m + 1,), G.dtype).at[m].set(-1.0)
-    x0 = jnp.zeros((m + 1,), G.dtype).at[m].set(jnp.min(-h_lp, initial=0.0) - 1.0)
+    x0 = _eq14_start(h_lp, m)
     start = solve_lp(c_lp, G_lp, h_lp, x0=x0, method="active_set")
     unbounded = start.result == GraspResults.unbounded
     lam0 = jnp.where(unbounded, 0.0, start.x[:m])

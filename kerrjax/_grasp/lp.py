@@ -26,7 +26,7 @@ from .._core.linalg import max_diagonal, spd_solver
 from .._core.results import raise_if, result_from_code
 from .._core.sharding import per_shard
 from .._core.types import Array, ArrayLike, Float
-from .._core.validation import check_shape
+from .._core.validation import as_dtype, float_dtype, require_shape
 from .active_set import FAILED as _AS_FAILED
 from .active_set import OPTIMAL as _AS_OPTIMAL
 from .active_set import active_set_kernel
@@ -632,32 +632,24 @@ def _solve_jvp(max_steps, tol, warm, method, primals, tangents):
     return (x, z, y, code, stats), (dx, dz, dy, dcode, zero_stats)
 
 
-# Jitted so that eager (notebook) calls reuse one compilation per shape instead of re-tracing
-# the while loop each time; under an outer jit/vmap/grad it simply inlines.
-_solve_jit = jax.jit(_solve, static_argnums=(6, 7, 8, 9))
-
-
 def check_program(c, G, h, A, b, rows=None):
     """The data of `min cᵀx s.t. G x (>= or - ∈ K) h, A x = b` in one float dtype, shapes
-    checked (G with `rows` rows when given), `A, b` empty when both are None."""
-    c = jnp.asarray(c)
-    dt = jnp.result_type(c, G, h, float) if A is None else jnp.result_type(c, G, h, A, b, float)
-    c = c.astype(dt)
-    G = jnp.asarray(G, dt)
-    h = jnp.asarray(h, dt)
-    check_shape("c", c, (None,))
-    n = c.shape[0]
-    check_shape("G", G, (rows, n))
-    check_shape("h", h, (G.shape[0],))
+    checked (G with `rows` rows when given), `A, b` empty when both are None. Without device
+    operations: JAX arrays already in the dtype pass through, anything else is converted on the
+    host, so an eager call runs nothing before its one compiled solve (issue 19, item 7)."""
     if (A is None) != (b is None):
         raise ValueError("`A` and `b` must be given together or not at all, got only one of them")
+    dt = float_dtype(c, G, h) if A is None else float_dtype(c, G, h, A, b)
+    c, G, h = (as_dtype(v, dt) for v in (c, G, h))
+    require_shape("c", c, (None,))
+    n = c.shape[0]
+    require_shape("G", G, (rows, n))
+    require_shape("h", h, (G.shape[0],))
     if A is None:
-        A = jnp.zeros((0, n), dt)
-        b = jnp.zeros((0,), dt)
-    A = jnp.asarray(A, dt)
-    b = jnp.asarray(b, dt)
-    check_shape("A", A, (None, n))
-    check_shape("b", b, (A.shape[0],))
+        A, b = np.zeros((0, n), dt), np.zeros((0,), dt)
+    A, b = as_dtype(A, dt), as_dtype(b, dt)
+    require_shape("A", A, (None, n))
+    require_shape("b", b, (A.shape[0],))
     return c, G, h, A, b
 
 
@@ -757,14 +749,21 @@ def solve_lp(
     tol = check_tol(tol, dt)
     max_steps = check_steps(max_steps)
     warm = x0 is not None
-    x0 = jnp.asarray(x0, dt) if warm else jnp.zeros((n,), dt)
-    check_shape("x0", x0, (n,))
+    x0 = as_dtype(x0, dt) if warm else np.zeros((n,), dt)
+    require_shape("x0", x0, (n,))
     check_method(method)
     if not warm or n > 4 * max_steps:
         # the active-set method starts from x0 and fills one basis slot per pivot (4 max_steps
         # of them): without a start, or with more variables than pivots, the IPM solves
         method = "ipm"
-    x, z, y, code, stats = _solve_jit(c, G, h, A, b, x0, int(max_steps), tol, warm, method)
+    return _solve_lp(c, G, h, A, b, x0, int(max_steps), tol, warm, method, bool(throw))
+
+
+# The whole solve in one compiled function (static options), so that eager (notebook) calls
+# reuse one compilation per shape and run nothing else; under an outer jit/vmap/grad it inlines.
+@functools.partial(jax.jit, static_argnums=(6, 7, 8, 9, 10))
+def _solve_lp(c, G, h, A, b, x0, max_steps, tol, warm, method, throw) -> LPSolution:
+    x, z, y, code, stats = _solve(c, G, h, A, b, x0, max_steps, tol, warm, method)
     value = optimal_value(c, x, code)
     result = result_from_code(code, GraspResults)
     sol = LPSolution(x=x, z=z, y=y, value=value, result=result, stats=stats)

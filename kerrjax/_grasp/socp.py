@@ -376,10 +376,6 @@ def _solve_jvp(K, max_steps, tol, primals, tangents):
     return (x, s, z, y, code, stats), (dx, ds, dz, dy, dcode, zero_stats)
 
 
-# Jitted so that eager calls reuse one compilation per shape; under an outer transform it inlines.
-_solve_jit = jax.jit(_solve, static_argnums=(5, 6, 7))
-
-
 def solve_socp(
     c: Float[ArrayLike, " n"],
     G: Float[ArrayLike, "m n"],
@@ -442,7 +438,14 @@ def solve_socp(
     c, G, h, A, b = check_program(c, G, h, A, b, rows=cones.size)
     tol = check_tol(tol, c.dtype)
     max_steps = check_steps(max_steps)
-    x, s, z, y, code, stats = _solve_jit(c, G, h, A, b, cones, int(max_steps), tol)
+    return _solve_socp(c, G, h, A, b, cones, int(max_steps), tol, bool(throw))
+
+
+# The whole solve in one compiled function (static options), so that eager calls reuse one
+# compilation per shape and run nothing else; under an outer jit/vmap/grad it inlines.
+@functools.partial(jax.jit, static_argnums=(5, 6, 7, 8))
+def _solve_socp(c, G, h, A, b, cones, max_steps, tol, throw) -> SOCPSolution:
+    x, s, z, y, code, stats = _solve(c, G, h, A, b, cones, max_steps, tol)
     value = optimal_value(c, x, code)
     result = result_from_code(code, GraspResults)
     sol = SOCPSolution(x=x, s=s, z=z, y=y, value=value, result=result, stats=stats)
