@@ -5,7 +5,7 @@ solving, import excluded (reported once on its own). Part 1 is the degenerate `s
 and `internal_forces` calls of issue 19, item 2 (target: each returns with its code in ≤ 10 s);
 part 2 the first eager call of the main entry points on small built-in problems.
 
-Usage: python experiments/benchmarks/compile_time.py [--repeats 1]
+Usage: python experiments/benchmarks/compile_time.py [--repeats 1] [--part 1 --part 2]
 """
 
 import argparse
@@ -34,8 +34,10 @@ def done(out, code=""):
     jax.block_until_ready(out)
     print(json.dumps({"seconds": time.perf_counter() - T0, "import": T_IMPORT, "code": code}))
 
+NAMES = {int(item._value): name for name, item in kj.GraspResults._name_to_item.items()}
+
 def code_of(sol):
-    return kj.GraspResults[sol.result] or "successful"
+    return NAMES[int(sol.result._value)]
 
 T0 = time.perf_counter()
 """
@@ -80,7 +82,7 @@ ENTRY_POINTS = {
     "solve_lp (5 variables, 14 rows)": (
         "rng = np.random.default_rng(0); G = rng.normal(size=(14, 5))\n"
         "s = kj.solve_lp(G.T @ rng.random(14), G, G @ rng.normal(size=5) - 1.0)\n"
-        "done(s.value, kj.GraspResults[s.result] or 'successful')"
+        "done(s.value, code_of(s))"
     ),
     "force_closure (paper example)": (
         "s = kj.force_closure(ex.positions, ex.frames, 'soft', 0.25, mu_t=0.5); done(s.margin)"
@@ -145,11 +147,15 @@ def table(title: str, cases: dict, repeats: int, target: float | None) -> list[f
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=1, help="fresh processes per call (best)")
+    ap.add_argument("--part", type=int, choices=(1, 2), action="append", help="tables to run")
     args = ap.parse_args()
     cpu = platform.processor() or platform.machine()
     print(f"# First calls: {cpu}, {os.cpu_count()} cores, Python {platform.python_version()}")
-    imports = table("Degenerate calls (issue 19, item 2)", DEGENERATE, args.repeats, 10.0)
-    imports += table("Main entry points, first eager call", ENTRY_POINTS, args.repeats, None)
+    parts, imports = args.part or (1, 2), []
+    if 1 in parts:
+        imports += table("Degenerate calls (issue 19, item 2)", DEGENERATE, args.repeats, 10.0)
+    if 2 in parts:
+        imports += table("Main entry points, first eager call", ENTRY_POINTS, args.repeats, None)
     imports = sorted(i for i in imports if i == i)
     if imports:
         print(f"\n`import kerrjax` (with jax): median {imports[len(imports) // 2]:.1f} s")

@@ -6,7 +6,14 @@ interleaved, best of `--repeats` calls in each of `--rounds` rounds; the ratio i
 the rounds' ratios. Both return the whole solution (a jitted call returning one field would
 skip the output's pytree, which an eager call cannot).
 
-Usage: python experiments/benchmarks/eager.py [--rounds 5] [--repeats 20]
+Calls are `--gap` seconds apart (1 ms, untimed), as calls in a notebook are. Back to back,
+XLA:CPU's worker threads stay awake between calls; after any host work, even a 20 µs sleep,
+they must be woken, which adds about 120 µs to the next call, jitted or not. For calls of a
+fraction of a millisecond that latency, not the library, would set the ratio: an eager call's
+host-side checks (about 30 µs for `internal_forces`) let the threads fall asleep, a jitted
+call's back-to-back loop does not.
+
+Usage: python experiments/benchmarks/eager.py [--rounds 5] [--repeats 20] [--gap 1e-3]
 """
 
 import argparse
@@ -72,9 +79,10 @@ def cases():
     return out
 
 
-def best_of(f, args, n):
+def best_of(f, args, n, gap):
     b = np.inf
     for _ in range(n):
+        time.sleep(gap)  # (not timed: as between two notebook cells)
         t0 = time.perf_counter()
         jax.block_until_ready(f(*args))
         b = min(b, time.perf_counter() - t0)
@@ -85,6 +93,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--repeats", type=int, default=20)
+    ap.add_argument("--gap", type=float, default=1e-3, help="seconds of host idle between calls")
     args = ap.parse_args()
     cpu = platform.processor() or platform.machine()
     print(f"# Eager against jitted calls: {cpu}, {os.cpu_count()} cores, jax {jax.__version__}")
@@ -96,7 +105,8 @@ def main():
         jax.block_until_ready(jf(*fargs))
         ratios, te, tj = [], np.inf, np.inf
         for _ in range(args.rounds):
-            e, j = best_of(f, fargs, args.repeats), best_of(jf, fargs, args.repeats)
+            e = best_of(f, fargs, args.repeats, args.gap)
+            j = best_of(jf, fargs, args.repeats, args.gap)
             ratios.append(e / j)
             te, tj = min(te, e), min(tj, j)
         r = float(np.median(ratios))

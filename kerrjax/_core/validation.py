@@ -159,8 +159,10 @@ def require_shape(name: str, x, shape: tuple) -> None:
 def float_dtype(*xs):
     """The common float dtype of `xs` (non-float ones counted as the default float), as
     `as_float` and `jnp.result_type` would give, without converting anything to a JAX array."""
-    default = jnp.result_type(float)
     dtypes = [x.dtype if hasattr(x, "dtype") else np.asarray(x).dtype for x in xs]
+    if all(d == dtypes[0] for d in dtypes) and np.issubdtype(dtypes[0], np.floating):
+        return jax.dtypes.canonicalize_dtype(dtypes[0])  # (the usual case, without the lattice)
+    default = jnp.result_type(float)
     return jnp.result_type(*(d if jnp.issubdtype(d, jnp.floating) else default for d in dtypes))
 
 

@@ -7,6 +7,7 @@ are always returned as a pair `(A, P)` meaning `A C >= P` (eq. 10).
 """
 
 import functools
+import math
 from collections.abc import Sequence
 
 import jax
@@ -240,10 +241,12 @@ def _moment_unit_np(W: np.ndarray) -> float:
     """`_moment_unit` of a concrete W, in NumPy (no JAX operation: `_rank` runs at trace time)."""
     if W.shape[0] != 6 or W.size == 0:
         return 1.0
-    f, m = np.max(np.abs(W[:3])), np.max(np.abs(W[3:]))
-    e = int(np.frexp(m)[1]) - int(np.frexp(f)[1])
-    ok = f > 0 and np.isfinite(f) and np.isfinite(m) and e > _EQUILIBRATE_BEYOND
-    return float(np.ldexp(1.0, min(e, 1000))) if ok else 1.0
+    a = np.abs(W)
+    f, m = float(a[:3].max()), float(a[3:].max())
+    if not (f > 0 and math.isfinite(f) and math.isfinite(m)):
+        return 1.0
+    e = math.frexp(m)[1] - math.frexp(f)[1]
+    return math.ldexp(1.0, min(e, 1000)) if e > _EQUILIBRATE_BEYOND else 1.0
 
 
 def _row_scale(W, d):
