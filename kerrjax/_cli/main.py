@@ -101,10 +101,13 @@ def _grasp_job(outdir: pathlib.Path) -> int:
     print("binding constraints:", ", ".join(binding))
     AN, b = np.asarray(ex.A @ ex.N), np.asarray(ex.P - ex.A @ sol.C_p)
     try:
-        from ..plot import constraint_polygon_figure
+        import matplotlib
     except ImportError:  # pragma: no cover
         print("(matplotlib missing: no figure; pip install 'kerrjax[plot]')")
         return 0
+    from ..plot import constraint_polygon_figure
+
+    matplotlib.use("Agg")  # the command writes files: its own choice (kerrjax.plot never switches)
     path = outdir / "fig3_constraint_polygon.png"
     constraint_polygon_figure(
         AN,
