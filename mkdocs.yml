@@ -73,4 +73,5 @@ nav:
       - "Section 2: rolling contact": api/rolling.md
       - "Section 3: workspaces": api/workspace.md
       - Plotting: api/plot.md
+      - Saving and loading: api/io.md
   - Benchmarks: benchmarks.md

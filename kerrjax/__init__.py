@@ -108,6 +108,7 @@ from ._workspace import PlanarHand as PlanarHand
 from ._workspace import PlanarWorkspace as PlanarWorkspace
 from ._workspace import SpatialDexterousWorkspace as SpatialDexterousWorkspace
 from ._workspace import SpatialHand as SpatialHand
+from ._workspace import SpatialSamples as SpatialSamples
 from ._workspace import SpatialWorkspace as SpatialWorkspace
 from ._workspace import WorkspaceResults as WorkspaceResults
 from ._workspace import analytic_boundary as analytic_boundary
@@ -138,6 +139,7 @@ from ._workspace import spatial_shell_bounds as spatial_shell_bounds
 from ._workspace import spatial_workspace as spatial_workspace
 from ._workspace import spatial_workspace_margin as spatial_workspace_margin
 from ._workspace import spatial_workspace_member as spatial_workspace_member
+from ._workspace import spatial_workspace_sample as spatial_workspace_sample
 from ._workspace import spatial_workspace_volume_smooth as spatial_workspace_volume_smooth
 from ._workspace import two_link_finger as two_link_finger
 

@@ -105,6 +105,11 @@ CASES: dict[str, list[Case]] = {
     "planar_workspace_margin": [shape("points", lambda: kj.planar_workspace_margin(XS, PH))],
     "planar_orientation_range": [shape("points", lambda: kj.planar_orientation_range(XS, PH))],
     "planar_workspace_sample": [raises("`n`", lambda: kj.planar_workspace_sample(KEY, PH, 0))],
+    "spatial_workspace_sample": [
+        raises("`n`", lambda: kj.spatial_workspace_sample(KEY, 0, SH)),
+        raises("`tries`", lambda: kj.spatial_workspace_sample(KEY, 4, SH, tries=0)),
+        shape("key", lambda: kj.spatial_workspace_sample(jnp.zeros(3, jnp.uint32), 4, SH)),
+    ],
     "planar_workspace_area_smooth": [
         raises(
             "temperature", lambda: kj.planar_workspace_area_smooth(PH, x=XS, y=YS, temperature=0.0)
@@ -488,6 +493,7 @@ SKIP: dict[str, str] = {
     "GrashofClass": "a result module, built by grashof",
     "PlanarWorkspace": "a result module, built by planar_workspace",
     "SpatialWorkspace": "a result module, built by spatial_workspace",
+    "SpatialSamples": "a result module, built by spatial_workspace_sample",
     "DexterousWorkspace": "a result module, built by planar_dexterous_workspace",
     "SpatialDexterousWorkspace": "a result module, built by spatial_dexterous_workspace",
     "SurfaceFrame": "a result module, built by surface_frame",

@@ -33,6 +33,8 @@ from .planar import planar_workspace_sample as planar_workspace_sample
 from .results import WorkspaceResults as WorkspaceResults
 from .s7 import s7_mechanism as s7_mechanism
 from .s7 import s7_surface as s7_surface
+from .sampling import SpatialSamples as SpatialSamples
+from .sampling import spatial_workspace_sample as spatial_workspace_sample
 from .spatial import MarginOptimizer as MarginOptimizer
 from .spatial import SpatialWorkspace as SpatialWorkspace
 from .spatial import pair_surface_meridian as pair_surface_meridian
