@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from .._core.progress import ProgressLike, check_progress, eager, progress_bar, reports
 from .._core.rotations import so3_exp
 from .._core.safe_math import safe_norm
 from .._core.types import Array, ArrayLike, Bool, Float, Int, PRNGKeyArray
@@ -137,6 +138,7 @@ def design_grasp(
     length_scale: float = 1.0,
     hand_iterations: int = 4,
     return_all: bool = False,
+    progress: ProgressLike = "auto",
 ) -> GraspDesign:
     """Contacts on `surface` that maximize `grasp_quality` for the task wrenches, from many
     starts at once.
@@ -175,6 +177,13 @@ def design_grasp(
       inverse kinematics, warm-started from the previous step's solution (the first step and
       the final answer use the hand's own `iterations` from its own guesses).
     - `return_all`: also return every start's design.
+    - `progress`: report progress from the host-side loop: `"auto"` (a tqdm bar when the call
+        is eager and standard error is a terminal or a Jupyter kernel runs it, else nothing),
+        `True` (a tqdm bar on standard error), `False`/`None` (nothing), or a callable, called
+        as `progress(done, total)` after each piece of work. Off under a trace (`jit`, `vmap`,
+        `grad`). The answer does not depend on it. Here a piece is an optimizer step of every
+        start: with progress on, the steps run in about 10 compiled segments (one or two
+        compilations) instead of one loop; off, or under a trace, as one compiled loop.
 
     **Returns:**
 
@@ -182,9 +191,10 @@ def design_grasp(
 
     **Raises:**
 
-    `ValueError` for a wrong shape, bad bounds, `n_starts`/`steps` < 1, or anything
-    `grasp_quality` rejects.
+    `ValueError` for a wrong shape, bad bounds, `n_starts`/`steps` < 1, a `progress` not one
+    of its values, or anything `grasp_quality` rejects.
     """
+    progress = check_progress(progress)
     k = int(n_contacts)
     if k < 1:
         raise ValueError(f"`n_contacts` must be >= 1, got {n_contacts}")
@@ -238,7 +248,13 @@ def design_grasp(
         )  # fmt: skip
 
     jax.eval_shape(check)
-    best_x, quality, feasible, hist, g_all = _optimize(surface, hand, uv0, data, config)
+    if eager(uv0, data, surface, hand) and reports(progress):
+        with progress_bar(progress, config.steps, "design_grasp", unit="step") as bar:
+            best_x, quality, feasible, hist, g_all = _optimize_segments(
+                surface, hand, uv0, data, config, bar
+            )
+    else:  # (one compiled loop: no progress, or under a trace)
+        best_x, quality, feasible, hist, g_all = _optimize(surface, hand, uv0, data, config)
     score = jnp.where(feasible, quality, -jnp.inf)
     s = jnp.where(jnp.any(feasible), jnp.argmax(score), jnp.argmax(quality))
     x, g = jax.tree.map(lambda a: a[s], (best_x, g_all))
@@ -296,39 +312,92 @@ def _warm(hand, g, config):
     return hand.warm_started(g.hand_reach, config.hand_iterations)
 
 
+def _opt(config: _Config):
+    schedule = optax.cosine_decay_schedule(config.learning_rate, config.steps, alpha=0.01)
+    return optax.adam(schedule)
+
+
+def _start(surface, hand, uv_start, data, config: _Config):
+    """One start's loop state before its first step: `(x, opt_state, best_x, best_obj, h)`."""
+    x0 = {"uv": uv_start}
+    if config.optimize_pose:
+        x0["w"] = jnp.zeros((3,), uv_start.dtype)
+        x0["t"] = jnp.zeros((3,), uv_start.dtype)
+    warm = _warm(hand, _evaluate(surface, hand, x0, data, config)[1][0], config)
+    return (x0, _opt(config).init(x0), x0, jnp.array(-jnp.inf, uv_start.dtype), warm)
+
+
+def _steps(surface, carry, data, config: _Config, n: int):
+    """`n` steps of one start from loop state `carry`: the new state and the `(n,)` qualities."""
+    opt = _opt(config)
+
+    def step(carry, _):
+        x, state, best_x, best_obj, h = carry
+        (obj, (g, _)), dx = jax.value_and_grad(
+            lambda x: _evaluate(surface, h, x, data, config), has_aux=True
+        )(x)
+        obj = jnp.where(jnp.isfinite(obj), obj, -jnp.inf)
+        better = obj > best_obj
+        best_x = jax.tree.map(lambda a, b: jnp.where(better, a, b), x, best_x)
+        best_obj = jnp.where(better, obj, best_obj)
+        dx = jax.tree.map(lambda v: jnp.where(jnp.isfinite(v), -v, 0.0), dx)  # ascent
+        upd, state = opt.update(dx, state, x)
+        x: dict = optax.apply_updates(x, upd)  # pyright: ignore[reportAssignmentType]
+        x = {**x, "uv": jnp.clip(x["uv"], data["lo"], data["hi"])}
+        return (x, state, best_x, best_obj, _warm(h, g, config)), g.quality
+
+    return jax.lax.scan(step, carry, None, length=n)
+
+
+def _finish(surface, hand, carry, data, config: _Config):
+    """One start's answer from its final loop state: `(best_x, quality, feasible, g)`."""
+    x, _, best_x, best_obj, h = carry
+    final_obj, _ = _evaluate(surface, h, x, data, config)
+    best_x = jax.tree.map(lambda a, b: jnp.where(final_obj > best_obj, a, b), x, best_x)
+    # the answer is judged by a full solve from the hand's own initial guesses
+    _, (g, feasible) = _evaluate(surface, hand, best_x, data, config)
+    return best_x, g.quality, feasible, g
+
+
 @eqx.filter_jit
 def _optimize(surface, hand, uv0, data, config: _Config):
-    schedule = optax.cosine_decay_schedule(config.learning_rate, config.steps, alpha=0.01)
-    opt = optax.adam(schedule)
+    """Every start's whole run, in one compiled call (no progress)."""
 
     def run(uv_start):
-        x0 = {"uv": uv_start}
-        if config.optimize_pose:
-            x0["w"] = jnp.zeros((3,), uv_start.dtype)
-            x0["t"] = jnp.zeros((3,), uv_start.dtype)
-        warm = _warm(hand, _evaluate(surface, hand, x0, data, config)[1][0], config)
-
-        def step(carry, _):
-            x, state, best_x, best_obj, h = carry
-            (obj, (g, _)), dx = jax.value_and_grad(
-                lambda x: _evaluate(surface, h, x, data, config), has_aux=True
-            )(x)
-            obj = jnp.where(jnp.isfinite(obj), obj, -jnp.inf)
-            better = obj > best_obj
-            best_x = jax.tree.map(lambda a, b: jnp.where(better, a, b), x, best_x)
-            best_obj = jnp.where(better, obj, best_obj)
-            dx = jax.tree.map(lambda v: jnp.where(jnp.isfinite(v), -v, 0.0), dx)  # ascent
-            upd, state = opt.update(dx, state, x)
-            x: dict = optax.apply_updates(x, upd)  # pyright: ignore[reportAssignmentType]
-            x = {**x, "uv": jnp.clip(x["uv"], data["lo"], data["hi"])}
-            return (x, state, best_x, best_obj, _warm(h, g, config)), g.quality
-
-        carry = (x0, opt.init(x0), x0, jnp.array(-jnp.inf, uv_start.dtype), warm)
-        (x, _, best_x, best_obj, h), hist = jax.lax.scan(step, carry, None, length=config.steps)
-        final_obj, _ = _evaluate(surface, h, x, data, config)
-        best_x = jax.tree.map(lambda a, b: jnp.where(final_obj > best_obj, a, b), x, best_x)
-        # the answer is judged by a full solve from the hand's own initial guesses
-        _, (g, feasible) = _evaluate(surface, hand, best_x, data, config)
-        return best_x, g.quality, feasible, hist, g
+        carry = _start(surface, hand, uv_start, data, config)
+        carry, hist = _steps(surface, carry, data, config, config.steps)
+        best_x, quality, feasible, g = _finish(surface, hand, carry, data, config)
+        return best_x, quality, feasible, hist, g
 
     return jax.vmap(run)(uv0)
+
+
+@eqx.filter_jit
+def _start_all(surface, hand, uv0, data, config: _Config):
+    return jax.vmap(lambda uv: _start(surface, hand, uv, data, config))(uv0)
+
+
+@eqx.filter_jit
+def _steps_all(surface, carry, data, config: _Config, n: int):
+    return jax.vmap(lambda c: _steps(surface, c, data, config, n))(carry)
+
+
+@eqx.filter_jit
+def _finish_all(surface, hand, carry, data, config: _Config):
+    return jax.vmap(lambda c: _finish(surface, hand, c, data, config))(carry)
+
+
+def _optimize_segments(surface, hand, uv0, data, config: _Config, bar):
+    """`_optimize` with its steps run in about 10 host-side segments (one compiled segment,
+    and one for a shorter last), `bar` counting the steps done."""
+    size = -(-config.steps // 10)
+    carry = _start_all(surface, hand, uv0, data, config)
+    hists = []
+    for s in range(0, config.steps, size):
+        n = min(size, config.steps - s)
+        carry, h = _steps_all(surface, carry, data, config, n)
+        hists.append(h)
+        jax.block_until_ready(h)
+        bar.update(n)
+    best_x, quality, feasible, g = _finish_all(surface, hand, carry, data, config)
+    return best_x, quality, feasible, jnp.concatenate(hists, axis=1), g

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._core.progress import ProgressLike, check_progress, eager, progress_bar
 from .._core.rotations import rotation_grid
 from .._core.rotations import so3_exp as exp
 from .._core.safe_math import safe_norm
@@ -27,7 +28,7 @@ from .extract import contour_region, grid_axes, planar_margin_grid
 from .hand import PlanarHand, SpatialHand, on_points, outer_box
 from .planar import _batched, _overlap_one
 from .results import WorkspaceResults, workspace_result
-from .spatial import MarginOptimizer, _optimize, _seed_cache, spatial_workspace
+from .spatial import MarginOptimizer, _optimize, _seed_cache, _spatial_workspace
 
 __all__ = [
     "DexterousWorkspace",
@@ -251,6 +252,7 @@ def spatial_dexterous_workspace(
     chunk: int = 2048,
     optimizer: MarginOptimizer = MarginOptimizer(),  # noqa: B008 (immutable modules)
     mesh: jax.sharding.Mesh | None = None,
+    progress: ProgressLike = "auto",
 ) -> SpatialDexterousWorkspace:
     """The dexterous workspace of a spatial hand: the grid points of its workspace
     (`spatial_workspace` at `resolution`) where the smallest range of rotation about any axis
@@ -272,6 +274,13 @@ def spatial_dexterous_workspace(
     - `optimizer`: the `MarginOptimizer` of the workspace's margin and of `R*` (static).
     - `mesh`: the devices each batch is split over (as in `spatial_workspace`); default every
         device of this process.
+    - `progress`: report progress from the host-side loop: `"auto"` (a tqdm bar when the call
+        is eager and standard error is a terminal or a Jupyter kernel runs it, else nothing),
+        `True` (a tqdm bar on standard error), `False`/`None` (nothing), or a callable, called
+        as `progress(done, total)` after each piece of work. Off under a trace (`jit`, `vmap`,
+        `grad`). The answer does not depend on it. Here a piece is a grid point: first those
+        the workspace's optimizer solves (as in `spatial_workspace`), then the workspace's
+        points, chunk by chunk; `total` grows as each stage finds its points.
 
     **Returns:**
 
@@ -280,8 +289,9 @@ def spatial_dexterous_workspace(
 
     **Raises:**
 
-    `ValueError` if `required` is not finite and `>= 0`, or `resolution`, `n_rotations`,
-    `n_axes`, `n_angles` or `chunk` is not an integer `>= 1`.
+    `ValueError` if `required` is not finite and `>= 0`, `resolution`, `n_rotations`,
+    `n_axes`, `n_angles` or `chunk` is not an integer `>= 1`, or `progress` not one of its
+    values.
     """
     check_nonnegative("required", required)
     for name, value in (
@@ -292,8 +302,19 @@ def spatial_dexterous_workspace(
         ("chunk", chunk),
     ):
         check_integer(name, value, 1)
+    progress = check_progress(progress)
     mesh = local_mesh(mesh)
-    W = spatial_workspace(hand, resolution=resolution, optimizer=optimizer, mesh=mesh)
+    traced = not eager(hand)
+    with progress_bar(progress, 0, "dexterous workspace", unit="pt", traced=traced) as bar:
+        return _dexterous(
+            hand, required, resolution, n_rotations, n_axes, n_angles, chunk, optimizer, mesh, bar
+        )
+
+
+def _dexterous(hand, required, resolution, n_rotations, n_axes, n_angles, chunk, opts, mesh, bar):
+    """`spatial_dexterous_workspace` with checked arguments; `bar` counts the points done."""
+    # (spatial_workspace's defaults for padding and chunk)
+    W = _spatial_workspace(hand, resolution, 2, 32768, opts, mesh, bar)
     shape = W.member.shape
     frac = np.zeros(shape)
     rng = np.zeros(shape)
@@ -302,12 +323,13 @@ def spatial_dexterous_workspace(
             W.x, W.y, W.z, W.member, frac, rng, 0.0, 0.0, float(required), workspace_result(False)
         )
     centers, radii, u = hand.centers, hand.radii, hand.offsets
-    fn = _orient_spread(n_rotations, n_axes, n_angles, optimizer, mesh)
+    fn = _orient_spread(n_rotations, n_axes, n_angles, opts, mesh)
     chunk = -(-chunk // mesh.devices.size) * mesh.devices.size  # (an even split)
     idx = np.flatnonzero(W.member.ravel())
     ii, jj, kk = np.unravel_index(idx, shape)
     pts = np.stack([W.x[ii], W.y[jj], W.z[kk]], -1)
     f_out = np.empty(len(idx))
+    bar.add_total(len(idx))
     r_out = np.empty(len(idx))
     for s in range(0, len(idx), chunk):
         blk = pts[s : s + chunk]
@@ -315,6 +337,7 @@ def spatial_dexterous_workspace(
         f, r, _ = fn(jnp.asarray(pad, radii.dtype), centers, radii, u)
         f_out[s : s + len(blk)] = np.asarray(f)[: len(blk)]
         r_out[s : s + len(blk)] = np.asarray(r)[: len(blk)]
+        bar.update(len(blk))
     frac.ravel()[idx] = f_out
     rng.ravel()[idx] = r_out
     h = W.x[1] - W.x[0]

@@ -45,6 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._core.linalg import lu_solve
+from .._core.progress import ProgressLike, check_progress, eager, progress_bar
 from .._core.rotations import rotation_grid
 from .._core.rotations import so3_exp as exp
 from .._core.safe_math import safe_norm, scaled_norm
@@ -672,9 +673,10 @@ class SpatialWorkspace(eqx.Module):
     result: WorkspaceResults
 
 
-def _margin_on_grid(lo, hi, resolution, padding, chunk, hand, opts, mesh):
+def _margin_on_grid(lo, hi, resolution, padding, chunk, hand, opts, mesh, bar):
     """Margin on a padded cubic grid over [lo, hi]; far-outside points keep the shell bound.
-    Each batch of points is split over the devices of `mesh`."""
+    Each batch of points is split over the devices of `mesh`; `bar` (`progress_bar`) counts
+    the points solved."""
     centers, radii, u = hand.centers, hand.radii, hand.offsets
     (x, y, z), h = grid_axes(lo, hi, resolution, padding)
     shape = (len(x), len(y), len(z))
@@ -692,6 +694,7 @@ def _margin_on_grid(lo, hi, resolution, padding, chunk, hand, opts, mesh):
         margin[ix * slab : (ix + 1) * slab] = ub
         need_idx.append(ix * slab + np.flatnonzero(ub >= -2 * np.sqrt(3) * h))
     need = np.concatenate(need_idx)
+    bar.add_total(len(need))
     # Batches of 2^10, 2^13 or 2^16 points, at most ``chunk`` (few compilations: each batch
     # size compiles the optimizer once, ~4 s).
     size = next((s for s in (1 << 10, 1 << 13, 1 << 16) if s >= len(need)), 1 << 16)
@@ -707,6 +710,7 @@ def _margin_on_grid(lo, hi, resolution, padding, chunk, hand, opts, mesh):
         pts = jnp.asarray(np.stack([x[ii], y[jj], z[kk]], -1))
         m, _, _ = run(pts, centers, radii, u)
         margin[idx] = np.asarray(m)[:n_real]
+        bar.update(n_real)
     return (x, y, z), h, margin.reshape(shape), len(need)
 
 
@@ -718,6 +722,7 @@ def spatial_workspace(
     chunk: int = 32768,
     optimizer: MarginOptimizer = MarginOptimizer(),  # noqa: B008 (immutable modules)
     mesh: jax.sharding.Mesh | None = None,
+    progress: ProgressLike = "auto",
 ) -> SpatialWorkspace:
     """The total workspace of a spatial hand with spherical fingertip workspaces.
 
@@ -746,6 +751,13 @@ def spatial_workspace(
         device of this process (`jax.local_devices()`; several CPU devices need
         `XLA_FLAGS=--xla_force_host_platform_device_count=D` before JAX starts). The answer
         does not depend on it.
+    - `progress`: report progress from the host-side loop: `"auto"` (a tqdm bar when the call
+        is eager and standard error is a terminal or a Jupyter kernel runs it, else nothing),
+        `True` (a tqdm bar on standard error), `False`/`None` (nothing), or a callable, called
+        as `progress(done, total)` after each piece of work. Off under a trace (`jit`, `vmap`,
+        `grad`). The answer does not depend on it. Here a piece is a grid point solved by the
+        optimizer; `total` grows as each pass (the coarse passes on the box, then the fine
+        grid) finds its points.
 
     **Returns:**
 
@@ -754,15 +766,23 @@ def spatial_workspace(
 
     **Raises:**
 
-    `ValueError` if `resolution` or `chunk` is not an integer `>= 1`, or `padding` not an
-    integer `>= 1` (so that the mesh closes).
+    `ValueError` if `resolution` or `chunk` is not an integer `>= 1`, `padding` not an
+    integer `>= 1` (so that the mesh closes), or `progress` not one of its values.
     """
-    from skimage import measure
-
     resolution = check_integer("resolution", resolution, 1)
     padding = check_integer("padding", padding, 1)
     chunk = check_integer("chunk", chunk, 1)
+    progress = check_progress(progress)
     mesh = local_mesh(mesh)
+    traced = not eager(hand)
+    with progress_bar(progress, 0, "spatial workspace", unit="pt", traced=traced) as bar:
+        return _spatial_workspace(hand, resolution, padding, chunk, optimizer, mesh, bar)
+
+
+def _spatial_workspace(hand, resolution, padding, chunk, optimizer, mesh, bar):
+    """`spatial_workspace` with checked arguments; `bar` counts the points solved."""
+    from skimage import measure
+
     box = outer_box(hand)
     empty = SpatialWorkspace(
         0.0,
@@ -783,7 +803,9 @@ def spatial_workspace(
     coarse = max(12, min(24, resolution // 3))
     lo, hi = box
     for _ in range(4):
-        (xc, yc, zc), hc, mc, _ = _margin_on_grid(lo, hi, coarse, 1, chunk, hand, optimizer, mesh)
+        (xc, yc, zc), hc, mc, _ = _margin_on_grid(
+            lo, hi, coarse, 1, chunk, hand, optimizer, mesh, bar
+        )
         near = mc >= -np.sqrt(3) * hc
         if not near.any():
             return empty
@@ -795,7 +817,7 @@ def spatial_workspace(
         if shrink > 0.5:
             break
     (x, y, z), h, margin, n_exact = _margin_on_grid(
-        lo, hi, resolution, padding, chunk, hand, optimizer, mesh
+        lo, hi, resolution, padding, chunk, hand, optimizer, mesh, bar
     )
     member = margin >= 0
     if not member.any():
