@@ -12,6 +12,8 @@ from importlib.metadata import version as _version
 # isort: split
 # --- the shared core ---
 from ._core import RESULTS as RESULTS
+from ._core import compilation_cache_dir as compilation_cache_dir
+from ._core import enable_compilation_cache as enable_compilation_cache
 from ._core import normalize as normalize
 from ._core import result_message as result_message
 from ._core import rotation_angle as rotation_angle

@@ -34,6 +34,10 @@ def _accepted(flags):
     return probe.returncode == 0
 
 
+# The CLI enables JAX's persistent compilation cache for its process; in-process CLI tests
+# would then store every later test's programs in the user's cache: off, unless a test asks.
+os.environ.setdefault("KERRJAX_CACHE", "0")
+
 if "XLA_FLAGS" not in os.environ:
     os.environ["XLA_FLAGS"] = next(f for f in _FAST_COMPILE if not f or _accepted(f))
 

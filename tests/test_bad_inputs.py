@@ -228,6 +228,8 @@ CASES: dict[str, list[Case]] = {
         raises("resolution", lambda: kj.spatial_workspace(SH, resolution=0)),
         raises("padding", lambda: kj.spatial_workspace(SH, padding=0)),
         raises("chunk", lambda: kj.spatial_workspace(SH, chunk=0)),
+        # (a type-hint error where the suite checks hints, else a ValueError naming it)
+        raises("progress", lambda: kj.spatial_workspace(SH, progress="yes"), SHAPE_ERRORS),
     ],
     "spatial_orientation_range": [
         raises("n_rotations", lambda: kj.spatial_orientation_range(C3, SH, n_rotations=0)),
@@ -237,6 +239,7 @@ CASES: dict[str, list[Case]] = {
     "spatial_dexterous_workspace": [
         raises("required", lambda: kj.spatial_dexterous_workspace(SH, required=-1.0)),
         raises("n_axes", lambda: kj.spatial_dexterous_workspace(SH, n_axes=0)),
+        raises("progress", lambda: kj.spatial_dexterous_workspace(SH, progress=1), SHAPE_ERRORS),
     ],
     "spatial_boundary_labels": [
         raises("tol", lambda: kj.spatial_boundary_labels(C3, SH, tol=-1.0)),
@@ -375,6 +378,13 @@ CASES: dict[str, list[Case]] = {
                 kj.Sphere(1.0), "point", None, n_contacts=3, mu=-0.5, f_max=1.0, key=KEY
             ),
         ),
+        raises(
+            "progress",
+            lambda: kj.design_grasp(
+                kj.Sphere(1.0), "point", None, n_contacts=3, mu=0.5, f_max=1.0, key=KEY, progress=2
+            ),
+            SHAPE_ERRORS,
+        ),
     ],
     # --- section 2: rolling contact ---
     "Sphere": [
@@ -505,6 +515,8 @@ SKIP: dict[str, str] = {
     "flipped": "wraps any surface callable; no values",
     "chart_quality": "any 3 x 2 Jacobian is valid (a degenerate chart gives 0)",
     "normalize": "any array is valid (zero vectors are handled)",
+    "compilation_cache_dir": "no arguments (environment variables: tests/test_cache.py)",
+    "enable_compilation_cache": "an unusable directory is not an error (tests/test_cache.py)",
     "result_message": "takes a result item, no values",
     "sharded": "wraps a function; the mesh and axes are checked when it is called",
     # rolling: each compiles a solver (too slow for this file); their option modules

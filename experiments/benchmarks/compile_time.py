@@ -5,7 +5,11 @@ solving, import excluded (reported once on its own). Part 1 is the degenerate `s
 and `internal_forces` calls of issue 19, item 2 (target: each returns with its code in ≤ 10 s);
 part 2 the first eager call of the main entry points on small built-in problems.
 
-Usage: python experiments/benchmarks/compile_time.py [--repeats 1] [--part 1 --part 2]
+Part 2 runs each entry point twice, in two fresh processes sharing a new persistent
+compilation cache (`kj.enable_compilation_cache`): cold, then warm. Part 3 does the same for the
+whole `kerrjax paper` command (issue 17, item 4: the second in ≤ 35 % of the first's time).
+
+Usage: python experiments/benchmarks/compile_time.py [--repeats 1] [--part 1 --part 2 --part 3]
 """
 
 import argparse
@@ -14,10 +18,12 @@ import os
 import platform
 import subprocess
 import sys
+import tempfile
 import textwrap
+import time
 
 PRELUDE = """
-import json, time
+import json, os, time
 T_IMPORT = time.perf_counter()
 import jax
 jax.config.update("jax_enable_x64", True)
@@ -25,6 +31,8 @@ import jax.numpy as jnp
 import numpy as np
 import kerrjax as kj
 T_IMPORT = time.perf_counter() - T_IMPORT
+if os.environ.get("KERRJAX_CACHE_DIR"):
+    kj.enable_compilation_cache()
 
 ex = kj.paper_example()
 W, F, A, P = ex.W, ex.F, ex.A, ex.P
@@ -115,8 +123,11 @@ ENTRY_POINTS = {
 }
 
 
-def first_call(body: str, timeout: float = 600.0) -> dict:
+def first_call(body: str, timeout: float = 600.0, cache: str | None = None) -> dict:
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    env.pop("KERRJAX_CACHE_DIR", None)
+    if cache is not None:  # the persistent compilation cache, in `cache`
+        env["KERRJAX_CACHE_DIR"] = cache
     code = PRELUDE + "\n" + textwrap.dedent(body) + "\n"
     try:
         out = subprocess.run(
@@ -127,6 +138,49 @@ def first_call(body: str, timeout: float = 600.0) -> dict:
     if out.returncode != 0:
         return {"seconds": float("nan"), "import": float("nan"), "code": out.stderr[-300:]}
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def cold_warm(cases: dict) -> list[float]:
+    """Each call twice in fresh processes sharing a new persistent cache: cold, then warm."""
+    print("\n## Main entry points, first eager call: cold and with the persistent cache")
+    print("| call | cold | warm | warm / cold | result |")
+    print("|---|---:|---:|---:|---|")
+    imports = []
+    for name, body in cases.items():
+        with tempfile.TemporaryDirectory() as cache:
+            cold, warm = first_call(body, cache=cache), first_call(body, cache=cache)
+        imports += [cold["import"], warm["import"]]
+        ratio = warm["seconds"] / cold["seconds"]
+        code = cold["code"] if warm["seconds"] == warm["seconds"] else "warm: " + warm["code"]
+        print(f"| {name} | {cold['seconds']:.1f} s | {warm['seconds']:.1f} s | "
+              f"{ratio:.0%} | {code} |")  # fmt: skip
+    return imports
+
+
+_CLI = "import sys; from kerrjax._cli import main; sys.exit(main())"
+
+
+def paper_cold_warm() -> None:
+    """`kerrjax paper` twice with a new cache: the whole command's wall time, as a user waits."""
+    print("\n## `kerrjax paper`: cold and warm (persistent compilation cache)")
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {**os.environ, "KERRJAX_CACHE_DIR": os.path.join(tmp, "xla"), "KERRJAX_CACHE": "1"}
+        times = []
+        for _ in range(2):
+            t0 = time.perf_counter()
+            out = subprocess.run(
+                [sys.executable, "-c", _CLI, "--out", os.path.join(tmp, "out"), "paper"],
+                capture_output=True, text=True, env=env, timeout=1200,
+            )  # fmt: skip
+            times.append(time.perf_counter() - t0)
+            if out.returncode != 0:
+                print(f"failed: {out.stderr[-300:]}")
+                return
+    cold, warm = times
+    ok = "yes" if warm <= 0.35 * cold else "**no**"
+    print("| run | wall time |\n|---|---:|")
+    print(f"| cold (empty cache) | {cold:.1f} s |\n| warm | {warm:.1f} s |")
+    print(f"\nwarm / cold = {warm / cold:.0%} (target ≤ 35 %: {ok})")
 
 
 def table(title: str, cases: dict, repeats: int, target: float | None) -> list[float]:
@@ -147,15 +201,17 @@ def table(title: str, cases: dict, repeats: int, target: float | None) -> list[f
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=1, help="fresh processes per call (best)")
-    ap.add_argument("--part", type=int, choices=(1, 2), action="append", help="tables to run")
+    ap.add_argument("--part", type=int, choices=(1, 2, 3), action="append", help="tables to run")
     args = ap.parse_args()
     cpu = platform.processor() or platform.machine()
     print(f"# First calls: {cpu}, {os.cpu_count()} cores, Python {platform.python_version()}")
-    parts, imports = args.part or (1, 2), []
+    parts, imports = args.part or (1, 2, 3), []
     if 1 in parts:
         imports += table("Degenerate calls (issue 19, item 2)", DEGENERATE, args.repeats, 10.0)
     if 2 in parts:
-        imports += table("Main entry points, first eager call", ENTRY_POINTS, args.repeats, None)
+        imports += cold_warm(ENTRY_POINTS)
+    if 3 in parts:
+        paper_cold_warm()
     imports = sorted(i for i in imports if i == i)
     if imports:
         print(f"\n`import kerrjax` (with jax): median {imports[len(imports) // 2]:.1f} s")

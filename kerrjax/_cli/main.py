@@ -169,10 +169,13 @@ def _section(module: str, outdir: pathlib.Path) -> int:
 def _parse(argv=None) -> argparse.Namespace:
     parser = _Parser(prog="kerrjax", description=_DESCRIPTION)
     parser.add_argument("--out", default="kerrjax-out", help="folder for figures (created)")
+    no_cache = "do not use the persistent compilation cache (also: KERRJAX_CACHE=0)"
+    parser.add_argument("--no-cache", action="store_true", help=no_cache)
     # `--out` is accepted after the subcommand too; there its default is suppressed so that
     # it cannot override a `--out` given before the subcommand.
     common = _Parser(add_help=False)
     common.add_argument("--out", default=argparse.SUPPRESS, help="folder for figures (created)")
+    common.add_argument("--no-cache", action="store_true", default=argparse.SUPPRESS, help=no_cache)
     sub = parser.add_subparsers(dest="cmd")
     sub.add_parser("paper", parents=[common], help="rerun the paper's three analyses (default)")
     g = sub.add_parser(
@@ -246,6 +249,10 @@ def main(argv=None) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     cmd = args.cmd or "paper"
+    if not args.no_cache:  # compile once per machine (kerrjax.enable_compilation_cache)
+        from .._core.cache import enable_compilation_cache
+
+        enable_compilation_cache()
     if cmd == "grasp":  # no figures: `--out` is not used
         return _user_grasp(args.file)
     if cmd == "design":  # the file first, then `--out` (see run_design)

@@ -2,6 +2,8 @@
 batching, sharding over devices and the base result enumeration. Sections import from here,
 never from each other's private modules."""
 
+from .cache import compilation_cache_dir as compilation_cache_dir
+from .cache import enable_compilation_cache as enable_compilation_cache
 from .results import RESULTS as RESULTS
 from .results import result_message as result_message
 from .rotations import rotation_angle as rotation_angle
