@@ -26,7 +26,7 @@ from .._core.linalg import max_diagonal, spd_solver
 from .._core.results import raise_if, result_from_code
 from .._core.sharding import per_shard
 from .._core.types import Array, ArrayLike, Float
-from .._core.validation import as_dtype, float_dtype, require_shape
+from .._core.validation import as_dtype, float_dtype, is_traced, require_shape
 from .active_set import FAILED as _AS_FAILED
 from .active_set import OPTIMAL as _AS_OPTIMAL
 from .active_set import active_set_kernel
@@ -756,12 +756,11 @@ def solve_lp(
         # the active-set method starts from x0 and fills one basis slot per pivot (4 max_steps
         # of them): without a start, or with more variables than pivots, the IPM solves
         method = "ipm"
-    return _solve_lp(c, G, h, A, b, x0, int(max_steps), tol, warm, method, bool(throw))
+    traced = any(is_traced(v) for v in (c, G, h, A, b, x0))
+    solve = _solve_lp if traced else _solve_lp_jit
+    return solve(c, G, h, A, b, x0, int(max_steps), tol, warm, method, bool(throw))
 
 
-# The whole solve in one compiled function (static options), so that eager (notebook) calls
-# reuse one compilation per shape and run nothing else; under an outer jit/vmap/grad it inlines.
-@functools.partial(jax.jit, static_argnums=(6, 7, 8, 9, 10))
 def _solve_lp(c, G, h, A, b, x0, max_steps, tol, warm, method, throw) -> LPSolution:
     x, z, y, code, stats = _solve(c, G, h, A, b, x0, max_steps, tol, warm, method)
     value = optimal_value(c, x, code)
@@ -770,3 +769,10 @@ def _solve_lp(c, G, h, A, b, x0, max_steps, tol, warm, method, throw) -> LPSolut
     if throw:
         sol = raise_if(result, sol, result != GraspResults.successful)
     return sol
+
+
+# The whole solve in one compiled function (static options), so that eager (notebook) calls
+# reuse one compilation per shape and run nothing else. Under a trace `_solve_lp` is called as
+# it is: a nested jit of the post-processing inside `vmap` over a batch sharded on an explicit
+# mesh axis fails to resolve the axis (tests/sharding_checks.py).
+_solve_lp_jit = jax.jit(_solve_lp, static_argnums=(6, 7, 8, 9, 10))

@@ -28,6 +28,7 @@ from .._core.linalg import max_diagonal, spd_solver
 from .._core.results import raise_if, result_from_code
 from .._core.sharding import per_shard
 from .._core.types import Array, ArrayLike, Float
+from .._core.validation import is_traced
 from . import cone_algebra as ca
 from .cone_algebra import Cones
 from .lp import (
@@ -438,12 +439,11 @@ def solve_socp(
     c, G, h, A, b = check_program(c, G, h, A, b, rows=cones.size)
     tol = check_tol(tol, c.dtype)
     max_steps = check_steps(max_steps)
-    return _solve_socp(c, G, h, A, b, cones, int(max_steps), tol, bool(throw))
+    traced = any(is_traced(v) for v in (c, G, h, A, b))
+    solve = _solve_socp if traced else _solve_socp_jit
+    return solve(c, G, h, A, b, cones, int(max_steps), tol, bool(throw))
 
 
-# The whole solve in one compiled function (static options), so that eager calls reuse one
-# compilation per shape and run nothing else; under an outer jit/vmap/grad it inlines.
-@functools.partial(jax.jit, static_argnums=(5, 6, 7, 8))
 def _solve_socp(c, G, h, A, b, cones, max_steps, tol, throw) -> SOCPSolution:
     x, s, z, y, code, stats = _solve(c, G, h, A, b, cones, max_steps, tol)
     value = optimal_value(c, x, code)
@@ -452,3 +452,8 @@ def _solve_socp(c, G, h, A, b, cones, max_steps, tol, throw) -> SOCPSolution:
     if throw:
         sol = raise_if(result, sol, result != GraspResults.successful)
     return sol
+
+
+# The whole solve compiled once per shape for eager calls; under a trace `_solve_socp` is
+# called as it is (see `kerrjax._grasp.lp._solve_lp_jit`).
+_solve_socp_jit = jax.jit(_solve_socp, static_argnums=(5, 6, 7, 8))
