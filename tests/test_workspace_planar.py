@@ -420,9 +420,17 @@ def test_demo_writes_the_figures(tmp_path):
     pytest.importorskip("matplotlib")
     from kerrjax._cli.workspace_demo import gallery
 
-    rows = gallery(tmp_path, resolution=96)
+    rows = gallery(tmp_path, resolution=96, save=True)
     assert (tmp_path / "workspace_fig10_gallery.png").stat().st_size > 10_000
     assert len(rows) == 8 and len({r["grashof"].split(" (")[0] for r in rows}) >= 5
+    # `kerrjax workspace --save`: each hand's boundary and S1-S3 pieces, readable back
+    from kerrjax.io import load_polylines
+
+    for i, row in enumerate(rows):
+        lines, labels = load_polylines(tmp_path / f"workspace_fig10_{i}.csv")
+        assert labels.count("boundary") == row["loops"]
+        assert {lb[-1] for lb in labels if lb != "boundary"} == set(row["labels"])
+        assert all(p.shape[1] == 2 and len(p) >= 2 and np.isfinite(p).all() for p in lines)
 
 
 def test_remaining_public_functions_under_transforms():

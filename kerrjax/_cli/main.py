@@ -156,13 +156,13 @@ def _user_grasp(path: str) -> int:
     return 0 if bool(sol.feasible) else 1
 
 
-def _section(module: str, outdir: pathlib.Path) -> int:
+def _section(module: str, outdir: pathlib.Path, save: bool = False) -> int:
     try:
         mod = importlib.import_module(module)
     except ModuleNotFoundError as e:
         print(f"(not available in this build: {e})")
         return 1
-    mod.demo(outdir)
+    mod.demo(outdir, save=save)
     return 0
 
 
@@ -176,6 +176,9 @@ def _parse(argv=None) -> argparse.Namespace:
     common = _Parser(add_help=False)
     common.add_argument("--out", default=argparse.SUPPRESS, help="folder for figures (created)")
     common.add_argument("--no-cache", action="store_true", default=argparse.SUPPRESS, help=no_cache)
+    save = "also write the results as data files into --out (kerrjax.io: CSV, NPZ, PLY)"
+    parser.add_argument("--save", action="store_true", help=save)
+    common.add_argument("--save", action="store_true", default=argparse.SUPPRESS, help=save)
     sub = parser.add_subparsers(dest="cmd")
     sub.add_parser("paper", parents=[common], help="rerun the paper's three analyses (default)")
     g = sub.add_parser(
@@ -263,13 +266,13 @@ def _run(args: argparse.Namespace) -> int:
     outdir = prepare_out(args.out)  # before anything is computed
     _enable_x64()
     if cmd == "roll":
-        return _section("kerrjax._cli.rolling_demo", outdir)
+        return _section("kerrjax._cli.rolling_demo", outdir, args.save)
     if cmd == "workspace":
-        return _section("kerrjax._cli.workspace_demo", outdir)
+        return _section("kerrjax._cli.workspace_demo", outdir, args.save)
     status = _grasp_job(outdir)
     for module in ("kerrjax._cli.rolling_demo", "kerrjax._cli.workspace_demo"):
         print()
-        status |= _section(module, outdir)
+        status |= _section(module, outdir, args.save)
     return status
 
 

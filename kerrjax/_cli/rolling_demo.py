@@ -46,12 +46,14 @@ def _solve():
     return tip, obj, sol
 
 
-def demo(outdir: pathlib.Path) -> None:
+def demo(outdir: pathlib.Path, save: bool = False) -> None:
     """Run the rolling demo, print residuals and write `outdir / "rolling.png"`.
 
     **Arguments:**
 
     - `outdir`: folder for the figure (created if missing).
+    - `save`: also write the trajectory as `outdir / "rolling_trajectory.npz"`
+      (`kerrjax.io.save_trajectory`).
     """
     enabled = jax.config.read("jax_enable_x64")
     jax.config.update("jax_enable_x64", True)  # the demo's own precision; restored below
@@ -82,6 +84,11 @@ def demo(outdir: pathlib.Path) -> None:
         arc_o = np.sum(np.linalg.norm(np.diff(obj_pts, axis=0), axis=1))
         print(f"  contact path length on tip / object: {arc_t:.4f} / {arc_o:.4f} (equal: rolling)")
         _figure(pathlib.Path(outdir), np.asarray(sol.ts), th, tip, obj, tip_pts, obj_pts)
+        if save:
+            from ..io import save_trajectory
+
+            path = save_trajectory(pathlib.Path(outdir) / "rolling_trajectory.npz", sol)
+            print(f"  saved {path}")
     finally:
         jax.config.update("jax_enable_x64", enabled)
 

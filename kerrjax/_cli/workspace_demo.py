@@ -54,8 +54,9 @@ def gallery_hand(i: int) -> tuple[str, PlanarHand]:
     )
 
 
-def gallery(outdir: pathlib.Path, resolution: int = 256) -> list[dict]:
-    """Draw the Fig. 10 gallery into `outdir`; one row of results per hand."""
+def gallery(outdir: pathlib.Path, resolution: int = 256, save: bool = False) -> list[dict]:
+    """Draw the Fig. 10 gallery into `outdir`; one row of results per hand (with `save`, each
+    hand's boundary and S1-S3 pieces also as `workspace_fig10_<i>.csv`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -70,6 +71,10 @@ def gallery(outdir: pathlib.Path, resolution: int = 256) -> list[dict]:
         c, r = np.asarray(hand.centers), np.asarray(hand.radii)
         W = planar_workspace(hand, resolution=resolution, analytic=True)
         assert W.grashof is not None and W.analytic is not None  # disk hands have both
+        if save:
+            from ..io import save_polylines
+
+            save_polylines(outdir / f"workspace_fig10_{i}.csv", W)
         rows.append(
             dict(
                 type=title,
@@ -176,8 +181,9 @@ def orientation_map(outdir: pathlib.Path) -> dict:
     )
 
 
-def spatial_picture(outdir: pathlib.Path, resolution: int = 32) -> dict:
-    """Draw the spatial workspace with its S1-S7 labels into `outdir`; return its summary."""
+def spatial_picture(outdir: pathlib.Path, resolution: int = 32, save: bool = False) -> dict:
+    """Draw the spatial workspace with its S1-S7 labels into `outdir`; return its summary (with
+    `save`, the labelled mesh also as `workspace_spatial.ply`, where trimesh is installed)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -191,6 +197,8 @@ def spatial_picture(outdir: pathlib.Path, resolution: int = 32) -> dict:
     W = spatial_workspace(hand, resolution=resolution)
     dt = time.perf_counter() - t0
     labels, _, _ = spatial_boundary_labels(W.verts[W.faces].mean(1), hand, tol=1e-4)
+    if save:
+        _save_mesh(outdir / "workspace_spatial.ply", W, labels)
     cmap = plt.get_cmap("tab10")
     colors = [cmap(int(lbl) - 1) for lbl in labels]
     fig = plt.figure(figsize=(11, 5))
@@ -300,16 +308,27 @@ def non_circular(outdir: pathlib.Path) -> dict:
     return dict(area=H.area, circular_general=gen, circular_exact=exact)
 
 
-def demo(outdir: pathlib.Path) -> None:
+def _save_mesh(path: pathlib.Path, W, labels) -> None:
+    from ..io import save_mesh
+
+    try:
+        save_mesh(path, W, labels=np.asarray(labels))
+    except ImportError:  # the mesh formats need the io extra; the CSV files do not
+        print(f"(trimesh missing: {path.name} not written; pip install 'kerrjax[io]')")
+
+
+def demo(outdir: pathlib.Path, save: bool = False) -> None:
     """Print the workspace results and write the section-3 figures into ``outdir``:
     ``workspace_fig10_gallery.png``, ``workspace_orientation.png``, ``workspace_spatial.png``
-    and ``workspace_two_link_hand.png``."""
+    and ``workspace_two_link_hand.png``; with ``save`` also the data: each gallery hand's
+    boundary (``workspace_fig10_<i>.csv``) and the labelled spatial mesh
+    (``workspace_spatial.ply``)."""
     outdir = pathlib.Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     print("Section 3: hand workspaces")
     print(f"{'type':36s} {'four-bar':50s} {'area':>8s} {'perim':>8s} loops  S-labels")
-    for row in gallery(outdir):
+    for row in gallery(outdir, save=save):
         print(
             f"{row['type']:36s} {row['grashof']:50s} {row['area']:8.4f} "
             f"{row['perimeter']:8.4f} {row['loops']:5d}  {row['labels']}"
@@ -329,7 +348,7 @@ def demo(outdir: pathlib.Path) -> None:
         f"the general (sampled-angle) route {nc['circular_general']:.4f} vs exact "
         f"{nc['circular_exact']:.4f}"
     )
-    s = spatial_picture(outdir)
+    s = spatial_picture(outdir, save=save)
     print(
         f"spatial workspace ({s['resolution']}^3 grid): volume {s['volume']:.4f} in "
         f"{s['seconds']:.1f} s; boundary triangles per surface {s['faces_per_surface']}"
