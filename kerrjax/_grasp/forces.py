@@ -23,6 +23,7 @@ from .lp import (
     check_method,
     check_steps,
     check_tol,
+    positive_or_one,
     solve_lp,
 )
 from .results import GraspResults
@@ -92,8 +93,7 @@ def _eq14_start(h, m: int):
     """A strictly feasible start `(λ, d)` of eq. 14 `[G | -1] (λ, d) >= h`: λ = 0 and d below
     every row's margin there by the margins' own scale (one unit if they are all zero), so the
     start is as far inside at every force scale."""
-    gap = jnp.max(jnp.abs(h), initial=0.0)
-    gap = jnp.where((gap > 0) & jnp.isfinite(gap), gap, 1.0)
+    gap = positive_or_one(jnp.max(jnp.abs(h), initial=0.0))
     return jnp.zeros((m + 1,), h.dtype).at[m].set(jnp.min(-h, initial=0.0) - gap)
 
 

@@ -391,17 +391,18 @@ def equilibrate(c, G, h, A, b, row_groups=None):
     # (scaling h, b or c by a positive number scales the answer and keeps the verdict, so both
     # are brought to order one from above and from below: the solver's tolerances, relative to
     # 1 + ‖·‖, would otherwise be absolute ones for tiny data; 1 where they are zero)
-    sigma_b = _positive_or_one(
+    sigma_b = positive_or_one(
         jnp.maximum(
             jnp.max(jnp.abs(hs), axis=0, initial=0.0), jnp.max(jnp.abs(bs), axis=0, initial=0.0)
         )
     )
     cs = c * d
-    sigma_c = _positive_or_one(jnp.max(jnp.abs(cs), axis=0, initial=0.0))
+    sigma_c = positive_or_one(jnp.max(jnp.abs(cs), axis=0, initial=0.0))
     return (cs / sigma_c, Gs, hs / sigma_b, As, bs / sigma_b), (d, r_G, r_A, sigma_b, sigma_c)
 
 
-def _positive_or_one(v):
+def positive_or_one(v):
+    """`v` where it is positive and finite, else 1 (a scale that is zero or not finite)."""
     return jnp.where((v > 0) & jnp.isfinite(v), v, 1.0)
 
 
