@@ -37,13 +37,14 @@ def _example() -> dict:
 
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory):
-    """The shipped example with a small optimizer (8 starts x 30 steps), run once, as JSON."""
+    """The shipped example with a small optimizer (8 starts x 30 steps), run once, as JSON,
+    with its progress bar on (on stderr, which is not a terminal here)."""
     folder = tmp_path_factory.mktemp("design")
     data = _example()
     data["optimizer"] = {"starts": 8, "steps": 30, "seed": 1}
     path = folder / "small.json"
     path.write_text(json.dumps(data))
-    rc, out, err = _run(["design", str(path), "--out", str(folder / "out")])
+    rc, out, err = _run(["design", str(path), "--out", str(folder / "out"), "--progress", "on"])
     return dict(rc=rc, out=out, err=err, folder=folder, data=data)
 
 
@@ -59,7 +60,10 @@ def _printed_design(out: str):
 @pytest.mark.xdist_group("cli_design_run")  # one worker runs the shared design
 def test_small_design_runs_and_writes_its_figure(small_run):
     assert small_run["rc"] == 0, small_run["out"] + small_run["err"]
-    assert small_run["err"] == ""
+    # stderr holds the tqdm bar of the optimizer's steps, ending full, and nothing else
+    bar = small_run["err"].replace("\r", "\n").strip().splitlines()
+    assert bar and all(line.startswith("design_grasp") for line in bar), bar
+    assert "100%" in bar[-1], bar
     out = small_run["out"]
     assert "feasible: yes" in out and "runtime:" in out
     assert (small_run["folder"] / "out" / "design.png").stat().st_size > 10_000

@@ -425,3 +425,15 @@ def test_from_the_console(tmp_path, case):
     assert p.returncode == 2 and p.stdout == "", (p.stdout, p.stderr)
     assert "Traceback" not in p.stderr and p.stderr.count("\n") == 1, p.stderr
     assert expected in p.stderr
+
+
+def test_progress_option_values():
+    from kerrjax._cli.main import _parse
+
+    assert _parse([]).progress == "auto"
+    assert _parse(["--progress", "off", "roll"]).progress == "off"
+    assert _parse(["roll", "--progress", "on"]).progress == "on"
+    assert _parse(["--progress", "off", "roll", "--progress", "on"]).progress == "on"
+    with contextlib.redirect_stderr(io.StringIO()) as err:
+        assert main(["roll", "--progress", "maybe"]) == 2
+    assert "--progress" in err.getvalue() and err.getvalue().count("\n") == 1

@@ -728,3 +728,32 @@ def test_fingertip_chart_pole_located_by_root_finder():
     t_tol = np.arccos(np.sqrt(1e-3)) / (OMEGA * R_OBJ / R_TIP)
     np.testing.assert_allclose(float(sol.t_final), t_tol, rtol=1e-7)
     assert np.isinf(np.asarray(sol.contact_residual)[-1])  # saved times past the event
+
+
+def test_roll_batch_progress_reports_pieces_with_the_same_answers(monkeypatch):
+    """With progress on, an eager roll_batch runs in host-side pieces of one compiled size (here
+    pieces of 3 for 5 trajectories, the last padded), each reported as it ends; the answers
+    are the whole batch's (every trajectory takes the same steps). Under jit nothing is
+    reported."""
+    import sys
+
+    rb = sys.modules["kerrjax._rolling.roll_batch"]
+    monkeypatch.setattr(rb, "_PIECES_MIN", 4)
+    monkeypatch.setattr(rb, "_PIECES", 2)
+    cases = [_general(seed=s) for s in range(5)]
+    y0s = jnp.stack([c[0] for c in cases])
+    motions = jax.tree.map(lambda *x: jnp.stack(x), *[c[1] for c in cases])
+    ts = jnp.linspace(0.0, 0.3, 3)
+    calls = []
+    got = kj.roll_batch(FK, TIP, OBJ, motions, y0s, ts, progress=lambda d, t: calls.append((d, t)))
+    assert calls == [(3, 5), (5, 5)]
+    whole = jax.jit(
+        lambda m, y: kj.roll_batch(FK, TIP, OBJ, m, y, ts, progress=lambda d, t: calls.append(d))
+    )(motions, y0s)
+    assert calls == [(3, 5), (5, 5)]  # (nothing from the traced call)
+    assert got.theta.shape == whole.theta.shape == (5, 3, 3)
+    assert [int(r) for r in got.result._value] == [0] * 5
+    for k in ("num_steps", "num_accepted_steps", "num_rejected_steps", "max_steps"):
+        np.testing.assert_array_equal(got.stats[k], whole.stats[k])
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(whole), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-14)

@@ -127,7 +127,7 @@ def _describe(spec: DesignSpec) -> str:
     )
 
 
-def run_design(path: str, outdir: str | pathlib.Path) -> int:
+def run_design(path: str, outdir: str | pathlib.Path, progress="auto") -> int:
     """Run `kerrjax design FILE`: print the design and write `outdir / "design.png"`.
 
     **Arguments:**
@@ -135,6 +135,7 @@ def run_design(path: str, outdir: str | pathlib.Path) -> int:
     - `path`: the design file (JSON or TOML, the format of `design_file`).
     - `outdir`: the folder for the figure (created, and checked writable, once the file is
         valid and before anything is computed).
+    - `progress`: `design_grasp`'s option (`--progress`: "auto", True or False).
 
     **Returns:**
 
@@ -190,6 +191,7 @@ def run_design(path: str, outdir: str | pathlib.Path) -> int:
             object_pose=pose,
             optimize_pose=spec.optimize_pose if hand is not None else None,
             penalty=spec.penalty,
+            progress=progress,
             **options,
         )
         design = jax.block_until_ready(design)

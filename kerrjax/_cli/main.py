@@ -156,13 +156,13 @@ def _user_grasp(path: str) -> int:
     return 0 if bool(sol.feasible) else 1
 
 
-def _section(module: str, outdir: pathlib.Path, save: bool = False) -> int:
+def _section(module: str, outdir: pathlib.Path, save: bool = False, progress="auto") -> int:
     try:
         mod = importlib.import_module(module)
     except ModuleNotFoundError as e:
         print(f"(not available in this build: {e})")
         return 1
-    mod.demo(outdir, save=save)
+    mod.demo(outdir, save=save, progress=progress)
     return 0
 
 
@@ -179,6 +179,13 @@ def _parse(argv=None) -> argparse.Namespace:
     save = "also write the results as data files into --out (kerrjax.io: CSV, NPZ, PLY)"
     parser.add_argument("--save", action="store_true", help=save)
     common.add_argument("--save", action="store_true", default=argparse.SUPPRESS, help=save)
+    progress = (
+        "progress bars of the long steps (design starts, the spatial workspace grid): auto "
+        "(default: when stderr is a terminal), on or off"
+    )
+    choices = ("auto", "on", "off")
+    parser.add_argument("--progress", choices=choices, default="auto", help=progress)
+    common.add_argument("--progress", choices=choices, default=argparse.SUPPRESS, help=progress)
     sub = parser.add_subparsers(dest="cmd")
     sub.add_parser("paper", parents=[common], help="rerun the paper's three analyses (default)")
     g = sub.add_parser(
@@ -252,6 +259,7 @@ def main(argv=None) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     cmd = args.cmd or "paper"
+    progress = {"auto": "auto", "on": True, "off": False}[args.progress]  # kerrjax's progress=
     if not args.no_cache:  # compile once per machine (kerrjax.enable_compilation_cache)
         from .._core.cache import enable_compilation_cache
 
@@ -262,17 +270,17 @@ def _run(args: argparse.Namespace) -> int:
         from .design_cmd import run_design
 
         _enable_x64()
-        return run_design(args.file, args.out)
+        return run_design(args.file, args.out, progress=progress)
     outdir = prepare_out(args.out)  # before anything is computed
     _enable_x64()
     if cmd == "roll":
-        return _section("kerrjax._cli.rolling_demo", outdir, args.save)
+        return _section("kerrjax._cli.rolling_demo", outdir, args.save, progress)
     if cmd == "workspace":
-        return _section("kerrjax._cli.workspace_demo", outdir, args.save)
+        return _section("kerrjax._cli.workspace_demo", outdir, args.save, progress)
     status = _grasp_job(outdir)
     for module in ("kerrjax._cli.rolling_demo", "kerrjax._cli.workspace_demo"):
         print()
-        status |= _section(module, outdir, args.save)
+        status |= _section(module, outdir, args.save, progress)
     return status
 
 

@@ -46,7 +46,7 @@ def _solve():
     return tip, obj, sol
 
 
-def demo(outdir: pathlib.Path, save: bool = False) -> None:
+def demo(outdir: pathlib.Path, save: bool = False, progress="auto") -> None:
     """Run the rolling demo, print residuals and write `outdir / "rolling.png"`.
 
     **Arguments:**
@@ -54,6 +54,8 @@ def demo(outdir: pathlib.Path, save: bool = False) -> None:
     - `outdir`: folder for the figure (created if missing).
     - `save`: also write the trajectory as `outdir / "rolling_trajectory.npz"`
       (`kerrjax.io.save_trajectory`).
+    - `progress`: `--progress`; not used (one trajectory in one compiled program: no host loop
+      to report from).
     """
     enabled = jax.config.read("jax_enable_x64")
     jax.config.update("jax_enable_x64", True)  # the demo's own precision; restored below

@@ -181,9 +181,12 @@ def orientation_map(outdir: pathlib.Path) -> dict:
     )
 
 
-def spatial_picture(outdir: pathlib.Path, resolution: int = 32, save: bool = False) -> dict:
+def spatial_picture(
+    outdir: pathlib.Path, resolution: int = 32, save: bool = False, progress="auto"
+) -> dict:
     """Draw the spatial workspace with its S1-S7 labels into `outdir`; return its summary (with
-    `save`, the labelled mesh also as `workspace_spatial.ply`, where trimesh is installed)."""
+    `save`, the labelled mesh also as `workspace_spatial.ply`, where trimesh is installed;
+    `progress`: `spatial_workspace`'s option)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -194,7 +197,7 @@ def spatial_picture(outdir: pathlib.Path, resolution: int = 32, save: bool = Fal
 
     hand = spatial_hand()
     t0 = time.perf_counter()
-    W = spatial_workspace(hand, resolution=resolution)
+    W = spatial_workspace(hand, resolution=resolution, progress=progress)
     dt = time.perf_counter() - t0
     labels, _, _ = spatial_boundary_labels(W.verts[W.faces].mean(1), hand, tol=1e-4)
     if save:
@@ -317,12 +320,12 @@ def _save_mesh(path: pathlib.Path, W, labels) -> None:
         print(f"(trimesh missing: {path.name} not written; pip install 'kerrjax[io]')")
 
 
-def demo(outdir: pathlib.Path, save: bool = False) -> None:
+def demo(outdir: pathlib.Path, save: bool = False, progress="auto") -> None:
     """Print the workspace results and write the section-3 figures into ``outdir``:
     ``workspace_fig10_gallery.png``, ``workspace_orientation.png``, ``workspace_spatial.png``
     and ``workspace_two_link_hand.png``; with ``save`` also the data: each gallery hand's
     boundary (``workspace_fig10_<i>.csv``) and the labelled spatial mesh
-    (``workspace_spatial.ply``)."""
+    (``workspace_spatial.ply``). ``progress``: the spatial workspace's bar (``--progress``)."""
     outdir = pathlib.Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -348,7 +351,7 @@ def demo(outdir: pathlib.Path, save: bool = False) -> None:
         f"the general (sampled-angle) route {nc['circular_general']:.4f} vs exact "
         f"{nc['circular_exact']:.4f}"
     )
-    s = spatial_picture(outdir, save=save)
+    s = spatial_picture(outdir, save=save, progress=progress)
     print(
         f"spatial workspace ({s['resolution']}^3 grid): volume {s['volume']:.4f} in "
         f"{s['seconds']:.1f} s; boundary triangles per surface {s['faces_per_surface']}"

@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from diffrax import RESULTS, ODETerm
 
+from .._core.progress import ProgressLike, check_progress, eager, progress_bar
 from .._core.results import result_from_code
 from .._core.sharding import map_shards
 from .._core.types import Array, ArrayLike, Bool, Float, Int
@@ -37,6 +38,9 @@ from .solve import RollSolution, SolveConfig, _Solve, check_ts, throw_if_failed
 __all__ = ["roll_batch"]
 
 _STATS = ("num_steps", "num_accepted_steps", "num_rejected_steps")
+# With progress on, an eager batch of at least `_PIECES_MIN` trajectories runs as
+# `_PIECES` host-side pieces of one compiled size (the last padded), reported as each ends.
+_PIECES, _PIECES_MIN = 10, 64
 
 
 def _leading(tree, name: str) -> int | None:
@@ -98,6 +102,7 @@ def roll_batch(
     n_joints: int | None = None,
     compaction: Compaction = Compaction(),  # noqa: B008
     throw: bool = False,
+    progress: ProgressLike = "auto",
 ) -> RollSolution:
     """`jax.vmap(roll)` over a batch of starts, on lanes that narrow as trajectories finish.
 
@@ -120,6 +125,13 @@ def roll_batch(
       is each trajectory's budget); `events.root_finder` must be `None`.
     - `compaction`: the levels of lanes, a `Compaction` (its `min_batch` is not read).
     - `throw`: raise (at run time) if any trajectory's result is not successful.
+    - `progress`: report the trajectories done: `"auto"` (a tqdm bar when the call is eager
+      and runs in a terminal or a Jupyter kernel), `True` (a bar), `False`/`None` (nothing),
+      or a callable called as `progress(done, B)`. Off under a trace (`jit`, `vmap`, `grad`):
+      nothing is reported from inside a compiled program. When it reports, an eager batch of
+      64 or more runs as 10 host-side pieces of one compiled size (each piece compacts its own
+      lanes; every trajectory takes the same steps, so the answers agree to rounding); a
+      smaller one is one piece.
 
     **Returns:**
 
@@ -128,8 +140,10 @@ def roll_batch(
     **Raises:**
 
     `ValueError` (at trace time) for wrong `y0`/`ts`/`in_axes` shapes, batched leaves whose
-    leading axis is not B, or a `root_finder`; `TypeError` under `jax.grad`/`jax.jvp`.
+    leading axis is not B, a `root_finder` or a `progress` that is not one of its values;
+    `TypeError` under `jax.grad`/`jax.jvp`.
     """
+    progress = check_progress(progress)
     if not isinstance(compaction, Compaction):
         raise TypeError(f"`compaction` must be a kerrjax.Compaction, got {compaction!r}")
     if events.root_finder is not None:
@@ -138,11 +152,46 @@ def roll_batch(
             f"got {events.root_finder!r}"
         )
     config = SolveConfig(solver, steps, events, constraints, n_joints)
-    sol = batch_solve(fk, tip, obj, motion, y0, ts, tuple(in_axes), config, compaction)
+    args = (fk, tip, obj, motion, y0, ts, tuple(in_axes), config, compaction)
+    if eager(fk, tip, obj, motion, y0, ts):
+        total = int(np.shape(y0)[0]) if np.ndim(y0) == 2 else 0
+        with progress_bar(progress, total, "roll_batch", unit="traj") as bar:
+            sol = _in_pieces(bar, *args) if bar.kind != "off" else batch_solve(*args)
+    else:
+        sol = batch_solve(*args)
     # the step budget per trajectory, as `jax.vmap(roll)` gives it (and laid out as the batch)
     budget = jnp.full_like(sol.stats["num_steps"], config.steps.max_steps)
     sol = eqx.tree_at(lambda s: s.stats, sol, {**sol.stats, "max_steps": budget})
     return throw_if_failed(sol) if throw else sol
+
+
+def _in_pieces(bar, fk, tip, obj, motion, y0, ts, in_axes, config, compaction) -> RollSolution:
+    """`batch_solve` of an eager batch in host-side pieces, each reported to `bar` as it ends:
+    `_PIECES` pieces of one compiled size (the last padded with copies of the last trajectory)
+    for a batch of at least `_PIECES_MIN` on one device, else one piece."""
+    y0 = jnp.asarray(y0, dtype=float)
+    B = y0.shape[0] if y0.ndim == 2 else 0
+    leaves = [v for v in jax.tree.leaves((fk, tip, obj, motion, y0)) if isinstance(v, jax.Array)]
+    if B < _PIECES_MIN or any(len(v.sharding.device_set) > 1 for v in leaves):
+        sol = batch_solve(fk, tip, obj, motion, y0, ts, in_axes, config, compaction)
+        bar.update(B)
+        return sol
+    size = -(-B // _PIECES)
+    pieces = []
+    for start in range(0, B, size):
+        idx = np.minimum(np.arange(start, start + size), B - 1)
+        part = tuple(
+            jax.tree.map(lambda v, idx=idx: jnp.asarray(v)[idx], a) if ax == 0 else a
+            for a, ax in zip((fk, tip, obj, motion), in_axes)
+        )
+        sol = _batch_solve_jit(*part, y0[idx], ts, in_axes, config, compaction)
+        pieces.append(jax.block_until_ready(sol))
+        bar.update(min(size, B - start))
+
+    def join(*xs):  # (batch axis on every field but max_steps, replaced in roll_batch)
+        return jnp.concatenate(xs)[:B] if np.ndim(xs[0]) else xs[0]
+
+    return jax.tree.map(join, *pieces)
 
 
 def batch_solve(
@@ -173,6 +222,10 @@ def batch_solve(
         return _lanes(fk, tip, obj, motion, y0, ts, in_axes, config, compaction)
 
     return map_shards(local, B, batched, fk, tip, obj, motion, y0, ts)
+
+
+# one compiled piece (`_in_pieces`), cached across the pieces and calls of one size
+_batch_solve_jit = eqx.filter_jit(batch_solve)
 
 
 def _lanes(
