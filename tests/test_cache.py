@@ -7,6 +7,9 @@ import pathlib
 import subprocess
 import sys
 
+import equinox as eqx
+import jax
+
 import kerrjax as kj
 from kerrjax._cli.main import _parse
 
@@ -34,6 +37,9 @@ def test_cli_accepts_no_cache_before_and_after_the_command():
 _CHILD = """
 import json, sys, time
 import jax, jax.numpy as jnp
+import equinox as eqx
+import jax
+
 import kerrjax as kj
 where = kj.enable_compilation_cache(sys.argv[1], min_compile_time=0.0)
 f = jax.jit(lambda x: jnp.sin(x) @ jnp.cos(x).T + jnp.linalg.norm(x))
@@ -69,3 +75,25 @@ def test_an_unwritable_cache_is_not_an_error(tmp_path):
     blocker.write_text("")
     assert kj.enable_compilation_cache(blocker / "xla") is None
     assert isinstance(kj.compilation_cache_dir(), pathlib.Path | None)
+
+
+def test_the_command_makes_equinox_checks_cacheable_for_its_run_only(monkeypatch):
+    """`kerrjax` runs equinox's checks (diffrax's own argument checks) as NaN instead of host
+    callbacks, which JAX's persistent cache never stores, and restores equinox afterwards; a
+    user's `EQX_ON_ERROR` is left alone."""
+    import equinox._errors as errors
+
+    from kerrjax._cli.main import _cacheable_checks
+
+    monkeypatch.delenv("EQX_ON_ERROR", raising=False)
+    assert errors.EQX_ON_ERROR == "raise"
+    with _cacheable_checks():
+        assert errors.EQX_ON_ERROR == "nan"
+        # a diffrax check under jit is now a select, not a callback
+        hlo = jax.jit(lambda x: eqx.error_if(x, x < 0, "negative")).lower(1.0).as_text()
+        assert "callback" not in hlo
+    assert errors.EQX_ON_ERROR == "raise"
+    assert "callback" in jax.jit(lambda x: eqx.error_if(x, x < 0, "no")).lower(1.0).as_text()
+    monkeypatch.setenv("EQX_ON_ERROR", "raise")
+    with _cacheable_checks():
+        assert errors.EQX_ON_ERROR == "raise"

@@ -12,6 +12,7 @@ where the environment variable `KERRJAX_DEBUG` is set (to anything but "" or "0"
 """
 
 import argparse
+import contextlib
 import importlib
 import os
 import pathlib
@@ -257,13 +258,49 @@ def main(argv=None) -> int:
         return 1
 
 
-def _run(args: argparse.Namespace) -> int:
-    cmd = args.cmd or "paper"
-    progress = {"auto": "auto", "on": True, "off": False}[args.progress]  # kerrjax's progress=
-    if not args.no_cache:  # compile once per machine (kerrjax.enable_compilation_cache)
-        from .._core.cache import enable_compilation_cache
+@contextlib.contextmanager
+def _cacheable_checks():
+    """Equinox's run-time checks (`eqx.error_if`, which diffrax uses on its own arguments:
+    the sign of dt0, the order of the save times) as NaN instead of a host callback, for the
+    command's run; restored after it.
 
-        enable_compilation_cache()
+    JAX's persistent cache never stores a program with a host callback, so with the checks as
+    callbacks every `kerrjax roll` compiled its solve again (about 25 s). Equinox offers the
+    choice only as `EQX_ON_ERROR`, read when equinox is imported (before this module runs), so
+    the command sets equinox's module value for itself, as it chooses float64 for itself; the
+    command passes only its own, valid arguments to those checks. Nothing is changed where the
+    value is not found (another equinox) or is set already (`EQX_ON_ERROR` in the
+    environment)."""
+    try:
+        import equinox._errors as errors
+    except ImportError:  # pragma: no cover
+        yield
+        return
+    before = getattr(errors, "EQX_ON_ERROR", None)
+    if before != "raise" or "EQX_ON_ERROR" in os.environ:
+        yield
+        return
+    errors.EQX_ON_ERROR = "nan"
+    try:
+        yield
+    finally:
+        errors.EQX_ON_ERROR = before
+
+
+def _run(args: argparse.Namespace) -> int:
+    progress = {"auto": "auto", "on": True, "off": False}[args.progress]  # kerrjax's progress=
+    if args.no_cache:
+        return _command(args, progress)
+    from .._core.cache import enable_compilation_cache
+
+    if enable_compilation_cache() is None:  # compile once per machine, where it can
+        return _command(args, progress)
+    with _cacheable_checks():
+        return _command(args, progress)
+
+
+def _command(args: argparse.Namespace, progress) -> int:
+    cmd = args.cmd or "paper"
     if cmd == "grasp":  # no figures: `--out` is not used
         return _user_grasp(args.file)
     if cmd == "design":  # the file first, then `--out` (see run_design)
