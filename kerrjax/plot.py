@@ -18,6 +18,7 @@ itself).
 """
 
 import dataclasses
+import functools
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -288,13 +289,35 @@ def _contact_forces(forces, model, k: int) -> np.ndarray:
     return out
 
 
-def _batched(f, x):
-    """`f` over the leading axis of `x` as one compiled program (an eager `vmap` compiles
-    each operation on its own: many more, and slower, compilations)."""
+@functools.cache
+def _compiled():
+    """The plots' two jitted helpers, made once (their compilations are then cached across
+    calls that pass the same surfaces, fingers and motions, and shapes)."""
+    import equinox as eqx
     import jax
     import jax.numpy as jnp
 
-    return jax.jit(jax.vmap(lambda y: jnp.asarray(f(y))))(x)
+    def batched(f, x):
+        return jax.vmap(lambda y: jnp.asarray(f(y)))(x)
+
+    def pose(f, x):
+        o, r = f(x)
+        return jnp.asarray(o), jnp.asarray(r)
+
+    def geometry(fk, tip, obj, motion, theta, ts, tip_uv, obj_uv, uv_tip, uv_obj):
+        tip_o, tip_R = jax.vmap(lambda th: pose(fk, th))(theta)
+        obj_o, obj_R = jax.vmap(lambda t: pose(motion, t))(ts)
+        c = [batched(f, x) for f, x in ((tip, tip_uv), (obj, obj_uv))]
+        g = [batched(f, x) for f, x in ((tip, uv_tip), (obj, uv_obj))]
+        return tip_o, tip_R, obj_o, obj_R, *c, *g
+
+    return eqx.filter_jit(batched), eqx.filter_jit(geometry)
+
+
+def _batched(f, x):
+    """`f` over the leading axis of `x` as one compiled program (an eager `vmap` compiles
+    each operation on its own: many more, and slower, compilations)."""
+    return _compiled()[0](f, x)
 
 
 def _surface_uv(surface, bounds, n: int):
@@ -623,8 +646,6 @@ def rolling_scene_plot(
     `ValueError` for arrays of the wrong shapes, no finite saved time, or a frame index out of
     range or at a non-finite saved time; `ImportError` without matplotlib.
     """
-    import jax
-    import jax.numpy as jnp
 
     ts, theta, tip_uv, obj_uv = _roll_arrays(solution)
     T = ts.shape[0]
@@ -645,28 +666,14 @@ def rolling_scene_plot(
     if int(resolution) != resolution or resolution < 2:
         raise ValueError(f"`resolution` must be an integer >= 2, got {resolution!r}")
 
-    def pose(f, x):
-        o, r = f(x)
-        return jnp.asarray(o), jnp.asarray(r)
-
     grids = [
         _surface_uv(s, bd, int(resolution)) for s, bd in ((tip, tip_bounds), (obj, obj_bounds))
     ]
 
-    @jax.jit
-    def geometry(theta, ts, tip_uv, obj_uv, uv_tip, uv_obj):  # one program, one compilation
-        tip_o, tip_R = jax.vmap(lambda th: pose(fk, th))(theta)
-        obj_o, obj_R = jax.vmap(lambda t: pose(motion, t))(ts)
-        c = [
-            jax.vmap(lambda u, f=f: jnp.asarray(f(u)))(x) for f, x in ((tip, tip_uv), (obj, obj_uv))
-        ]
-        g = [
-            jax.vmap(lambda u, f=f: jnp.asarray(f(u)))(x) for f, x in ((tip, uv_tip), (obj, uv_obj))
-        ]
-        return tip_o, tip_R, obj_o, obj_R, *c, *g
-
     flat = [np.stack([u.ravel(), v.ravel()], axis=1) for u, v in grids]
-    out = geometry(theta[good], ts[good], tip_uv[good], obj_uv[good], *flat)
+    # one program (compiled once per fingers, surfaces, motion and shapes, across calls)
+    geometry = _compiled()[1]
+    out = geometry(fk, tip, obj, motion, theta[good], ts[good], tip_uv[good], obj_uv[good], *flat)
     tip_o, tip_R, obj_o, obj_R, c_tip, c_obj, g_tip, g_obj = (np.asarray(a, float) for a in out)
     contact = tip_o + np.einsum("gij,gj->gi", tip_R, c_tip)  # (G, 3), palm frame
     tip_grid, obj_grid = (
