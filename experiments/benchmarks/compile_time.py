@@ -8,8 +8,12 @@ part 2 the first eager call of the main entry points on small built-in problems.
 Part 2 runs each entry point twice, in two fresh processes sharing a new persistent
 compilation cache (`kj.enable_compilation_cache`): cold, then warm. Part 3 does the same for the
 whole `kerrjax paper` command (issue 17, item 4: the second in ≤ 35 % of the first's time).
+Part 4 measures the size of the largest programs (roll, roll_batch, the spatial margin): their
+equations (all nested jaxprs counted) and the CPU seconds (process time, so that other load on
+the machine counts less than in wall time) to trace and lower, and to compile with XLA; run it
+on two commits to compare them (issue 17, item 4: "a smaller program computing the same").
 
-Usage: python experiments/benchmarks/compile_time.py [--repeats 1] [--part 1 --part 2 --part 3]
+Usage: python experiments/benchmarks/compile_time.py [--repeats 1] [--part 1 ... --part 4]
 """
 
 import argparse
@@ -108,6 +112,21 @@ ENTRY_POINTS = {
         "atol=1e-12), events=kj.RollEvents(singular_tol=1e-3))\n"
         "done(sol.theta, kj.RollResults[sol.result] or 'successful')"
     ),
+    "roll_batch (16 starts, jitted)": (
+        "fk = kj.finger_3r((0.2, 1.0, 0.8))\n"
+        "tip, obj = kj.Sphere(0.3), kj.Ellipsoid(jnp.array([0.5, 0.4, 0.3]))\n"
+        "th0, ut0, ub0 = jnp.array([0.3, 0.6, 1.2]), jnp.array([0.2, 0.1]), "
+        "jnp.array([2.5, -0.3])\n"
+        "pose0 = kj.place_object(fk, tip, obj, th0, ut0, ub0)\n"
+        "amp = jnp.linspace(0.1, 0.4, 16)[:, None, None] * jnp.array([[[1.0, -0.7, 0.8]]])\n"
+        "ms = jax.vmap(lambda a: kj.SmoothMotion.through(pose0, ang_amp=a,\n"
+        "    ang_freq=jnp.array([1.7]), ang_phase=jnp.array([0.4])))(amp)\n"
+        "y0, ts = jnp.concatenate([th0, ut0, ub0]), jnp.linspace(0, 2, 101)\n"
+        "run = jax.jit(lambda m, y: kj.roll_batch(fk, tip, obj, m, y, ts))\n"
+        "sol = run(ms, y0 + 0 * amp[:, 0])\n"
+        "ok = int(jnp.sum(sol.result == kj.RollResults.successful))\n"
+        "done(sol.theta, f'{ok}/16 successful')"
+    ),
     "planar_workspace_margin (1,000 points)": (
         "hand = kj.PlanarHand(np.array([[0.0, 0], [3, 0]]), np.array([2.0, 2.2]),\n"
         "                     np.array([[0.0, 0], [1, 0]]))\n"
@@ -183,6 +202,73 @@ def paper_cold_warm() -> None:
     print(f"\nwarm / cold = {warm / cold:.0%} (target ≤ 35 %: {ok})")
 
 
+_SIZE = """
+import json, sys, time
+import jax
+jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp
+import numpy as np
+import kerrjax as kj
+
+def count(j):  # equations, nested jaxprs included
+    n = 0
+    for e in j.eqns:
+        n += 1
+        for p in e.params.values():
+            for q in p if isinstance(p, (tuple, list)) else (p,):
+                if hasattr(q, "jaxpr"):
+                    n += count(q.jaxpr)
+    return n
+
+fk = kj.finger_3r((0.2, 1.0, 0.8))
+tip, obj = kj.Sphere(0.3), kj.Ellipsoid(jnp.array([0.5, 0.4, 0.3]))
+th0, ut0, ub0 = jnp.array([0.3, 0.6, 1.2]), jnp.array([0.2, 0.1]), jnp.array([2.5, -0.3])
+pose0 = kj.place_object(fk, tip, obj, th0, ut0, ub0)
+m1 = kj.SmoothMotion.through(pose0, ang_amp=jnp.array([[0.3, -0.2, 0.25]]),
+    ang_freq=jnp.array([1.7]), ang_phase=jnp.array([0.4]))
+y0, ts = jnp.concatenate([th0, ut0, ub0]), jnp.linspace(0, 2, 101)
+ms = jax.tree.map(lambda v: jnp.stack([v] * 16), m1)
+c = jnp.array([[1.0, 0, 0], [-0.5, 0.87, 0], [-0.5, -0.87, 0]])
+hand = kj.SpatialHand(c, jnp.full(3, 1.2), 0.3 * c)
+pts = jnp.asarray(np.random.default_rng(0).uniform(-1, 1, (1000, 3)))
+CASES = {
+    "roll": (lambda y: kj.roll(fk, tip, obj, m1, y, ts), (y0,)),
+    "roll_batch (16)": (
+        lambda m, y: kj.roll_batch(fk, tip, obj, m, y, ts), (ms, y0 + jnp.zeros((16, 1)))
+    ),
+    "spatial_workspace_margin (1,000)": (lambda p: kj.spatial_workspace_margin(p, hand), (pts,)),
+}
+f, args = CASES[sys.argv[1]]
+c0 = time.process_time()
+lowered = jax.jit(f).lower(*args)
+c1 = time.process_time()
+lowered.compile()
+c2 = time.process_time()
+eqns = count(jax.make_jaxpr(f)(*args).jaxpr)  # (after: its trace would be reused above)
+print(json.dumps({"eqns": eqns, "trace": c1 - c0, "compile": c2 - c1}))
+"""
+
+
+def program_sizes(repeats: int) -> None:
+    """Equations and CPU seconds of the largest programs, each in fresh processes (median)."""
+    print("\n## Program sizes: equations, CPU seconds to trace + lower and to compile")
+    print("| program | equations | trace + lower | XLA compile |\n|---|---:|---:|---:|")
+    for name in ("roll", "roll_batch (16)", "spatial_workspace_margin (1,000)"):
+        runs = []
+        for _ in range(max(repeats, 1)):
+            out = subprocess.run(
+                [sys.executable, "-c", _SIZE, name], capture_output=True, text=True, timeout=900,
+                env={**os.environ, "JAX_PLATFORMS": "cpu"},
+            )  # fmt: skip
+            if out.returncode != 0:
+                print(f"| {name} | failed: {out.stderr[-200:]} |")
+                break
+            runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+        if runs:
+            med = {k: sorted(r[k] for r in runs)[len(runs) // 2] for k in runs[0]}
+            print(f"| {name} | {med['eqns']} | {med['trace']:.1f} s | {med['compile']:.1f} s |")
+
+
 def table(title: str, cases: dict, repeats: int, target: float | None) -> list[float]:
     print(f"\n## {title}")
     head = "| call | first call | result |" + (f" ≤ {target:g} s |" if target else "")
@@ -201,17 +287,19 @@ def table(title: str, cases: dict, repeats: int, target: float | None) -> list[f
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=1, help="fresh processes per call (best)")
-    ap.add_argument("--part", type=int, choices=(1, 2, 3), action="append", help="tables to run")
+    ap.add_argument("--part", type=int, choices=(1, 2, 3, 4), action="append", help="tables to run")
     args = ap.parse_args()
     cpu = platform.processor() or platform.machine()
     print(f"# First calls: {cpu}, {os.cpu_count()} cores, Python {platform.python_version()}")
-    parts, imports = args.part or (1, 2, 3), []
+    parts, imports = args.part or (1, 2, 3, 4), []
     if 1 in parts:
         imports += table("Degenerate calls (issue 19, item 2)", DEGENERATE, args.repeats, 10.0)
     if 2 in parts:
         imports += cold_warm(ENTRY_POINTS)
     if 3 in parts:
         paper_cold_warm()
+    if 4 in parts:
+        program_sizes(args.repeats)
     imports = sorted(i for i in imports if i == i)
     if imports:
         print(f"\n`import kerrjax` (with jax): median {imports[len(imports) // 2]:.1f} s")

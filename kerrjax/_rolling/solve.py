@@ -129,11 +129,19 @@ def _initial_step(field, t0, y0, args, direction, rtol, atol, error_order) -> Fl
     def rms(x):
         return jnp.sqrt(jnp.mean(x * x))
 
-    f0 = field(t0, y0, args)
-    d0, d1 = rms(y0 / scale), rms(f0 / scale)
-    tiny = (d0 < 1e-5) | (d1 < 1e-5)
-    h0 = jnp.where(tiny, 1e-6, 0.01 * d0 / jnp.where(tiny, 1.0, d1))
-    f1 = field(t0 + direction * h0, y0 + direction * h0 * f0, args)
+    def first_guess(f0):
+        d0, d1 = rms(y0 / scale), rms(f0 / scale)
+        tiny = (d0 < 1e-5) | (d1 < 1e-5)
+        return d1, jnp.where(tiny, 1e-6, 0.01 * d0 / jnp.where(tiny, 1.0, d1))
+
+    # The two evaluations, f0 = f(t0, y0) and f1 = f(t0 + h0, y0 + h0 f0), as one loop of two
+    # iterations: one copy of the vector field in the compiled program instead of two.
+    def evaluate(i, fs):
+        h0 = direction * first_guess(fs[0])[1] * (i > 0)
+        return fs.at[i].set(field(t0 + h0, y0 + h0 * fs[0], args))
+
+    f0, f1 = jax.lax.fori_loop(0, 2, evaluate, jnp.zeros((2,) + y0.shape, y0.dtype))
+    d1, h0 = first_guess(f0)
     d2 = rms((f1 - f0) / scale) / h0
     md = jnp.maximum(d1, d2)
     flat = md <= 1e-15
@@ -198,8 +206,13 @@ class _Solve:
         y = _finite_or_zero(y)
         _, b_r = motion(t)
         k = kinematics(fk, tip, obj, y, jnp.asarray(b_r), self.n)
+        m = assemble(k, self.n, self.constraints.length_scale)[0]
+        return self._margins(fk, tip, obj, y, k, m)
+
+    def _margins(self, fk, tip, obj, y, k, m):
+        """`margins` from the state's kinematics `k` and eq.-30 matrix `m` (finite `y`)."""
         theta, ut, ub = split_state(y, self.n)
-        sigma = singularity_estimate(assemble(k, self.n, self.constraints.length_scale)[0])
+        sigma = singularity_estimate(m)
         return jnp.stack(
             [
                 sigma - self.events.singular_tol,
@@ -273,16 +286,21 @@ class _Solve:
         return jax.vmap(proj)(ts, ys)
 
     def _diagnostics(self, args, t, y):
-        """Residuals of eqs. 23, 24 and 30 and the singularity measure at one state."""
+        """Residuals of eqs. 23, 24 and 30 and the singularity measure at one state (NaN where
+        `y` is not finite), and the event margins there (`margins`), from one kinematics."""
         fk, tip, obj, motion = args
         c = self.constraints
+        finite = jnp.all(jnp.isfinite(y))
+        y = _finite_or_zero(y)
         o_b, b_r, do_b, w_b = pose_twist(motion, t)
         k = kinematics(fk, tip, obj, y, b_r, self.n)
         e_c, e_n = errors(k, o_b)
         rates = solve_rates(k, do_b, w_b, e_c, e_n, c.stabilize, c.linear_solve)
         m, r = assemble(k, self.n, c.length_scale)
         v = jnp.concatenate([do_b, w_b])
-        return safe_norm(e_c), safe_norm(e_n), safe_norm(m @ rates - r @ v), sigma_rank(m)
+        diag = (safe_norm(e_c), safe_norm(e_n), safe_norm(m @ rates - r @ v), sigma_rank(m))
+        diag = tuple(jnp.where(finite, x, jnp.nan) for x in diag)
+        return diag, self._margins(fk, tip, obj, y, k, m)
 
     def _nonfinite_ahead(self, args, span, t_final, y_final, dt_min: Bool[Array, ""]):
         """Whether the vector field is non-finite just past `t_final` (a motion that turns
@@ -354,15 +372,15 @@ class _Solve:
         # time, is evaluated at the start state y0 itself (the start check). The final state
         # needs only its event margins (which event stopped the solve), not the SVD and
         # residuals of a saved row.
+        # The event margins at the start and at the final state come from the same batched
+        # evaluation, on one more row (the final state; its diagnostics are not used): one
+        # copy of the kinematics in the compiled program instead of two.
         valid = jnp.all(jnp.isfinite(ys), axis=1)
-        all_y = jnp.concatenate([y0[None], jnp.where(valid[1:, None], ys[1:], y0)])
-        ec, en, r30, smin = jax.vmap(lambda t, y: self._diagnostics(args, t, y))(ts, all_y)
-        # the event margins at the start and at the final state
-        mg_start, mg_final = jax.lax.stop_gradient(
-            jax.vmap(self.margins, in_axes=(0, 0, None))(
-                jnp.stack([ts[0], t_final]), jnp.stack([y0, y_final]), args
-            )
-        )
+        all_y = jnp.concatenate([y0[None], jnp.where(valid[1:, None], ys[1:], y0), y_final[None]])
+        all_t = jnp.concatenate([ts, t_final[None]])
+        diag, mg = jax.vmap(lambda t, y: self._diagnostics(args, t, y))(all_t, all_y)
+        ec, en, r30, smin = (x[:-1] for x in diag)
+        mg_start, mg_final = jax.lax.stop_gradient((mg[0], mg[-1]))
         c = self.constraints
         start_res = jnp.maximum(ec[0] / c.length_scale, en[0])
         out = self._result(args, span, t_final, y_final, result, event_mask, mg_start, mg_final)
