@@ -270,7 +270,8 @@ def spatial_dexterous_workspace(
     - `required`: the required range [rad].
     - `resolution`: cells along the longest side of the grid box.
     - `n_rotations`, `n_axes`, `n_angles`: as for `spatial_orientation_range` (static).
-    - `chunk`: points per batch.
+    - `chunk`: points per batch of the orientation ranges (the workspace itself is extracted
+        in `spatial_workspace`'s own batches, so that both share compiled programs).
     - `optimizer`: the `MarginOptimizer` of the workspace's margin and of `R*` (static).
     - `mesh`: the devices each batch is split over (as in `spatial_workspace`); default every
         device of this process.

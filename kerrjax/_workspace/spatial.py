@@ -632,6 +632,33 @@ def _optimize_batch_impl(pts, centers, radii, u, opts):
 
 _optimize_batch = jax.jit(_optimize_batch_impl, static_argnums=(4,))
 
+# The batch sizes of the host-side loops over points: each compiles the optimizer once (~4 s),
+# so a loop runs batches of one of these few sizes, the last one padded.
+_BUCKETS = (1 << 10, 1 << 13, 1 << 16)
+
+
+def _batch_size(n: int, chunk: int = 1 << 16, devices: int = 1) -> int:
+    """The batch size of a loop over `n` points: the largest bucket not above `n` (the smallest
+    for fewer points), so that at most one batch is padding; at most `chunk`; a multiple of
+    `devices` (an even split)."""
+    size = max((b for b in _BUCKETS if b <= n), default=_BUCKETS[0])
+    size = int(min(chunk, size))
+    return -(-size // devices) * devices
+
+
+def _in_batches(run, pts: np.ndarray, size: int):
+    """`run(batch)` (a tuple of arrays with the batch axis first) over `pts` in batches of
+    `size` points (the last padded with copies of its first point), joined as NumPy arrays;
+    `run` may also report each batch (it is called once per batch, in order)."""
+    outs = []
+    for s in range(0, len(pts), size):
+        part = pts[s : s + size]
+        n_real = len(part)
+        if n_real < size:
+            part = np.concatenate([part, np.repeat(part[:1], size - n_real, axis=0)])
+        outs.append([np.asarray(o)[:n_real] for o in run(part, n_real)])
+    return [np.concatenate(o) for o in zip(*outs, strict=True)]
+
 
 @functools.cache
 def _optimize_spread(opts, mesh):
@@ -695,22 +722,18 @@ def _margin_on_grid(lo, hi, resolution, padding, chunk, hand, opts, mesh, bar):
         need_idx.append(ix * slab + np.flatnonzero(ub >= -2 * np.sqrt(3) * h))
     need = np.concatenate(need_idx)
     bar.add_total(len(need))
-    # Batches of 2^10, 2^13 or 2^16 points, at most ``chunk`` (few compilations: each batch
-    # size compiles the optimizer once, ~4 s).
-    size = next((s for s in (1 << 10, 1 << 13, 1 << 16) if s >= len(need)), 1 << 16)
-    size = int(min(chunk, size))
-    devices = mesh.devices.size
-    size = -(-size // devices) * devices  # (an even split over the devices)
+    # Batches of 2^10, 2^13 or 2^16 points (`_batch_size`), at most ``chunk``.
+    size = _batch_size(len(need), chunk, mesh.devices.size)
     run = _optimize_spread(opts, mesh)
-    for s in range(0, len(need), size):
-        idx = need[s : s + size]
-        n_real = len(idx)
-        pad = np.concatenate([idx, np.full(size - n_real, idx[0])]) if n_real < size else idx
-        ii, jj, kk = np.unravel_index(pad, shape)
-        pts = jnp.asarray(np.stack([x[ii], y[jj], z[kk]], -1))
-        m, _, _ = run(pts, centers, radii, u)
-        margin[idx] = np.asarray(m)[:n_real]
+
+    def solve(idx, n_real):
+        ii, jj, kk = np.unravel_index(idx[:, 0], shape)
+        m, _, _ = run(jnp.asarray(np.stack([x[ii], y[jj], z[kk]], -1)), centers, radii, u)
         bar.update(n_real)
+        return (m,)
+
+    if len(need):
+        (margin[need],) = _in_batches(solve, need[:, None], size)
     return (x, y, z), h, margin.reshape(shape), len(need)
 
 
@@ -886,8 +909,12 @@ def spatial_boundary_labels(
     verts = np.asarray(points, float).reshape(-1, 3)
     if len(verts) == 0:
         return np.zeros(0, int), np.zeros((0, 3, 3)), np.zeros((0, 3))
-    _, R, f = _optimize_batch(jnp.asarray(verts), centers, radii, u, optimizer)
-    f = np.asarray(f)
+    # (in batches of a few fixed sizes: a mesh of any size compiles no new program)
+    R, f = _in_batches(
+        lambda pts, _: _optimize_batch(jnp.asarray(pts), centers, radii, u, optimizer)[1:],
+        verts,
+        _batch_size(len(verts)),
+    )
     scale = float(np.max(np.asarray(radii)) + np.max(np.linalg.norm(np.asarray(u), axis=1)))
     act = f - f.min(1, keepdims=True) <= tol * scale
     code = act[:, 0] * 1 + act[:, 1] * 2 + act[:, 2] * 4
