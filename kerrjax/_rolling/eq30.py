@@ -6,9 +6,10 @@ Notation (paper section 2, palm frame P): the fingertip frame T has origin `O_t`
 `motion(t)`). The fingertip surface `ᵀc(α, β)` is written in T, the object surface `ᴮc(η, ξ)` in
 B. The state is `θ′ = (θ, α, β, η, ξ)` of length `n_joints + 4`.
 
-Equation 30 (built from eqs. 22, 27 and 29, which it stacks; the extraction displaces the printed
-equation into section 3, and it agrees term by term) reads `M θ̇′ = R V_b` with `V_b = (Ȯ_b, ω_b)` and, writing `c_t = T_r ᵀc`,
-`c_b = B_r ᴮc`, `n_t = T_r ᵀn`, `n_b = B_r ᴮn` (`ᴮn` the object's *inward* normal):
+Equation 30 (built from eqs. 22, 27 and 29, which it stacks; the extraction displaces the
+printed equation into section 3, and it agrees term by term) reads `M θ̇′ = R V_b` with
+`V_b = (Ȯ_b, ω_b)` and, writing `c_t = T_r ᵀc`, `c_b = B_r ᴮc`, `n_t = T_r ᵀn`,
+`n_b = B_r ᴮn` (`ᴮn` the object's *inward* normal):
 
 ```
         ⎡ J_p − c_t⊗ J_o      0            0        ⎤        ⎡ I   −c_b⊗ ⎤
