@@ -123,7 +123,7 @@ ENTRY_POINTS = {
         "    ang_freq=jnp.array([1.7]), ang_phase=jnp.array([0.4])))(amp)\n"
         "y0, ts = jnp.concatenate([th0, ut0, ub0]), jnp.linspace(0, 2, 101)\n"
         "run = jax.jit(lambda m, y: kj.roll_batch(fk, tip, obj, m, y, ts))\n"
-        "sol = run(ms, y0 + 0 * amp[:, 0])\n"
+        "sol = run(ms, y0 + jnp.zeros((16, 1)))\n"
         "ok = int(jnp.sum(sol.result == kj.RollResults.successful))\n"
         "done(sol.theta, f'{ok}/16 successful')"
     ),

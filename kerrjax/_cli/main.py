@@ -293,7 +293,7 @@ def _run(args: argparse.Namespace) -> int:
         return _command(args, progress)
     from .._core.cache import enable_compilation_cache
 
-    if enable_compilation_cache() is None:  # compile once per machine, where it can
+    if enable_compilation_cache(min_compile_time=0.0) is None:  # compile once per machine
         return _command(args, progress)
     with _cacheable_checks():
         return _command(args, progress)
