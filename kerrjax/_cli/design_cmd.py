@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from .._core.progress import ProgressLike
 from .._grasp.grasp_file import GraspFileError
 from .design_file import DesignSpec, load_design
 
@@ -127,7 +128,7 @@ def _describe(spec: DesignSpec) -> str:
     )
 
 
-def run_design(path: str, outdir: str | pathlib.Path, progress="auto") -> int:
+def run_design(path: str, outdir: str | pathlib.Path, progress: ProgressLike = "auto") -> int:
     """Run `kerrjax design FILE`: print the design and write `outdir / "design.png"`.
 
     **Arguments:**

@@ -18,8 +18,11 @@ import os
 import pathlib
 import sys
 import tempfile
+from typing import Any
 
 import numpy as np
+
+from .._core.progress import ProgressLike
 
 _DESCRIPTION = (__doc__ or "").split("\n\n")[1]  # the paragraph on the commands
 
@@ -157,7 +160,9 @@ def _user_grasp(path: str) -> int:
     return 0 if bool(sol.feasible) else 1
 
 
-def _section(module: str, outdir: pathlib.Path, save: bool = False, progress="auto") -> int:
+def _section(
+    module: str, outdir: pathlib.Path, save: bool = False, progress: ProgressLike = "auto"
+) -> int:
     try:
         mod = importlib.import_module(module)
     except ModuleNotFoundError as e:
@@ -272,7 +277,7 @@ def _cacheable_checks():
     value is not found (another equinox) or is set already (`EQX_ON_ERROR` in the
     environment)."""
     try:
-        import equinox._errors as errors
+        errors: Any = importlib.import_module("equinox._errors")
     except ImportError:  # pragma: no cover
         yield
         return
@@ -288,7 +293,8 @@ def _cacheable_checks():
 
 
 def _run(args: argparse.Namespace) -> int:
-    progress = {"auto": "auto", "on": True, "off": False}[args.progress]  # kerrjax's progress=
+    # kerrjax's progress= option
+    progress: ProgressLike = {"on": True, "off": False}.get(args.progress, "auto")
     if args.no_cache:
         return _command(args, progress)
     from .._core.cache import enable_compilation_cache
@@ -299,7 +305,7 @@ def _run(args: argparse.Namespace) -> int:
         return _command(args, progress)
 
 
-def _command(args: argparse.Namespace, progress) -> int:
+def _command(args: argparse.Namespace, progress: ProgressLike) -> int:
     cmd = args.cmd or "paper"
     if cmd == "grasp":  # no figures: `--out` is not used
         return _user_grasp(args.file)

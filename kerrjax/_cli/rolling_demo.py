@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._core.progress import ProgressLike
 from .._rolling import (
     Ellipsoid,
     RollResults,
@@ -46,7 +47,7 @@ def _solve():
     return tip, obj, sol
 
 
-def demo(outdir: pathlib.Path, save: bool = False, progress="auto") -> None:
+def demo(outdir: pathlib.Path, save: bool = False, progress: ProgressLike = "auto") -> None:
     """Run the rolling demo, print residuals and write `outdir / "rolling.png"`.
 
     **Arguments:**

@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 
+from .._core.progress import ProgressLike
 from .._workspace import PlanarHand, SpatialHand
 
 # (title, centers, radii, contacts, q): one hand per topological type of Fig. 10.
@@ -182,7 +183,10 @@ def orientation_map(outdir: pathlib.Path) -> dict:
 
 
 def spatial_picture(
-    outdir: pathlib.Path, resolution: int = 32, save: bool = False, progress="auto"
+    outdir: pathlib.Path,
+    resolution: int = 32,
+    save: bool = False,
+    progress: ProgressLike = "auto",
 ) -> dict:
     """Draw the spatial workspace with its S1-S7 labels into `outdir`; return its summary (with
     `save`, the labelled mesh also as `workspace_spatial.ply`, where trimesh is installed;
@@ -320,7 +324,7 @@ def _save_mesh(path: pathlib.Path, W, labels) -> None:
         print(f"(trimesh missing: {path.name} not written; pip install 'kerrjax[io]')")
 
 
-def demo(outdir: pathlib.Path, save: bool = False, progress="auto") -> None:
+def demo(outdir: pathlib.Path, save: bool = False, progress: ProgressLike = "auto") -> None:
     """Print the workspace results and write the section-3 figures into ``outdir``:
     ``workspace_fig10_gallery.png``, ``workspace_orientation.png``, ``workspace_spatial.png``
     and ``workspace_two_link_hand.png``; with ``save`` also the data: each gallery hand's

@@ -180,11 +180,11 @@ def _in_pieces(bar, fk, tip, obj, motion, y0, ts, in_axes, config, compaction) -
     pieces = []
     for start in range(0, B, size):
         idx = np.minimum(np.arange(start, start + size), B - 1)
-        part = tuple(
+        fk_, tip_, obj_, motion_ = (
             jax.tree.map(lambda v, idx=idx: jnp.asarray(v)[idx], a) if ax == 0 else a
             for a, ax in zip((fk, tip, obj, motion), in_axes)
         )
-        sol = _batch_solve_jit(*part, y0[idx], ts, in_axes, config, compaction)
+        sol = _batch_solve_jit(fk_, tip_, obj_, motion_, y0[idx], ts, in_axes, config, compaction)
         pieces.append(jax.block_until_ready(sol))
         bar.update(min(size, B - start))
 
