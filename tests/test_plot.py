@@ -4,7 +4,6 @@ artists and never switches the matplotlib backend."""
 import io
 import types
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -228,23 +227,11 @@ def test_spatial_workspace_plot_colours_every_face_by_its_label():
 def test_rolling_scene_plot_compiles_once_for_many_frames():
     """A second picture of the same scene (an animation draws one per frame) compiles nothing:
     the geometry's program is cached across calls."""
-    import logging
+    from compile_count import compilations
 
     fk, tip, obj, motion, sol = _fake_roll()
     plot.rolling_scene_plot(sol, fk, tip, obj, motion, frames=[0], resolution=6)
-    seen = []
-
-    class Count(logging.Handler):
-        def emit(self, record):
-            if "Finished XLA compilation" in record.getMessage():
-                seen.append(record.getMessage())
-
-    handler, logger = Count(), logging.getLogger("jax")
-    logger.addHandler(handler)
-    try:
-        with jax.log_compiles(True):
-            for k in (1, 2):
-                plot.rolling_scene_plot(sol, fk, tip, obj, motion, frames=[k], resolution=6)
-    finally:
-        logger.removeHandler(handler)
+    with compilations() as seen:
+        for k in (1, 2):
+            plot.rolling_scene_plot(sol, fk, tip, obj, motion, frames=[k], resolution=6)
     assert seen == [], seen

@@ -527,25 +527,13 @@ def test_labels_of_any_number_of_points_share_one_program():
     """`spatial_boundary_labels` runs its optimizer in batches of a few fixed sizes: meshes of
     3 and 5 vertices (as of any size below 1,024) compile nothing new after the first, and the
     answers do not depend on the padding."""
-    import logging
+    from compile_count import compilations
 
     hand = SH(O, R, C)
     pts = np.random.default_rng(3).uniform(-1, 1, (5, 3))
     l3, R3, f3 = kj.spatial_boundary_labels(pts[:3], hand)
-    seen = []
-
-    class Count(logging.Handler):
-        def emit(self, record):
-            if "Finished XLA compilation" in record.getMessage():
-                seen.append(record.getMessage())
-
-    handler, logger = Count(), logging.getLogger("jax")
-    logger.addHandler(handler)
-    try:
-        with jax.log_compiles(True):
-            l5, R5, f5 = kj.spatial_boundary_labels(pts, hand)
-    finally:
-        logger.removeHandler(handler)
+    with compilations() as seen:
+        l5, R5, f5 = kj.spatial_boundary_labels(pts, hand)
     assert seen == [], seen
     assert l5.shape == (5,) and R5.shape == (5, 3, 3) and f5.shape == (5, 3)
     np.testing.assert_array_equal(l5[:3], l3)
