@@ -368,13 +368,11 @@ class _Solve:
         if self.constraints.project:
             ys = self._project_saved(args, ts, ys)
 
-        # diagnostics at the saved times, in one batched evaluation; row 0, the first saved
-        # time, is evaluated at the start state y0 itself (the start check). The final state
-        # needs only its event margins (which event stopped the solve), not the SVD and
-        # residuals of a saved row.
-        # The event margins at the start and at the final state come from the same batched
-        # evaluation, on one more row (the final state; its diagnostics are not used): one
-        # copy of the kinematics in the compiled program instead of two.
+        # Diagnostics at the saved times, in one batched evaluation; row 0, the first saved
+        # time, is evaluated at the start state y0 itself (the start check). The event margins
+        # at the start (row 0) and at the final state (one more row, whose diagnostics are not
+        # used: only which event stopped the solve is read there) come from the same
+        # evaluation: one copy of the kinematics in the compiled program instead of two.
         valid = jnp.all(jnp.isfinite(ys), axis=1)
         all_y = jnp.concatenate([y0[None], jnp.where(valid[1:, None], ys[1:], y0), y_final[None]])
         all_t = jnp.concatenate([ts, t_final[None]])

@@ -647,9 +647,10 @@ def _batch_size(n: int, chunk: int = 1 << 16, devices: int = 1) -> int:
 
 
 def _in_batches(run, pts: np.ndarray, size: int):
-    """`run(batch)` (a tuple of arrays with the batch axis first) over `pts` in batches of
-    `size` points (the last padded with copies of its first point), joined as NumPy arrays;
-    `run` may also report each batch (it is called once per batch, in order)."""
+    """`run(batch, n_real)` over `pts` in batches of `size` points (the last padded with copies
+    of its first point; `n_real` of each batch are real), its outputs (a tuple of arrays with
+    the batch axis first) cut to the real points and joined as NumPy arrays. `run` is called
+    once per batch, in order, so it may also report each one."""
     outs = []
     for s in range(0, len(pts), size):
         part = pts[s : s + size]
