@@ -18,11 +18,13 @@ import os
 import pathlib
 import sys
 import tempfile
+import types
 from typing import Any
 
 import numpy as np
 
 from .._core.progress import ProgressLike
+from .._core.stored import code_of, item_of, stored_call
 
 _DESCRIPTION = (__doc__ or "").split("\n\n")[1]  # the paragraph on the commands
 
@@ -85,11 +87,22 @@ def _fmt(a) -> str:
     return np.array2string(np.asarray(a), precision=4, suppress_small=True, max_line_width=100)
 
 
+def _fig2_forces(W, F, A, P, N) -> dict:
+    """`internal_forces` of the Fig. 2 example, as a dict of arrays (a stored program)."""
+    import kerrjax as kj
+
+    sol = kj.internal_forces(W, F, A, P, N=N)
+    names = ("lam", "d", "C", "C_p", "margins")
+    return {**{k: getattr(sol, k) for k in names}, "result": code_of(sol.result)}
+
+
 def _grasp_job(outdir: pathlib.Path) -> int:
     import kerrjax as kj
 
     ex = kj.paper_example()
-    sol = kj.internal_forces(ex.W, ex.F, ex.A, ex.P, N=ex.N)
+    sol = stored_call("fig2_forces", _fig2_forces, ex.W, ex.F, ex.A, ex.P, ex.N)
+    sol["result"] = item_of(kj.GraspResults, sol["result"])
+    sol = types.SimpleNamespace(**sol)
     print("== Section 1: internal grasp forces, the paper's Fig. 2 example ==")
     print(f"mu = {ex.mu}, mu_t = {ex.mu_t}, tau_max = -tau_min = {ex.tau_max}")
     print("W =\n" + _fmt(ex.W))
@@ -299,9 +312,13 @@ def _run(args: argparse.Namespace) -> int:
         return _command(args, progress)
     from .._core.cache import enable_compilation_cache
 
-    if enable_compilation_cache(min_compile_time=0.0) is None:  # compile once per machine
+    where = enable_compilation_cache(min_compile_time=0.0)  # compile once per machine
+    if where is None:
         return _command(args, progress)
-    with _cacheable_checks():
+    from .._core.stored import stored_programs
+
+    # and trace once per machine: the largest programs are stored as exported programs
+    with _cacheable_checks(), stored_programs(where / "programs"):
         return _command(args, progress)
 
 

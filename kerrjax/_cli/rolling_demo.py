@@ -6,6 +6,7 @@ joint angles and both contact paths. Prints the residuals of eqs. 23, 24 and 30 
 object (each in its own body frame).
 """
 
+import dataclasses
 import pathlib
 
 import jax
@@ -13,9 +14,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._core.progress import ProgressLike
+from .._core.stored import code_of, item_of, stored_call
 from .._rolling import (
     Ellipsoid,
     RollResults,
+    RollSolution,
     RollSteps,
     SmoothMotion,
     Sphere,
@@ -25,11 +28,17 @@ from .._rolling import (
 )
 
 
-def _solve():
-    fk = finger_3r((0.2, 1.0, 0.8))
-    tip, obj = Sphere(0.3), Ellipsoid(jnp.array([0.5, 0.4, 0.3]))
-    theta0 = jnp.array([0.3, 0.6, 1.2])
-    tip_uv0, obj_uv0 = jnp.array([0.2, 0.1]), jnp.array([2.5, -0.3])
+def _surfaces():
+    """The fingertip and the object (made where used: in float64 once the demo chose it)."""
+    return Sphere(0.3), Ellipsoid(jnp.array([0.5, 0.4, 0.3]))
+
+
+def _trajectory(y0: jax.Array) -> dict:
+    """The demo's solve from the start `y0` (joint angles, then tip and object parameters), as
+    a dict of arrays: the fields of its `RollSolution` (`result` as its int32 code), so that
+    the command can store the program (`_core/stored.py`)."""
+    fk, (tip, obj) = finger_3r((0.2, 1.0, 0.8)), _surfaces()
+    theta0, tip_uv0, obj_uv0 = y0[:3], y0[3:5], y0[5:]
     pose = place_object(fk, tip, obj, theta0, tip_uv0, obj_uv0, spin=0.3)
     motion = SmoothMotion.through(
         pose,
@@ -40,11 +49,16 @@ def _solve():
         ang_freq=jnp.array([1.7, 0.9]),
         ang_phase=jnp.array([0.4, 2.0]),
     )
-    y0 = jnp.concatenate([theta0, tip_uv0, obj_uv0])
     ts = jnp.linspace(0.0, 2.0, 201)
-    steps = RollSteps(rtol=1e-10, atol=1e-12)
-    sol = jax.jit(lambda y0: roll(fk, tip, obj, motion, y0, ts, steps=steps))(y0)
-    return tip, obj, sol
+    sol = roll(fk, tip, obj, motion, y0, ts, steps=RollSteps(rtol=1e-10, atol=1e-12))
+    fields = {f.name: getattr(sol, f.name) for f in dataclasses.fields(sol)}
+    return {**fields, "result": code_of(sol.result)}
+
+
+def _solve():
+    y0 = jnp.array([0.3, 0.6, 1.2, 0.2, 0.1, 2.5, -0.3])
+    out = stored_call("rolling_demo", _trajectory, y0)
+    return *_surfaces(), RollSolution(**{**out, "result": item_of(RollResults, out["result"])})
 
 
 def demo(outdir: pathlib.Path, save: bool = False, progress: ProgressLike = "auto") -> None:

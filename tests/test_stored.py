@@ -1,0 +1,122 @@
+"""Stored programs (issue 17, item 4): the `kerrjax` command keeps its largest programs as
+exported StableHLO, so that a later process runs them without tracing them again."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import kerrjax as kj
+from kerrjax._core import stored
+from kerrjax._core.stored import code_of, item_of, stored_call, stored_programs
+
+TRACES = []
+
+
+def _new_fn():
+    """A new function each time, as in a new process (JAX caches traces per function)."""
+
+    def fn(x, y):
+        TRACES.append(x.shape)  # runs once per trace
+        return {"s": jnp.sin(x) @ y, "parts": (jnp.linalg.norm(x), [jnp.cumsum(y)])}
+
+    return fn
+
+
+def _expected(x, y):
+    return {"s": np.sin(x) @ y, "parts": (np.linalg.norm(x), [np.cumsum(y)])}
+
+
+def _close(a, b, rtol=1e-13):
+    jax.tree_util.tree_map(lambda u, v: np.testing.assert_allclose(u, v, rtol=rtol), a, b)
+
+
+@pytest.fixture
+def fresh(monkeypatch):
+    """A new process's memory: no program loaded yet."""
+    monkeypatch.setattr(stored, "_LOADED", {})
+    TRACES.clear()
+
+
+def _files(folder):
+    return sorted(p.name for p in folder.iterdir() if not p.name.startswith("."))
+
+
+def test_outside_a_block_it_is_jit(tmp_path, fresh):
+    x, y = jnp.arange(6.0).reshape(2, 3), jnp.ones(3)
+    _close(stored_call("f", _new_fn(), x, y), _expected(x, y))
+    assert len(TRACES) == 1
+
+
+def test_a_later_process_runs_the_stored_program_without_tracing(tmp_path, fresh, monkeypatch):
+    x, y = jnp.arange(6.0).reshape(2, 3), jnp.linspace(0, 1, 3)
+    with stored_programs(tmp_path):
+        _close(stored_call("f", _new_fn(), x, y), _expected(x, y))
+        assert len(TRACES) == 1 and len(_files(tmp_path)) == 1
+        monkeypatch.setattr(stored, "_LOADED", {})  # as in a new process
+        x2 = x + 1.0  # other values, same shapes: the same program
+        _close(stored_call("f", _new_fn(), x2, y), _expected(x2, y))
+        assert len(TRACES) == 1  # loaded from its file, not traced
+        # other shapes or dtypes are another program, in another file
+        _close(stored_call("f", _new_fn(), x[:1], y), _expected(x[:1], y))
+        _close(stored_call("f", _new_fn(), x.astype(jnp.float32), y), _expected(x, y), 1e-6)
+        assert len(TRACES) == 3 and len(_files(tmp_path)) == 3
+    assert not stored._FOLDER
+
+
+def test_a_damaged_file_is_traced_again_and_rewritten(tmp_path, fresh, monkeypatch):
+    x, y = jnp.ones((2, 3)), jnp.ones(3)
+    with stored_programs(tmp_path):
+        stored_call("f", _new_fn(), x, y)
+        (path,) = tmp_path.iterdir()
+        path.write_bytes(b"not a program")
+        monkeypatch.setattr(stored, "_LOADED", {})
+        _close(stored_call("f", _new_fn(), x, y), _expected(x, y))
+        assert len(TRACES) == 2
+        assert stored._load(path) is not None  # rewritten whole
+
+
+def test_a_program_that_cannot_be_stored_still_runs(tmp_path, fresh):
+    def with_callback(x):
+        return jax.pure_callback(np.cos, jax.ShapeDtypeStruct(x.shape, x.dtype), x) + 1.0
+
+    x = jnp.linspace(0, 1, 4)
+    with stored_programs(tmp_path):
+        np.testing.assert_allclose(stored_call("cb", with_callback, x), np.cos(x) + 1.0)
+    assert _files(tmp_path) == []
+
+
+def test_the_file_name_covers_what_changes_a_program(monkeypatch):
+    a = (jnp.ones(3),)
+    name = stored._file_name("f", a)
+    assert name.startswith("f-") and name == stored._file_name("f", a)
+    assert name != stored._file_name("g", a)
+    assert name != stored._file_name("f", (jnp.ones(4),))
+    monkeypatch.setattr(stored, "_source_digest", lambda: "another kerrjax")
+    assert name != stored._file_name("f", a)
+
+
+def test_result_items_round_trip_through_their_codes():
+    for enum in (kj.GraspResults, kj.RollResults):
+        for item in (enum.successful, enum.nonfinite):
+            back = item_of(enum, code_of(item))
+            assert bool(back == item) and enum[back] == enum[item]
+    # and inside a program: the code is an int32 array
+    code = jax.jit(lambda: code_of(kj.RollResults.singular))()
+    assert code.dtype == jnp.int32
+    assert bool(item_of(kj.RollResults, code) == kj.RollResults.singular)
+
+
+def test_the_commands_fig2_example_from_a_stored_program(tmp_path, fresh, capsys, monkeypatch):
+    """The Fig. 2 job of `kerrjax paper` gives the paper's answer (d* = 0.3, λ1 = 3.7√2)
+    traced, and again from its stored program."""
+    from kerrjax._cli.main import _grasp_job
+
+    for _ in range(2):
+        with stored_programs(tmp_path / "programs"):
+            assert _grasp_job(tmp_path) == 0
+        out = capsys.readouterr().out
+        assert "d* = 0.300000" in out and "result: successful" in out
+        assert f"lambda* = [{3.7 * np.sqrt(2.0):.4f}" in out.replace("[ ", "[")
+        monkeypatch.setattr(stored, "_LOADED", {})
+    assert [n.split("-")[0] for n in _files(tmp_path / "programs")] == ["fig2_forces"]
