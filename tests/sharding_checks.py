@@ -32,6 +32,7 @@ from jax.sharding import AxisType, NamedSharding  # noqa: E402
 from jax.sharding import PartitionSpec as P  # noqa: E402
 
 import kerrjax as kj  # noqa: E402
+from kerrjax._core.compile import fast_jit  # noqa: E402
 
 COLLECTIVES = ("all-gather", "all-reduce", "all-to-all", "collective-permute", "reduce-scatter")
 EXPLICIT = jax.make_mesh((4,), ("batch",), axis_types=(AxisType.Explicit,))
@@ -75,9 +76,10 @@ def _collectives(jitted, *args) -> list:
     return [c for c in COLLECTIVES if c in text]
 
 
-def _quarters(fn, args, in_axes):
+def _quarters(fn, args, in_axes, jit=jax.jit):
     """`fn` on one device, run on each quarter of the batch (the elements each of the 4 devices
-    gets) and concatenated."""
+    gets) and concatenated; compiled by `jit` (kerrjax's `fast_jit` for what `kj.sharded`
+    runs, which compiles with kerrjax's options)."""
 
     def quarter(v, k):
         q = v.shape[0] // 4
@@ -89,7 +91,7 @@ def _quarters(fn, args, in_axes):
             jax.tree.map(functools.partial(quarter, k=k), a) if ax == 0 else a
             for a, ax in zip(args, in_axes)
         ]
-        parts.append(jax.jit(fn)(*part))
+        parts.append(jit(fn)(*part))
     return jax.tree.map(lambda *v: np.concatenate(v) if np.ndim(v[0]) else v[0], *parts)
 
 
@@ -105,7 +107,7 @@ def check(name, fn, args, in_axes=None, explicit_ok=True, helper=True, ref=None,
     if local is True:
         local = _quarters(fn, args, in_axes)
 
-    def record(mode, out):
+    def record(mode, out, local=local):
         rec = {"name": name, "mode": mode, "diff": _diff(out, ref), "specs": _specs(out)}
         if local is not None:
             rec["diff_local"] = _diff(out, local)
@@ -131,7 +133,9 @@ def check(name, fn, args, in_axes=None, explicit_ok=True, helper=True, ref=None,
     print(json.dumps(rec), flush=True)
     if helper:
         out = kj.sharded(fn, AUTO, in_axes=tuple(in_axes))(*args)
-        rec = record("helper", out)
+        # (against the quarters compiled as kj.sharded compiles them: with kerrjax's options)
+        fast = None if local is None else _quarters(fn, args, in_axes, fast_jit)
+        rec = record("helper", out, fast)
         print(json.dumps(rec), flush=True)
     return ref, local
 

@@ -489,7 +489,7 @@ def test_roll_batch_equals_lockstep_with_events_codes_and_reversed_time():
             y,
             ts,
             in_axes=(0, None, None, 0),
-            compaction=kj.Compaction(fractions=(0.6, 0.2), min_width=1),
+            compaction=kj.Compaction(fractions=(0.6, 0.2), min_width=1, min_batch=1),
             **opts,
         )
     )(fks, motions, y0s)
@@ -728,6 +728,35 @@ def test_fingertip_chart_pole_located_by_root_finder():
     t_tol = np.arccos(np.sqrt(1e-3)) / (OMEGA * R_OBJ / R_TIP)
     np.testing.assert_allclose(float(sol.t_final), t_tol, rtol=1e-7)
     assert np.isinf(np.asarray(sol.contact_residual)[-1])  # saved times past the event
+
+
+def _count_loops(jaxpr) -> int:
+    n = 0
+    for e in jaxpr.eqns:
+        n += e.primitive.name == "while"
+        for p in e.params.values():
+            for q in p if isinstance(p, tuple | list) else (p,):
+                if hasattr(q, "jaxpr"):
+                    n += _count_loops(getattr(q.jaxpr, "jaxpr", q.jaxpr))
+    return n
+
+
+def test_roll_batch_below_min_batch_is_one_level():
+    """A batch smaller than `Compaction.min_batch` runs lockstep on one level of the loop (a
+    smaller program, the same steps); `min_batch=1` compacts it (here into levels of 3 and 2
+    lanes: more copies of the step loop)."""
+    cases = [_general(seed=s) for s in range(4)]
+    y0s = jnp.stack([c[0] for c in cases])
+    motions = jax.tree.map(lambda *x: jnp.stack(x), *[c[1] for c in cases])
+    ts = jnp.linspace(0.0, 0.3, 3)
+    compact = kj.Compaction(fractions=(0.6, 0.3), min_width=1, min_batch=1)
+
+    def loops(compaction):
+        f = lambda m, y: kj.roll_batch(FK, TIP, OBJ, m, y, ts, compaction=compaction)  # noqa: E731
+        return _count_loops(jax.make_jaxpr(f)(motions, y0s).jaxpr)
+
+    one_level = loops(kj.Compaction(fractions=()))
+    assert loops(kj.Compaction()) == one_level < loops(compact)
 
 
 def test_roll_batch_progress_reports_pieces_with_the_same_answers(monkeypatch):

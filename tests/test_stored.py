@@ -8,7 +8,8 @@ import pytest
 
 import kerrjax as kj
 from kerrjax._core import stored
-from kerrjax._core.stored import code_of, item_of, stored_call, stored_programs
+from kerrjax._core.results import code_of, result_from_code
+from kerrjax._core.stored import stored_call, stored_programs
 
 TRACES = []
 
@@ -99,12 +100,12 @@ def test_the_file_name_covers_what_changes_a_program(monkeypatch):
 def test_result_items_round_trip_through_their_codes():
     for enum in (kj.GraspResults, kj.RollResults):
         for item in (enum.successful, enum.nonfinite):
-            back = item_of(enum, code_of(item))
+            back = result_from_code(code_of(item), enum)
             assert bool(back == item) and enum[back] == enum[item]
     # and inside a program: the code is an int32 array
     code = jax.jit(lambda: code_of(kj.RollResults.singular))()
     assert code.dtype == jnp.int32
-    assert bool(item_of(kj.RollResults, code) == kj.RollResults.singular)
+    assert bool(result_from_code(code, kj.RollResults) == kj.RollResults.singular)
 
 
 def test_the_commands_fig2_example_from_a_stored_program(tmp_path, fresh, capsys, monkeypatch):

@@ -10,8 +10,10 @@ compilation cache (`kj.enable_compilation_cache`): cold, then warm. Part 3 does 
 whole `kerrjax paper` command (issue 17, item 4: the second in ≤ 35 % of the first's time).
 Part 4 measures the size of the largest programs (roll, roll_batch, the spatial margin): their
 equations (all nested jaxprs counted) and the CPU seconds (process time, so that other load on
-the machine counts less than in wall time) to trace and lower, and to compile with XLA; run it
-on two commits to compare them (issue 17, item 4: "a smaller program computing the same").
+the machine counts less than in wall time) to trace and lower, and to compile with XLA, with
+XLA's default options (as under a user's own `jax.jit`) and with kerrjax's (as its eager entry
+points compile, `kerrjax/_core/compile.py`), and the run time of each; run it on two commits to
+compare them (issue 17, item 4: "a smaller program computing the same").
 
 Usage: python experiments/benchmarks/compile_time.py [--repeats 1] [--part 1 ... --part 4]
 """
@@ -236,37 +238,68 @@ CASES = {
     "roll_batch (16)": (
         lambda m, y: kj.roll_batch(fk, tip, obj, m, y, ts), (ms, y0 + jnp.zeros((16, 1)))
     ),
+    "roll_batch (16), compacted": (
+        lambda m, y: kj.roll_batch(fk, tip, obj, m, y, ts, compaction=kj.Compaction(min_batch=1)),
+        (ms, y0 + jnp.zeros((16, 1))),
+    ),
     "spatial_workspace_margin (1,000)": (lambda p: kj.spatial_workspace_margin(p, hand), (pts,)),
 }
 f, args = CASES[sys.argv[1]]
+# XLA's default options, or kerrjax's own (those of its eager entry points: `_core/compile.py`)
+from kerrjax._core.compile import fast_compile_options
+options = fast_compile_options() if sys.argv[2] == "kerrjax" else {}
 c0 = time.process_time()
 lowered = jax.jit(f).lower(*args)
 c1 = time.process_time()
-lowered.compile()
+compiled = lowered.compile(compiler_options=options)
 c2 = time.process_time()
+jax.block_until_ready(compiled(*args))
+runs = []
+for _ in range(5):
+    t = time.perf_counter()
+    jax.block_until_ready(compiled(*args))
+    runs.append(time.perf_counter() - t)
 eqns = count(jax.make_jaxpr(f)(*args).jaxpr)  # (after: its trace would be reused above)
-print(json.dumps({"eqns": eqns, "trace": c1 - c0, "compile": c2 - c1}))
+print(json.dumps({"eqns": eqns, "trace": c1 - c0, "compile": c2 - c1, "run": sorted(runs)[2]}))
 """
 
 
+_PROGRAMS = (
+    "roll",
+    "roll_batch (16)",
+    "roll_batch (16), compacted",
+    "spatial_workspace_margin (1,000)",
+)
+
+
 def program_sizes(repeats: int) -> None:
-    """Equations and CPU seconds of the largest programs, each in fresh processes (median)."""
-    print("\n## Program sizes: equations, CPU seconds to trace + lower and to compile")
-    print("| program | equations | trace + lower | XLA compile |\n|---|---:|---:|---:|")
-    for name in ("roll", "roll_batch (16)", "spatial_workspace_margin (1,000)"):
-        runs = []
-        for _ in range(max(repeats, 1)):
-            out = subprocess.run(
-                [sys.executable, "-c", _SIZE, name], capture_output=True, text=True, timeout=900,
-                env={**os.environ, "JAX_PLATFORMS": "cpu"},
-            )  # fmt: skip
-            if out.returncode != 0:
-                print(f"| {name} | failed: {out.stderr[-200:]} |")
-                break
-            runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
-        if runs:
-            med = {k: sorted(r[k] for r in runs)[len(runs) // 2] for k in runs[0]}
-            print(f"| {name} | {med['eqns']} | {med['trace']:.1f} s | {med['compile']:.1f} s |")
+    """Equations, CPU seconds and run times of the largest programs, each in fresh processes
+    (median), compiled with XLA's default options and with kerrjax's (`fast_compile_options`,
+    as its eager entry points compile them)."""
+    print("\n## Program sizes: equations, CPU seconds to trace + lower and to compile, run time")
+    print(
+        "| program | equations | trace + lower | compile, XLA defaults | compile, kerrjax's "
+        "options | run, defaults | run, kerrjax's |\n|---|---:|---:|---:|---:|---:|---:|"
+    )
+    for name in _PROGRAMS:
+        med = {}
+        for options in ("default", "kerrjax"):
+            runs = []
+            for _ in range(max(repeats, 1)):
+                out = subprocess.run(
+                    [sys.executable, "-c", _SIZE, name, options], capture_output=True,
+                    text=True, timeout=900, env={**os.environ, "JAX_PLATFORMS": "cpu"},
+                )  # fmt: skip
+                if out.returncode != 0:
+                    print(f"| {name} | failed: {out.stderr[-200:]} |")
+                    return
+                runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+            med[options] = {k: sorted(r[k] for r in runs)[len(runs) // 2] for k in runs[0]}
+        d, k = med["default"], med["kerrjax"]
+        print(
+            f"| {name} | {d['eqns']} | {d['trace']:.1f} s | {d['compile']:.1f} s | "
+            f"{k['compile']:.1f} s | {1e3 * d['run']:.1f} ms | {1e3 * k['run']:.1f} ms |"
+        )
 
 
 def table(title: str, cases: dict, repeats: int, target: float | None) -> list[float]:

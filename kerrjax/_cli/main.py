@@ -24,7 +24,8 @@ from typing import Any
 import numpy as np
 
 from .._core.progress import ProgressLike
-from .._core.stored import code_of, item_of, stored_call
+from .._core.results import code_of, result_from_code
+from .._core.stored import stored_call
 
 _DESCRIPTION = (__doc__ or "").split("\n\n")[1]  # the paragraph on the commands
 
@@ -101,7 +102,7 @@ def _grasp_job(outdir: pathlib.Path) -> int:
 
     ex = kj.paper_example()
     sol = stored_call("fig2_forces", _fig2_forces, ex.W, ex.F, ex.A, ex.P, ex.N)
-    sol["result"] = item_of(kj.GraspResults, sol["result"])
+    sol["result"] = result_from_code(sol["result"], kj.GraspResults)
     sol = types.SimpleNamespace(**sol)
     print("== Section 1: internal grasp forces, the paper's Fig. 2 example ==")
     print(f"mu = {ex.mu}, mu_t = {ex.mu_t}, tau_max = -tau_min = {ex.tau_max}")

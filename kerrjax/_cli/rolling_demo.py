@@ -14,7 +14,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._core.progress import ProgressLike
-from .._core.stored import code_of, item_of, stored_call
+from .._core.results import code_of, result_from_code
+from .._core.stored import stored_call
 from .._rolling import (
     Ellipsoid,
     RollResults,
@@ -58,7 +59,9 @@ def _trajectory(y0: jax.Array) -> dict:
 def _solve():
     y0 = jnp.array([0.3, 0.6, 1.2, 0.2, 0.1, 2.5, -0.3])
     out = stored_call("rolling_demo", _trajectory, y0)
-    return *_surfaces(), RollSolution(**{**out, "result": item_of(RollResults, out["result"])})
+    return *_surfaces(), RollSolution(
+        **{**out, "result": result_from_code(out["result"], RollResults)}
+    )
 
 
 def demo(outdir: pathlib.Path, save: bool = False, progress: ProgressLike = "auto") -> None:

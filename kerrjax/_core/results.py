@@ -6,10 +6,13 @@ inheritance (as diffrax's `RESULTS` extends optimistix's): `GraspResults` (secti
 human-readable message of a result; `result_message(sol.result)` finds the enumeration itself.
 """
 
+from typing import Any
+
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 
-__all__ = ["RESULTS", "raise_if", "result_from_code", "result_message"]
+__all__ = ["RESULTS", "code_of", "raise_if", "result_from_code", "result_message"]
 
 
 class RESULTS(eqx.Enumeration):
@@ -30,6 +33,12 @@ def result_from_code(code, enumeration: type[eqx.Enumeration]):
     or diffrax's) as an item of `enumeration`."""
     successful = enumeration.successful  # pyright: ignore[reportAttributeAccessIssue] (any enum)
     return eqx.tree_at(lambda r: r._value, successful, jnp.asarray(code, jnp.int32))
+
+
+def code_of(result) -> Any:
+    """The int32 code array of a result item: `result_from_code`'s inverse (e.g. to return
+    from a program that must hold arrays only, as a stored one, `_core/stored.py`)."""
+    return jax.tree_util.tree_leaves(result)[0]
 
 
 def result_message(result) -> str:

@@ -28,6 +28,8 @@ import jax
 import jax.numpy as jnp
 from jax.sharding import AxisType, Mesh, NamedSharding, PartitionSpec
 
+from .compile import fast_jit
+
 __all__ = [
     "batch_mesh",
     "explain_vmap_sharding",
@@ -228,7 +230,8 @@ def sharded(
     **Returns:**
 
     A function with `fn`'s signature, compiled with `equinox.filter_jit` (non-array leaves are
-    static, as in `fn`'s own call).
+    static, as in `fn`'s own call) and kerrjax's compiler options (`fast_compile_options`: on
+    CPU the older fusion code generator, which compiles large programs about twice as fast).
 
     **Raises:**
 
@@ -246,7 +249,7 @@ def sharded(
     shards = _num_shards(mesh, axes)
     lead = PartitionSpec(axes)
 
-    @eqx.filter_jit
+    @functools.partial(fast_jit, filter=True)
     def run(*args):
         axes_tree = in_axes if isinstance(in_axes, tuple) else (in_axes,) * len(args)
         if len(axes_tree) != len(args):

@@ -8,7 +8,8 @@ keeps such a program as a serialized `jax.export.Exported` (StableHLO), so that 
 deserializes it (milliseconds) and compiles it from the persistent cache, without tracing.
 
 Used by the `kerrjax` command for its own fixed programs (`with stored_programs(folder):`);
-outside that block, or wherever a program cannot be stored, `stored_call` is `jax.jit(fn)(*args)`.
+outside that block, or wherever a program cannot be stored, `stored_call` is `jax.jit(fn)(*args)`
+(with kerrjax's compiler options, `compile.py`).
 A stored program is found again only by a process with the same kerrjax source, the same
 versions of jax, jaxlib, equinox and diffrax, the same `jax_enable_x64` and equinox error mode,
 the same backend and the same argument shapes and dtypes (all in its file name): a changed
@@ -28,7 +29,9 @@ from typing import Any
 import jax
 import numpy as np
 
-__all__ = ["code_of", "item_of", "stored_call", "stored_programs"]
+from .compile import fast_jit
+
+__all__ = ["stored_call", "stored_programs"]
 
 _FOLDER: list[pathlib.Path] = []  # the folder of the innermost `stored_programs` block
 _LOADED: dict[str, Callable] = {}  # this process's programs, by file name
@@ -84,7 +87,7 @@ def _export(fn: Callable, args: tuple, path: pathlib.Path) -> Callable:
         os.replace(tmp, path)  # whole or not at all, also with two processes at once
     except OSError:  # not written: an optimization only
         pass
-    return jax.jit(exported.call)
+    return fast_jit(exported.call)
 
 
 def _load(path: pathlib.Path) -> Callable | None:
@@ -94,7 +97,7 @@ def _load(path: pathlib.Path) -> Callable | None:
         exported = export.deserialize(bytearray(path.read_bytes()))
     except Exception:  # missing, unreadable or damaged: traced again and rewritten
         return None
-    return jax.jit(exported.call)
+    return fast_jit(exported.call)
 
 
 def stored_call(name: str, fn: Callable[..., Any], *args: Any) -> Any:
@@ -112,30 +115,19 @@ def stored_call(name: str, fn: Callable[..., Any], *args: Any) -> Any:
 
     **Returns:**
 
-    `fn(*args)`, compiled. Where the program cannot be stored or loaded (no active block, a
+    `fn(*args)`, compiled (with kerrjax's compiler options, `fast_jit`). Where the program
+    cannot be stored or loaded (no active block, a
     host callback in it, a read-only folder, a damaged file, `flatbuffers` not installed) it is
-    traced and compiled as `jax.jit(fn)` would; the answer is the same.
+    traced and compiled as `fast_jit(fn)` would; the answer is the same.
     """
     if not _FOLDER:
-        return jax.jit(fn)(*args)
+        return fast_jit(fn)(*args)
     path = _FOLDER[-1] / _file_name(name, args)
     program = _LOADED.get(str(path)) or _load(path)
     if program is None:
         try:
             program = _export(fn, args, path)
         except Exception:  # e.g. a host callback, or no flatbuffers: not storable
-            return jax.jit(fn)(*args)
+            return fast_jit(fn)(*args)
     _LOADED[str(path)] = program
     return program(*args)
-
-
-def code_of(item: Any) -> Any:
-    """The int32 code of a result item (`RESULTS` and its extensions), to return from a stored
-    program (which holds arrays only)."""
-    return jax.tree_util.tree_leaves(item)[0]
-
-
-def item_of(enumeration: Any, code: Any) -> Any:
-    """The item of `enumeration` (a `RESULTS` extension) with the code `code`: `code_of`'s
-    inverse."""
-    return jax.tree_util.tree_map(lambda _: code, enumeration.successful)

@@ -169,8 +169,8 @@ class Compaction(eqx.Module):
     - `fractions`: the levels, as fractions of the batch, each in (0, 1) (static; each level
       is one more compiled loop).
     - `min_width`: the narrowest level (static; narrower lanes cost more per trajectory).
-    - `min_batch`: smallest batch that `jax.vmap(roll)` compacts (static; below it, lockstep
-      costs less to compile and about the same to run). Not read by `roll_batch`.
+    - `min_batch`: smallest batch that `jax.vmap(roll)` and `roll_batch` compact (static;
+      below it, lockstep costs less to compile and about the same to run).
 
     **Raises:**
 

@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 from jax.extend.core import ClosedJaxpr, jaxpr_as_fun
 
+from .._core.compile import fast_jit
 from .._core.sharding import explain_vmap_sharding, per_shard
 from .._core.types import ArrayLike, Float
 from .._core.validation import is_traced
@@ -63,7 +64,7 @@ def _solve(fk, tip, obj, motion, y0, ts, config: SolveConfig, adjoint) -> RollSo
 
 
 # the same solve, compiled once per shapes and static options (eager calls of `roll`)
-_solve_jit = eqx.filter_jit(_solve)
+_solve_jit = fast_jit(_solve, filter=True)  # (the same program, compiled faster: see fast_jit)
 
 
 def roll(

@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from diffrax import RESULTS, ODETerm
 
+from .._core.compile import fast_jit
 from .._core.progress import ProgressLike, check_progress, eager, progress_bar
 from .._core.results import result_from_code
 from .._core.sharding import map_shards
@@ -123,7 +124,10 @@ def roll_batch(
     - `in_axes`: `0` or `None` for each of `(fk, tip, obj, motion)`.
     - `solver`, `steps`, `events`, `constraints`, `n_joints`: as in `roll` (`steps.max_steps`
       is each trajectory's budget); `events.root_finder` must be `None`.
-    - `compaction`: the levels of lanes, a `Compaction` (its `min_batch` is not read).
+    - `compaction`: the levels of lanes, a `Compaction`. A batch smaller than its `min_batch`
+      (128) runs lockstep, on one level: each level is one more copy of the step loop to
+      compile, and on so few lanes it saves little (`Compaction(min_batch=1)` compacts any
+      batch).
     - `throw`: raise (at run time) if any trajectory's result is not successful.
     - `progress`: report the trajectories done: `"auto"` (a tqdm bar when the call is eager
       and runs in a terminal or a Jupyter kernel), `True` (a bar), `False`/`None` (nothing),
@@ -177,6 +181,8 @@ def _in_pieces(bar, fk, tip, obj, motion, y0, ts, in_axes, config, compaction) -
         bar.update(B)
         return sol
     size = -(-B // _PIECES)
+    if B >= compaction.min_batch:  # the pieces compact as the whole batch would
+        compaction = Compaction(compaction.fractions, compaction.min_width, min_batch=1)
     pieces = []
     for start in range(0, B, size):
         idx = np.minimum(np.arange(start, start + size), B - 1)
@@ -225,7 +231,7 @@ def batch_solve(
 
 
 # one compiled piece (`_in_pieces`), cached across the pieces and calls of one size
-_batch_solve_jit = eqx.filter_jit(batch_solve)
+_batch_solve_jit = fast_jit(batch_solve, filter=True)
 
 
 def _lanes(
@@ -233,7 +239,9 @@ def _lanes(
 ) -> RollSolution:
     """`batch_solve` on one device's batch (checked arguments)."""
     B = y0.shape[0]
-    widths = compaction.widths(B)
+    # below min_batch one level (lockstep): each level is one more copy of the step loop to
+    # compile (roll_batch of 16: 36 -> 23 CPU s) and saves little on so few lanes
+    widths = compaction.widths(B) if B >= compaction.min_batch else ()
     max_steps = config.steps.max_steps
     guard = lambda v: _no_derivative(v) if eqx.is_inexact_array(v) else v  # noqa: E731
     fk, tip, obj, motion, y0, ts = jax.tree.map(guard, (fk, tip, obj, motion, y0, ts))

@@ -44,6 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._core.compile import fast_jit
 from .._core.linalg import lu_solve
 from .._core.progress import ProgressLike, check_progress, eager, progress_bar
 from .._core.rotations import rotation_grid
@@ -493,7 +494,7 @@ def _vmargin(opts):
         return map_shards(lambda _, *a: margins(*a), p.shape[0], [True] + [False] * 3, p, c, r, u)
 
     # (and a batch of hands sharded so: each device solves its own hands)
-    return jax.jit(shardable(run))
+    return fast_jit(shardable(run))
 
 
 def spatial_workspace_member(
@@ -615,7 +616,7 @@ def _smooth_volume(opts, chunk):
         return jnp.sum(vals) * (x[1] - x[0]) * (y[1] - y[0]) * (z[1] - z[0])
 
     # (a batch of hands sharded on explicit mesh axes: each device takes its own hands)
-    return jax.jit(shardable(run))
+    return fast_jit(shardable(run))
 
 
 def _optimize_batch_impl(pts, centers, radii, u, opts):
@@ -630,7 +631,7 @@ def _optimize_batch_impl(pts, centers, radii, u, opts):
     return jax.vmap(one)(pts)
 
 
-_optimize_batch = jax.jit(_optimize_batch_impl, static_argnums=(4,))
+_optimize_batch = fast_jit(_optimize_batch_impl, static_argnums=(4,))
 
 # The batch sizes of the host-side loops over points: each compiles the optimizer once (~4 s),
 # so a loop runs batches of one of these few sizes, the last one padded.
