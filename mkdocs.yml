@@ -67,6 +67,7 @@ nav:
       - Rolling solver: design/rolling-solver.md
       - Spatial workspaces: design/spatial-workspace.md
       - Sharding: design/sharding.md
+      - "First calls: compile time": design/first-calls.md
   - API:
       - Core: api/core.md
       - "Section 1: grasp forces": api/grasp.md

@@ -121,3 +121,46 @@ def test_the_commands_fig2_example_from_a_stored_program(tmp_path, fresh, capsys
         assert f"lambda* = [{3.7 * np.sqrt(2.0):.4f}" in out.replace("[ ", "[")
         monkeypatch.setattr(stored, "_LOADED", {})
     assert [n.split("-")[0] for n in _files(tmp_path / "programs")] == ["fig2_forces"]
+
+
+def test_a_keyed_kernel_is_stored_inside_a_block_only(tmp_path, fresh, monkeypatch):
+    """`fast_jit(fn, key=...)`: an eager call in a block runs the stored program (traced once:
+    a new function object with the same key, as in a new process, is not traced); the key is
+    part of the file name; outside a block, or under a trace, it is a plain jit."""
+    from kerrjax._core.compile import fast_jit
+
+    x, y = jnp.arange(6.0).reshape(2, 3), jnp.ones(3)
+    with stored_programs(tmp_path):
+        _close(fast_jit(_new_fn(), key=("k", 1))(x, y), _expected(x, y))
+        monkeypatch.setattr(stored, "_LOADED", {})
+        _close(fast_jit(_new_fn(), key=("k", 1))(x, y), _expected(x, y))
+        assert len(TRACES) == 1 and len(_files(tmp_path)) == 1
+        fast_jit(_new_fn(), key=("k", 2))(x, y)  # another configuration: another program
+        assert len(TRACES) == 2 and len(_files(tmp_path)) == 2
+        jax.jit(lambda a: fast_jit(_new_fn(), key=("k", 3))(a, y)["s"])(x)  # traced: not stored
+        assert len(_files(tmp_path)) == 2
+    fast_jit(_new_fn(), key=("k", 4))(x, y)
+    assert len(_files(tmp_path)) == 2
+
+
+def test_the_spatial_kernels_from_stored_programs(tmp_path, fresh, monkeypatch):
+    """The spatial margin, labels and orientation range (kernels keyed by their optimizer and
+    grid sizes) give the same answers from stored programs as traced."""
+    c = jnp.array([[1.0, 0, 0], [-0.5, 0.87, 0], [-0.5, -0.87, 0]])
+    hand = kj.SpatialHand(c, jnp.full(3, 1.2), 0.3 * c)
+    pts = np.random.default_rng(2).uniform(-0.6, 0.6, (5, 3))
+
+    def run():
+        return (
+            kj.spatial_workspace_margin(pts, hand),
+            kj.spatial_boundary_labels(pts, hand)[2],
+            kj.spatial_orientation_range(pts, hand, n_rotations=64, n_axes=4, n_angles=6),
+        )
+
+    plain = run()
+    for _ in range(2):  # stored, then loaded
+        with stored_programs(tmp_path):
+            _close(run(), plain, 1e-12)
+        monkeypatch.setattr(stored, "_LOADED", {})
+    names = {n.split("-")[0] for n in _files(tmp_path)}
+    assert len(names) == 3, names

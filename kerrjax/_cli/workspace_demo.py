@@ -13,7 +13,6 @@ import time
 import numpy as np
 
 from .._core.progress import ProgressLike
-from .._core.stored import stored_call
 from .._workspace import PlanarHand, SpatialHand
 
 # (title, centers, radii, contacts, q): one hand per topological type of Fig. 10.
@@ -218,7 +217,7 @@ def spatial_picture(
     from .._workspace import s7_surface, spatial_workspace_margin
 
     s7 = s7_surface(hand, n_rotations=2048)["points"]
-    m7 = np.asarray(stored_call("s7_margin", lambda p: spatial_workspace_margin(p, hand), s7))
+    m7 = np.asarray(spatial_workspace_margin(s7, hand))
     touch = np.abs(m7) < 1e-9
     ax.scatter(*s7[~touch].T, s=1, c="0.6", depthshade=False)
     ax.scatter(*s7[touch].T, s=6, c="k", depthshade=False)

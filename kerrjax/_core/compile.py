@@ -49,8 +49,8 @@ class _FastJit:
     trace (a user's `jit`, `vmap`, `grad`) it is the plain jit: JAX takes compiler options only
     on the outermost `jit`, whose options then hold for the whole program."""
 
-    def __init__(self, fn: Callable, filter: bool, kw: dict):
-        self._fn, self._filter, self._kw = fn, filter, kw
+    def __init__(self, fn: Callable, filter: bool, key: Any, kw: dict):
+        self._fn, self._filter, self._key, self._kw = fn, filter, key, kw
         self._fast: Any = None
         self._plain: Any = None
         functools.update_wrapper(self, fn)
@@ -66,13 +66,26 @@ class _FastJit:
         return self._plain
 
     def __call__(self, *args, **kwargs):
-        return self._jit(eager(args, kwargs))(*args, **kwargs)
+        if not eager(args, kwargs):
+            return self._jit(False)(*args, **kwargs)
+        if self._key is not None and not kwargs:
+            from . import stored  # (it compiles with fast_jit itself)
+
+            if stored.active():  # the `kerrjax` command: a program traced once per machine
+                name = getattr(self._fn, "__qualname__", "kernel")
+                return stored.stored_call(name, self._fn, *args, key=self._key)
+        return self._jit(True)(*args, **kwargs)
 
     def lower(self, *args, **kwargs):
         return self._jit(True).lower(*args, **kwargs)
 
 
-def fast_jit(fn: Callable, *, filter: bool = False, **kw: Any) -> Callable:
+def fast_jit(fn: Callable, *, filter: bool = False, key: Any = None, **kw: Any) -> Callable:
     """`jax.jit(fn, **kw)`, or `equinox.filter_jit(fn, **kw)` with `filter=True`, compiled with
-    `fast_compile_options()`; for kerrjax's own large programs."""
-    return _FastJit(fn, filter, kw)
+    `fast_compile_options()`; for kerrjax's own large programs.
+
+    With a `key` (the static configuration `fn` closes over, e.g. a kernel factory's
+    arguments: with kerrjax's source and the argument shapes it must fix the program), an
+    eager call of arrays inside a `stored_programs` block (the `kerrjax` command) runs the
+    program stored by an earlier process (`stored.py`), traced once per machine."""
+    return _FastJit(fn, filter, key, kw)

@@ -31,10 +31,16 @@ import numpy as np
 
 from .compile import fast_jit
 
-__all__ = ["stored_call", "stored_programs"]
+__all__ = ["active", "stored_call", "stored_programs"]
 
 _FOLDER: list[pathlib.Path] = []  # the folder of the innermost `stored_programs` block
 _LOADED: dict[str, Callable] = {}  # this process's programs, by file name
+_UNSTORABLE: set[str] = set()  # programs that failed to export in this process (not retried)
+
+
+def active() -> bool:
+    """Whether a `stored_programs` block is active."""
+    return bool(_FOLDER)
 
 
 @contextlib.contextmanager
@@ -64,14 +70,15 @@ def _source_digest() -> str:
     return h.hexdigest()
 
 
-def _file_name(name: str, args: tuple) -> str:
+def _file_name(name: str, args: tuple, key: Any = None) -> str:
     h = hashlib.sha256(_source_digest().encode())
     errors = getattr(importlib.import_module("equinox._errors"), "EQX_ON_ERROR", None)
-    h.update(repr((name, jax.config.read("jax_enable_x64"), errors)).encode())
+    h.update(repr((name, key, jax.config.read("jax_enable_x64"), errors)).encode())
     h.update(jax.default_backend().encode())
     for a in args:
         h.update(f"{np.shape(a)}{jax.numpy.result_type(a)};".encode())
-    return f"{name}-{h.hexdigest()[:32]}.jaxexport"
+    stem = "".join(c if c.isalnum() or c in "_-" else "_" for c in name)[:60]
+    return f"{stem}-{h.hexdigest()[:32]}.jaxexport"
 
 
 def _export(fn: Callable, args: tuple, path: pathlib.Path) -> Callable:
@@ -100,7 +107,7 @@ def _load(path: pathlib.Path) -> Callable | None:
     return fast_jit(exported.call)
 
 
-def stored_call(name: str, fn: Callable[..., Any], *args: Any) -> Any:
+def stored_call(name: str, fn: Callable[..., Any], *args: Any, key: Any = None) -> Any:
     """`jax.jit(fn)(*args)`, from a stored program where a `stored_programs` block is active.
 
     **Arguments:**
@@ -112,6 +119,9 @@ def stored_call(name: str, fn: Callable[..., Any], *args: Any) -> Any:
       (the file name covers that source, not values computed at run time: pass those as
       `args`).
     - `*args`: arrays.
+    - `key`: what else fixes the program, beyond kerrjax's source and the arguments' shapes
+      (the static configuration a kernel factory closes over, e.g. its `MarginOptimizer`);
+      its `repr` is part of the file name.
 
     **Returns:**
 
@@ -122,12 +132,15 @@ def stored_call(name: str, fn: Callable[..., Any], *args: Any) -> Any:
     """
     if not _FOLDER:
         return fast_jit(fn)(*args)
-    path = _FOLDER[-1] / _file_name(name, args)
+    path = _FOLDER[-1] / _file_name(name, args, key)
+    if str(path) in _UNSTORABLE:
+        return fast_jit(fn)(*args)
     program = _LOADED.get(str(path)) or _load(path)
     if program is None:
         try:
             program = _export(fn, args, path)
         except Exception:  # e.g. a host callback, or no flatbuffers: not storable
+            _UNSTORABLE.add(str(path))
             return fast_jit(fn)(*args)
     _LOADED[str(path)] = program
     return program(*args)

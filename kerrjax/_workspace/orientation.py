@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._core.compile import fast_jit
 from .._core.progress import ProgressLike, check_progress, eager, progress_bar
 from .._core.rotations import rotation_grid
 from .._core.rotations import so3_exp as exp
@@ -156,7 +157,8 @@ def _orient_fn(n_rot, n_axes, n_angles, opts):
         min_rng = jnp.where(m >= 0, jnp.min(rng), 0.0)
         return frac, min_rng, m
 
-    return jax.jit(jax.vmap(one, in_axes=(0, None, None, None)))
+    one_each = jax.vmap(one, in_axes=(0, None, None, None))
+    return fast_jit(one_each, key=("orient", n_rot, n_axes, n_angles, opts))
 
 
 @functools.cache

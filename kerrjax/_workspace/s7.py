@@ -33,6 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._core.compile import fast_jit
 from .._core.rotations import rotation_grid
 from .._core.rotations import so3_exp as exp
 from .._core.safe_math import safe_div, safe_norm
@@ -158,7 +159,8 @@ def _s7_roots(n_rot, n_t, bisections):
         )
         return f(jnp.asarray(rots, radii.dtype), jnp.asarray(axes, radii.dtype), centers, radii, u)
 
-    return jax.jit(run)
+    # (the factory's arguments fix the program: the command stores it, see fast_jit)
+    return fast_jit(run, key=("s7_roots", n_rot, n_t, bisections))
 
 
 def s7_surface(

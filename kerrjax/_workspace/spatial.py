@@ -494,7 +494,7 @@ def _vmargin(opts):
         return map_shards(lambda _, *a: margins(*a), p.shape[0], [True] + [False] * 3, p, c, r, u)
 
     # (and a batch of hands sharded so: each device solves its own hands)
-    return fast_jit(shardable(run))
+    return fast_jit(shardable(run), key=("margin", opts))
 
 
 def spatial_workspace_member(
@@ -631,7 +631,12 @@ def _optimize_batch_impl(pts, centers, radii, u, opts):
     return jax.vmap(one)(pts)
 
 
-_optimize_batch = fast_jit(_optimize_batch_impl, static_argnums=(4,))
+@functools.cache
+def _optimize_batch(opts):
+    """`_optimize_batch_impl` for `opts`, jitted (stored by the command: see fast_jit)."""
+    return fast_jit(
+        lambda pts, c, r, u: _optimize_batch_impl(pts, c, r, u, opts), key=("optimize", opts)
+    )
 
 # The batch sizes of the host-side loops over points: each compiles the optimizer once (~4 s),
 # so a loop runs batches of one of these few sizes, the last one padded.
@@ -726,7 +731,8 @@ def _margin_on_grid(lo, hi, resolution, padding, chunk, hand, opts, mesh, bar):
     bar.add_total(len(need))
     # Batches of 2^10, 2^13 or 2^16 points (`_batch_size`), at most ``chunk``.
     size = _batch_size(len(need), chunk, mesh.devices.size)
-    run = _optimize_spread(opts, mesh)
+    # (on one device the unsharded program, which the command stores: see fast_jit)
+    run = _optimize_batch(opts) if mesh.devices.size == 1 else _optimize_spread(opts, mesh)
 
     def solve(idx, n_real):
         ii, jj, kk = np.unravel_index(idx[:, 0], shape)
@@ -913,7 +919,7 @@ def spatial_boundary_labels(
         return np.zeros(0, int), np.zeros((0, 3, 3)), np.zeros((0, 3))
     # (in batches of a few fixed sizes: a mesh of any size compiles no new program)
     R, f = _in_batches(
-        lambda pts, _: _optimize_batch(jnp.asarray(pts), centers, radii, u, optimizer)[1:],
+        lambda pts, _: _optimize_batch(optimizer)(jnp.asarray(pts), centers, radii, u)[1:],
         verts,
         _batch_size(len(verts)),
     )
