@@ -638,6 +638,7 @@ def _optimize_batch(opts):
         lambda pts, c, r, u: _optimize_batch_impl(pts, c, r, u, opts), key=("optimize", opts)
     )
 
+
 # The batch sizes of the host-side loops over points: each compiles the optimizer once (~4 s),
 # so a loop runs batches of one of these few sizes, the last one padded.
 _BUCKETS = (1 << 10, 1 << 13, 1 << 16)
