@@ -68,7 +68,8 @@ class _FastJit:
     def __call__(self, *args, **kwargs):
         if not eager(args, kwargs):
             return self._jit(False)(*args, **kwargs)
-        if self._key is not None and not kwargs:
+        # (a stored program takes arrays only: not with static arguments or equinox's filter)
+        if self._key is not None and not kwargs and not self._kw and not self._filter:
             from . import stored  # (it compiles with fast_jit itself)
 
             if stored.active():  # the `kerrjax` command: a program traced once per machine
@@ -87,5 +88,6 @@ def fast_jit(fn: Callable, *, filter: bool = False, key: Any = None, **kw: Any) 
     With a `key` (the static configuration `fn` closes over, e.g. a kernel factory's
     arguments: with kerrjax's source and the argument shapes it must fix the program), an
     eager call of arrays inside a `stored_programs` block (the `kerrjax` command) runs the
-    program stored by an earlier process (`stored.py`), traced once per machine."""
+    program stored by an earlier process (`stored.py`), traced once per machine; only for a
+    plain `jax.jit` of arrays (no `filter`, no other jit options)."""
     return _FastJit(fn, filter, key, kw)
