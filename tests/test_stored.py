@@ -77,14 +77,24 @@ def test_a_damaged_file_is_traced_again_and_rewritten(tmp_path, fresh, monkeypat
         assert stored._load(path) is not None  # rewritten whole
 
 
-def test_a_program_that_cannot_be_stored_still_runs(tmp_path, fresh):
+def test_a_program_that_cannot_be_stored_still_runs(tmp_path, fresh, monkeypatch):
+    """A host callback cannot be exported: the answer comes from `jax.jit`, and a marker
+    file keeps later processes from exporting it again (one trace each, not two)."""
+
     def with_callback(x):
+        TRACES.append(x.shape)
         return jax.pure_callback(np.cos, jax.ShapeDtypeStruct(x.shape, x.dtype), x) + 1.0
 
     x = jnp.linspace(0, 1, 4)
     with stored_programs(tmp_path):
         np.testing.assert_allclose(stored_call("cb", with_callback, x), np.cos(x) + 1.0)
-    assert _files(tmp_path) == []
+        (marker,) = _files(tmp_path)
+        assert marker.startswith("cb-") and marker.endswith(".unstorable")
+        monkeypatch.setattr(stored, "_UNSTORABLE", set())  # as in a new process
+        TRACES.clear()
+        f = lambda x: with_callback(x)  # noqa: E731 (a new function: no cached trace)
+        np.testing.assert_allclose(stored_call("cb", f, x), np.cos(x) + 1.0)
+        assert len(TRACES) == 1 and _files(tmp_path) == [marker]
 
 
 def test_the_file_name_covers_what_changes_a_program(monkeypatch):

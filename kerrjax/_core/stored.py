@@ -45,8 +45,14 @@ def active() -> bool:
 
 @contextlib.contextmanager
 def stored_programs(folder: str | os.PathLike) -> Iterator[pathlib.Path]:
-    """Within the block, `stored_call` keeps its programs in `folder` (created)."""
+    """Within the block, `stored_call` keeps its programs in `folder` (created). The source
+    digest is taken on entering the block (the source a later edit or upgrade cannot change
+    under a running process's programs); where kerrjax's source files cannot be read (a zipped
+    install) nothing is stored."""
     path = pathlib.Path(folder)
+    if not _source_digest():
+        yield path
+        return
     _FOLDER.append(path)
     try:
         yield path
@@ -56,13 +62,17 @@ def stored_programs(folder: str | os.PathLike) -> Iterator[pathlib.Path]:
 
 @functools.cache
 def _source_digest() -> str:
-    """A digest of kerrjax's own source and of the versions that change a traced program."""
+    """A digest of kerrjax's own source and of the versions that change a traced program (""
+    where the source files are not found)."""
     h = hashlib.sha256()
     root = pathlib.Path(__file__).resolve().parents[1]
-    for f in sorted(root.rglob("*.py")):
+    files = sorted(root.rglob("*.py"))
+    if not files:  # pragma: no cover - a zipped or frozen install
+        return ""
+    for f in files:
         h.update(str(f.relative_to(root)).encode())
         h.update(f.read_bytes())
-    for dist in ("jax", "jaxlib", "equinox", "diffrax"):
+    for dist in ("jax", "jaxlib", "equinox", "diffrax", "lineax", "optimistix", "numpy"):
         try:
             h.update(f"{dist}={importlib.metadata.version(dist)};".encode())
         except importlib.metadata.PackageNotFoundError:  # pragma: no cover
@@ -84,17 +94,36 @@ def _file_name(name: str, args: tuple, key: Any = None) -> str:
 def _export(fn: Callable, args: tuple, path: pathlib.Path) -> Callable:
     from jax import export
 
-    exported = export.export(jax.jit(fn))(*args)
-    data = exported.serialize()  # fails for code that cannot be stored (a host callback)
+    try:  # fails for code that cannot be stored (a host callback)
+        exported = export.export(jax.jit(fn))(*args)
+        data = exported.serialize()
+    except ImportError:  # no flatbuffers: nothing is stored, nothing remembered
+        raise
+    except Exception:
+        _write(_unstorable(path), b"")  # so that later processes do not export it again
+        raise
+    _write(path, data)
+    return fast_jit(exported.call)
+
+
+def _unstorable(path: pathlib.Path) -> pathlib.Path:
+    return path.with_suffix(".unstorable")
+
+
+def _write(path: pathlib.Path, data: bytes | bytearray) -> None:
+    """`data` into `path`, whole or not at all (also with two processes at once); not written
+    where the folder cannot be (the programs are an optimization only)."""
+    tmp = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
         with os.fdopen(fd, "wb") as f:
             f.write(data)
-        os.replace(tmp, path)  # whole or not at all, also with two processes at once
-    except OSError:  # not written: an optimization only
-        pass
-    return fast_jit(exported.call)
+        os.replace(tmp, path)
+    except OSError:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
 
 
 def _load(path: pathlib.Path) -> Callable | None:
@@ -133,7 +162,7 @@ def stored_call(name: str, fn: Callable[..., Any], *args: Any, key: Any = None) 
     if not _FOLDER:
         return fast_jit(fn)(*args)
     path = _FOLDER[-1] / _file_name(name, args, key)
-    if str(path) in _UNSTORABLE:
+    if str(path) in _UNSTORABLE or _unstorable(path).exists():
         return fast_jit(fn)(*args)
     program = _LOADED.get(str(path)) or _load(path)
     if program is None:

@@ -125,9 +125,9 @@ def roll_batch(
     - `solver`, `steps`, `events`, `constraints`, `n_joints`: as in `roll` (`steps.max_steps`
       is each trajectory's budget); `events.root_finder` must be `None`.
     - `compaction`: the levels of lanes, a `Compaction`. A batch smaller than its `min_batch`
-      (128) runs lockstep, on one level: each level is one more copy of the step loop to
-      compile, and on so few lanes it saves little (`Compaction(min_batch=1)` compacts any
-      batch).
+      (128; per device for a sharded batch, as in `jax.vmap(roll)`) runs lockstep, on one
+      level: each level is one more copy of the step loop to compile, and on so few lanes it
+      saves little (`Compaction(min_batch=1)` compacts any batch).
     - `throw`: raise (at run time) if any trajectory's result is not successful.
     - `progress`: report the trajectories done: `"auto"` (a tqdm bar when the call is eager
       and runs in a terminal or a Jupyter kernel), `True` (a bar), `False`/`None` (nothing),

@@ -732,8 +732,9 @@ def _margin_on_grid(lo, hi, resolution, padding, chunk, hand, opts, mesh, bar):
     bar.add_total(len(need))
     # Batches of 2^10, 2^13 or 2^16 points (`_batch_size`), at most ``chunk``.
     size = _batch_size(len(need), chunk, mesh.devices.size)
-    # (on one device the unsharded program, which the command stores: see fast_jit)
-    run = _optimize_batch(opts) if mesh.devices.size == 1 else _optimize_spread(opts, mesh)
+    # (on the default device alone the unsharded program, which the command stores: fast_jit)
+    alone = mesh.devices.size == 1 and mesh.devices.flat[0] == jax.devices()[0]
+    run = _optimize_batch(opts) if alone else _optimize_spread(opts, mesh)
 
     def solve(idx, n_real):
         ii, jj, kk = np.unravel_index(idx[:, 0], shape)
